@@ -1,0 +1,228 @@
+"""Initial state, the step function and rollouts: pure functions of
+(key, state, static config, traced params)."""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxherd import attackers, capture, design, escort, geometry, numerics, world
+from jaxherd.types import (
+    BREACH,
+    CAPTURE,
+    COLLISION,
+    CONTACT,
+    ESCORT,
+    INTRUSION,
+    NUMERICAL_FAULT,
+    RUNNING,
+    SUCCESS,
+    TIMEOUT,
+    Config,
+    Obstacles,
+    Params,
+    State,
+    Summary,
+)
+
+
+class Frame(NamedTuple):
+    """One recorded control period (``Config.record``): positions before the move."""
+
+    t: jax.Array
+    x_A: jax.Array  # [2]
+    x_D: jax.Array  # [N, 2]
+    u_D: jax.Array  # [N, 2] defender velocities applied this period
+    c_F: jax.Array  # [2]
+    r_pc: jax.Array  # [2]
+    stage: jax.Array
+    J: jax.Array  # [N] judgment function (alpha_V) of each defender on its edge
+    centres: jax.Array  # [M, 2]
+    alive: jax.Array
+
+
+def beacon_speed(params: Params, V_B_theory):
+    """Beacon speed [m/s]: ``beacon_speed_abs`` if positive, else the fraction
+    ``beacon_speed`` of the Theorem-3 bound (floored at 0: no bound, no motion)."""
+    frac = params.beacon_speed * jnp.maximum(V_B_theory, 0.0)
+    return jnp.where(params.beacon_speed_abs > 0, params.beacon_speed_abs, frac)
+
+
+def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params) -> State:
+    """The state at t = 0: the first pursuit circle is centred on the attacker."""
+    n = config.N
+    dtype = x_D.dtype
+    dsn = design.design(params.alpha_hat, params.K_p, params.eps_P, params.V_A, params.V_D, n)
+    targets = geometry.formation_targets(x_A, dsn.eps_D, n)
+    slot = capture.assign(config, x_D, targets, params.V_D)
+    zero = jnp.zeros((), dtype)
+    inf = jnp.asarray(jnp.inf, dtype)
+    return State(
+        step=jnp.zeros((), jnp.int32), x_A=x_A, x_D=x_D,
+        stage=jnp.asarray(CAPTURE, jnp.int32), r_pc=x_A, pc_events=jnp.zeros((), jnp.int32),
+        slot=slot, c_F=x_A, esc_steps=jnp.zeros((), jnp.int32),
+        xA_prev=x_A, ellD_prev=jnp.zeros(n, dtype), g_prev=jnp.zeros(n, dtype),
+        f_prev=jnp.zeros(n, dtype),
+        att_count=jnp.zeros((), jnp.uint32), att_timer=zero,
+        att_vertex=jnp.asarray(-1, jnp.int32), att_angle=zero,
+        obstacles=obstacles, alive=jnp.asarray(True), outcome=jnp.asarray(RUNNING, jnp.int32),
+        capture_time=inf, min_J=inf, min_J_hat=inf, breaches=jnp.zeros((), jnp.int32),
+        min_clearance=inf, peak_speed=zero,
+    )
+
+
+def _key_words(key):
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        key = jax.random.key_data(key)
+    return key[0].astype(jnp.uint32), key[1].astype(jnp.uint32)
+
+
+def _step(key, state: State, config: Config, params: Params):
+    """One control period; returns the new state and the recorded frame."""
+    p = params
+    n, dt = config.N, config.dt
+    dtype = state.x_D.dtype
+    k0, k1 = _key_words(key)
+    t = state.step.astype(dtype) * dt
+    dsn = design.design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, n)
+    V_B = beacon_speed(p, dsn.V_B)
+    alpha = p.V_A / p.V_D
+    obs = state.obstacles
+    centres = world.obstacle_centres(obs, t)
+    x_A, x_D = state.x_A, state.x_D
+    capturing = state.stage == CAPTURE
+
+    # Capture stage: pursuit-circle event, then reassignment to the new targets.
+    event = capturing & capture.pursuit_event(x_A, state.r_pc, p.eps_P)
+    r_pc = jnp.where(event, x_A, state.r_pc)
+    targets = geometry.formation_targets(r_pc, dsn.eps_D, n)
+    slot = jnp.where(event, capture.assign(config, x_D, targets, p.V_D), state.slot)
+    done_capture = capturing & capture.capture_complete(
+        x_A, x_D, slot, r_pc, dsn.eps_D, dsn.eps_B, p, n)
+    escorting = ~capturing | done_capture
+    stage = jnp.where(escorting, ESCORT, CAPTURE).astype(jnp.int32)
+    c_F = jnp.where(done_capture, r_pc, state.c_F)
+    capture_time = jnp.where(done_capture, t, state.capture_time)
+
+    # Escort stage: fence geometry shared by the game layer, the attacker and J.
+    B = geometry.beacons(c_F, dsn.eps_B, n)
+    t_all, n_all = geometry.edge_frames(n, dtype)
+    B_e, t_e, n_e = B[slot], t_all[slot], n_all[slot]
+    have_prev = state.esc_steps > 0
+    v_Fc = escort.plan_layer(config, x_D, centres, obs, V_B, p)
+    u_esc, ell_D, g_t, f_t = escort.game_layer(
+        config, x_A, state.xA_prev, x_D, B_e, t_e, n_e, v_Fc,
+        state.esc_steps.astype(dtype) * dt, state.ellD_prev, state.g_prev, state.f_prev,
+        have_prev, p)
+    u_cap = capture.tracking_control(x_D, targets[slot], centres, obs, p)
+    u_D = jnp.where(escorting, u_esc, u_cap)
+    v_Fc = jnp.where(escorting, v_Fc, 0.0)
+
+    # Attacker: a new breakthrough segment whenever the current one has run out.
+    new_segment = escorting & (state.att_timer <= 0)
+    hold, vertex, angle = attackers.draw_segment(k0, k1, state.att_count, p, n)
+    att_vertex = jnp.where(new_segment, vertex, state.att_vertex)
+    att_angle = jnp.where(new_segment, angle, state.att_angle)
+    att_timer = jnp.where(new_segment, hold, state.att_timer) - jnp.where(escorting, dt, 0.0)
+    att_count = state.att_count + new_segment.astype(jnp.uint32)
+    u_A = attackers.paper_attacker(x_A, x_D, escorting, B, att_vertex, att_angle, centres, obs, p)
+
+    ev = geometry.edge_variables(x_A, x_D, B_e, t_e, n_e)
+    J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
+    J_hat = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], p.alpha_hat)
+
+    # Integrate (single integrators), then judge the new positions.
+    x_A1 = x_A + dt * u_A
+    x_D1 = x_D + dt * u_D
+    c_F1 = c_F + dt * v_Fc
+    centres1 = world.obstacle_centres(obs, t + dt)
+    agents = jnp.concatenate([x_A1[None], x_D1], axis=0)
+    _, clear = world.repulsion(agents, centres1, obs, 0.0, 1.0)
+    clearance = jnp.min(clear)
+    B1 = geometry.beacons(c_F1, dsn.eps_B, n)
+    outside = escorting & (geometry.polygon_inner_distance(x_A1, B1, n_all) < 0)
+    finite = jnp.all(jnp.isfinite(agents)) & jnp.all(jnp.isfinite(c_F1))
+    checks = [
+        (~finite, NUMERICAL_FAULT),
+        (clearance < p.agent_radius, COLLISION),
+        (jnp.min(numerics.safe_norm(x_A1 - x_D1)) < p.agent_radius, CONTACT),
+        (numerics.safe_norm(x_A1 - p.x_P) < p.r_P, INTRUSION),
+        (outside, BREACH),
+        (escorting & (numerics.safe_norm(x_A1 - p.x_T) < p.r_T), SUCCESS),
+        (state.step + 1 >= config.horizon, TIMEOUT),
+    ]
+    outcome = jnp.asarray(RUNNING, jnp.int32)
+    for cond, code in reversed(checks):
+        outcome = jnp.where(cond, code, outcome)
+
+    speeds = numerics.safe_norm(u_D)
+    new = State(
+        step=state.step + 1, x_A=x_A1, x_D=x_D1, stage=stage, r_pc=r_pc,
+        pc_events=state.pc_events + event.astype(jnp.int32), slot=slot, c_F=c_F1,
+        esc_steps=state.esc_steps + escorting.astype(jnp.int32),
+        xA_prev=x_A, ellD_prev=ell_D, g_prev=g_t, f_prev=f_t,
+        att_count=att_count, att_timer=att_timer, att_vertex=att_vertex, att_angle=att_angle,
+        obstacles=obs, alive=outcome == RUNNING, outcome=outcome, capture_time=capture_time,
+        min_J=jnp.where(escorting, jnp.minimum(state.min_J, jnp.min(J)), state.min_J),
+        min_J_hat=jnp.where(escorting, jnp.minimum(state.min_J_hat, jnp.min(J_hat)), state.min_J_hat),
+        breaches=state.breaches + outside.astype(jnp.int32),
+        min_clearance=jnp.where(finite, jnp.minimum(state.min_clearance, clearance), state.min_clearance),
+        peak_speed=jnp.maximum(state.peak_speed, jnp.max(speeds)),
+    )
+    # A finished episode is frozen: every leaf keeps its final value.
+    new = jax.tree.map(lambda a, b: jnp.where(state.alive, a, b), new, state)
+    frame = Frame(t, x_A, x_D, u_D, c_F, r_pc, stage, J, centres, state.alive)
+    return new, frame
+
+
+def step(key, state: State, config: Config, params: Params) -> State:
+    """Advance one episode by one control period.
+
+    Args:
+      key: the episode's PRNG key (constant over the episode: the attacker's
+        random choices are counter-based draws from it).
+      state: the current :class:`State`.
+      config: static :class:`Config`.
+      params: traced :class:`Params`.
+
+    Returns:
+      The next state; a finished episode (``alive`` False) is returned unchanged.
+    """
+    return _step(key, state, config, params)[0]
+
+
+def summarize(state: State, config: Config) -> Summary:
+    """Reduce a final state to its :class:`Summary`."""
+    return Summary(
+        outcome=state.outcome, steps=state.step, capture_time=state.capture_time,
+        escort_time=state.esc_steps.astype(state.x_A.dtype) * config.dt,
+        min_J=state.min_J, min_J_hat=state.min_J_hat, breaches=state.breaches,
+        pc_events=state.pc_events, min_clearance=state.min_clearance,
+        peak_speed=state.peak_speed,
+    )
+
+
+def rollout(key, state: State, config: Config, params: Params):
+    """Run ``config.horizon`` control periods with ``lax.scan``.
+
+    The episode statistics are reduced inside the scan; with ``config.record``
+    the frames of every period are stacked as well.
+
+    Returns:
+      ``(final_state, summary, frames)``; ``frames`` is None unless recording.
+    """
+    def body(s, _):
+        s1, frame = _step(key, s, config, params)
+        return s1, (frame if config.record else None)
+
+    final, frames = jax.lax.scan(body, state, None, length=config.horizon)
+    return final, summarize(final, config), frames
+
+
+@partial(jax.jit, static_argnames="config")
+def rollout_jit(key, state: State, config: Config, params: Params):
+    """Jitted :func:`rollout` (compiled once per config and shape)."""
+    return rollout(key, state, config, params)

@@ -1,0 +1,225 @@
+"""The four structures of a simulation: static ``Config``, traced ``Params``,
+the per-episode ``State`` and the episode ``Summary``.
+
+``Config`` is hashable and small: a new value compiles a new function.
+``Params`` is a pytree of arrays: a new value never recompiles, and a sweep
+vmaps over it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+OUTCOMES = (
+    "success",
+    "breach",
+    "intrusion",
+    "contact",
+    "collision",
+    "timeout",
+    "numerical_fault",
+)
+"""Outcome names; an outcome code is the index into this tuple."""
+
+RUNNING = -1
+SUCCESS, BREACH, INTRUSION, CONTACT, COLLISION, TIMEOUT, NUMERICAL_FAULT = range(7)
+
+CAPTURE, ESCORT = 0, 1
+
+CONTROLLERS = ("corrected", "printed")
+PPC_LAWS = ("standard", "inverse")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Static settings: each distinct value compiles its own function.
+
+    Attributes:
+      N: number of defenders (fence sides), N >= 3.
+      M: number of obstacle slots (unused slots are masked out).
+      horizon: number of control periods simulated.
+      dt: control period [s].
+      controller: ``"corrected"`` (PAPER_NOTES fixes 1-6, repulsive protected
+        area) or ``"printed"`` (the game and plan layers exactly as printed).
+      ppc_law: ``"standard"`` prescribed-performance feedback ``-K eps s`` or
+        ``"inverse"`` (the exact inversion of eps_dot = -K eps, which has the
+        vanishing factor atanh(r)(1 - r^2)); ``None`` picks standard for the
+        corrected controller and inverse for the printed one.
+      record: keep the full trajectory as well as the summary.
+      assignment: ``"auto"`` (exact enumeration for N <= 6, Hungarian beyond),
+        ``"exact"`` or ``"hungarian"``.
+    """
+
+    N: int = 3
+    M: int = 8
+    horizon: int = 4000
+    dt: float = 0.05
+    controller: str = "corrected"
+    ppc_law: str | None = None
+    record: bool = False
+    assignment: str = "auto"
+
+    def __post_init__(self):
+        if self.N < 3:
+            raise ValueError(f"N must be >= 3 (a fence needs three sides), got {self.N}")
+        if self.M < 0:
+            raise ValueError(f"M must be >= 0, got {self.M}")
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if not self.dt > 0:
+            raise ValueError(f"dt must be > 0, got {self.dt}")
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.ppc_law is not None and self.ppc_law not in PPC_LAWS:
+            raise ValueError(f"ppc_law must be one of {PPC_LAWS}, got {self.ppc_law!r}")
+        if self.assignment not in ("auto", "exact", "hungarian"):
+            raise ValueError(f"assignment must be auto, exact or hungarian, got {self.assignment!r}")
+
+    @property
+    def law(self) -> str:
+        if self.ppc_law is not None:
+            return self.ppc_law
+        return "standard" if self.controller == "corrected" else "inverse"
+
+    @property
+    def exact_assignment(self) -> bool:
+        if self.assignment == "auto":
+            return self.N <= 6
+        return self.assignment == "exact"
+
+
+class Params(NamedTuple):
+    """Traced design and scenario parameters (every leaf an array).
+
+    Scalars unless noted; units SI. Defaults are Table I and PAPER_NOTES.
+    """
+
+    V_A: jax.Array  # attacker speed bound
+    V_D: jax.Array  # defender speed bound
+    alpha_hat: jax.Array  # design speed ratio, in (V_A / V_D, 1)
+    K_p: jax.Array  # zoom factor of the extended pursuit circle, > 1
+    eps_P: jax.Array  # pursuit-circle radius
+    kappa: jax.Array  # prescribed-performance decay rate
+    K_inf: jax.Array  # terminal funnel width, in (0, 1)
+    K_delta: jax.Array  # split of the vertical tolerance, in (0, 1)
+    K_a: jax.Array  # capture attraction gain
+    K_r: jax.Array  # capture obstacle-repulsion gain
+    Gamma_cap: jax.Array  # capture obstacle-repulsion range
+    K_int: jax.Array  # inter-defender repulsion gain
+    Gamma_int: jax.Array  # inter-defender repulsion range
+    capture_tol: jax.Array  # capture complete: every defender this close to its target
+    K_h: jax.Array  # game-layer horizontal gain
+    K_v: jax.Array  # game-layer vertical gain
+    K_Ta: jax.Array  # plan-layer attraction to the safe area
+    K_Pr: jax.Array  # plan-layer repulsion from the protected area
+    K_r_ect: jax.Array  # plan-layer obstacle repulsion gain
+    Gamma_ect: jax.Array  # plan-layer obstacle-repulsion range
+    agent_radius: jax.Array  # radius of every agent (contact and collision)
+    R_e: jax.Array  # attacker's escape range
+    att_speed: jax.Array  # attacker speed as a fraction of V_A
+    hold_min: jax.Array  # attacker breakthrough heading held for at least ...
+    hold_max: jax.Array  # ... and at most this long [s]
+    vertex_prob: jax.Array  # share of breakthrough headings aimed at a fence vertex
+    att_avoid_range: jax.Array  # attacker's obstacle-avoidance range
+    x_P: jax.Array  # [2] protected-area centre
+    r_P: jax.Array  # protected-area radius
+    x_T: jax.Array  # [2] safe-area centre
+    r_T: jax.Array  # safe-area radius
+    beacon_speed: jax.Array  # beacon speed as a fraction of the Theorem-3 bound
+    beacon_speed_abs: jax.Array  # beacon speed in m/s; used instead when > 0
+    obstacle_jitter: jax.Array  # world: obstacle centres jittered by +- this per axis
+    random_phase: jax.Array  # world: 1.0 draws moving-obstacle phases, 0.0 keeps them
+
+
+PARAM_DEFAULTS = dict(
+    V_A=1.2, V_D=3.0, alpha_hat=0.65, K_p=2.0, eps_P=0.5,
+    kappa=1.0, K_inf=0.8, K_delta=0.5,
+    K_a=4.0, K_r=1.0, Gamma_cap=8.0, K_int=2.0, Gamma_int=1.0, capture_tol=0.15,
+    K_h=3.0, K_v=3.0,
+    K_Ta=0.1, K_Pr=200.0, K_r_ect=10.0, Gamma_ect=8.0,
+    agent_radius=0.1,
+    R_e=0.8, att_speed=1.0, hold_min=0.5, hold_max=2.0, vertex_prob=0.5,
+    att_avoid_range=1.0,
+    x_P=(5.0, 20.0), r_P=3.0, x_T=(20.0, 20.0), r_T=2.5,
+    beacon_speed=1.0, beacon_speed_abs=0.0,
+    obstacle_jitter=0.5, random_phase=1.0,
+)
+
+VECTOR_PARAMS = ("x_P", "x_T")
+
+
+def make_params(dtype=jnp.float32, **overrides) -> Params:
+    """Build ``Params`` from the defaults, with ``overrides`` by field name.
+
+    Raises:
+      TypeError: on an unknown field name.
+    """
+    unknown = set(overrides) - set(Params._fields)
+    if unknown:
+        raise TypeError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
+    values = {**PARAM_DEFAULTS, **overrides}
+    return Params(**{k: jnp.asarray(values[k], dtype) for k in Params._fields})
+
+
+class Obstacles(NamedTuple):
+    """M circular obstacle slots; centre(t) = c0 + amp * sin(omega t + phase).
+
+    Static obstacles have ``amp = 0``; unused slots have ``mask = False``.
+    """
+
+    c0: jax.Array  # [M, 2]
+    amp: jax.Array  # [M, 2]
+    omega: jax.Array  # [M]
+    phase: jax.Array  # [M]
+    radius: jax.Array  # [M]
+    mask: jax.Array  # [M] bool
+
+
+class State(NamedTuple):
+    """Everything one episode carries from one control period to the next."""
+
+    step: jax.Array  # int32, control periods simulated
+    x_A: jax.Array  # [2] attacker
+    x_D: jax.Array  # [N, 2] defenders
+    stage: jax.Array  # int32, CAPTURE or ESCORT
+    r_pc: jax.Array  # [2] pursuit-circle centre
+    pc_events: jax.Array  # int32, pursuit-circle updates (communication events)
+    slot: jax.Array  # [N] int32, defender i's formation target / fence edge
+    c_F: jax.Array  # [2] fence centre (escort)
+    esc_steps: jax.Array  # int32, escort control periods so far
+    xA_prev: jax.Array  # [2] attacker position one period ago (finite differences)
+    ellD_prev: jax.Array  # [N] l_D one period ago
+    g_prev: jax.Array  # [N] g-tilde one period ago
+    f_prev: jax.Array  # [N] f-tilde one period ago
+    att_count: jax.Array  # uint32, attacker heading segments drawn
+    att_timer: jax.Array  # time left on the current heading segment
+    att_vertex: jax.Array  # int32, aimed fence vertex, or -1 for a free heading
+    att_angle: jax.Array  # free heading angle
+    obstacles: Obstacles
+    alive: jax.Array  # bool
+    outcome: jax.Array  # int32, RUNNING until the episode ends
+    capture_time: jax.Array  # time capture completed (inf while capturing)
+    min_J: jax.Array  # min over escort steps and defenders of J with alpha_V
+    min_J_hat: jax.Array  # ... and with alpha_hat
+    breaches: jax.Array  # int32, escort steps with the attacker outside the fence
+    min_clearance: jax.Array  # min agent-to-obstacle boundary distance
+    peak_speed: jax.Array  # max defender speed
+
+
+class Summary(NamedTuple):
+    """One episode, reduced: what a sweep table row holds."""
+
+    outcome: jax.Array  # int32 index into OUTCOMES
+    steps: jax.Array  # int32 control periods simulated
+    capture_time: jax.Array  # [s]; NaN-free: inf if never captured
+    escort_time: jax.Array  # [s]; 0 if the escort never started
+    min_J: jax.Array
+    min_J_hat: jax.Array
+    breaches: jax.Array
+    pc_events: jax.Array
+    min_clearance: jax.Array
+    peak_speed: jax.Array
