@@ -3,13 +3,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from jaxherd import scenarios, sim
-from jaxherd.types import Config, Params, Summary
+from jaxherd.types import OUTCOMES, Config, Obstacles, Params, Summary, make_params
 
 
 def episode_key(seed, cell, episode):
@@ -60,3 +62,39 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper") -> 
 def broadcast_params(params: Params, batch: int) -> Params:
     """Give every leaf of ``params`` a leading batch axis of size ``batch``."""
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), params)
+
+
+class EpisodeResult(NamedTuple):
+    """What :func:`simulate` returns."""
+
+    summary: dict
+    params: Params
+    frames: sim.Frame | None
+    obstacles: Obstacles
+
+
+def simulate(scenario: str = "paper", seed: int = 0, cell: int = 0, episode_index: int = 0,
+             config: Config | None = None, record: bool = False, **overrides):
+    """Run one episode the way ``jaxherd run`` does.
+
+    Args:
+      scenario: scenario name.
+      seed, cell, episode_index: the episode key (:func:`episode_key`), so a
+        sweep row ``(seed, cell, episode)`` is replayed exactly.
+      config: static configuration (default ``Config()``).
+      record: also return the frames of every control period.
+      **overrides: parameter values by :class:`Params` field name.
+
+    Returns:
+      An :class:`EpisodeResult`: the summary as a dict of Python scalars plus
+      ``outcome_name``, the :class:`Params` used, the stacked
+      :class:`jaxherd.sim.Frame` (None unless ``record``) and the obstacles.
+    """
+    config = Config() if config is None else config
+    config = dataclasses.replace(config, record=record)
+    params = make_params(**overrides)
+    key = episode_key(seed, cell, episode_index)
+    final, summary, frames = episode_jit(key, config, params, scenario)
+    out = {k: v.item() for k, v in summary._asdict().items()}
+    out["outcome_name"] = OUTCOMES[out["outcome"]]
+    return EpisodeResult(out, params, frames, final.obstacles)

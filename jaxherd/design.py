@@ -82,3 +82,24 @@ def design(alpha_hat, K_p, eps_P, V_A, V_D, n: int) -> Design:
     eps_B = (eps_D - l_xi_min) / jnp.cos(half)
     V_B = beacon_speed_bound(alpha_hat, V_A, V_D)
     return Design(Psi, wide, eps_D, chi, eta_star, eta_star_used, l_xi_min, eps_B, V_B)
+
+
+def design_report(N: int = 3, alpha_hat=0.65, K_p=2.0, eps_P=0.5, V_A=1.2, V_D=3.0) -> dict:
+    """The design as plain floats, the way ``jaxherd design`` prints it.
+
+    Returns:
+      dict with ``Psi``, ``case`` (``"Psi > lambda/2"`` or ``"Psi <= lambda/2"``),
+      ``eps_D``, ``chi``, ``eta_star``, ``eta_star_used``, ``l_xi_min``, ``eps_B``,
+      ``V_B``, ``alpha_V`` and ``guarantee`` (alpha_hat in (alpha_V, 1)).
+    """
+    d = design(jnp.float32(alpha_hat), jnp.float32(K_p), jnp.float32(eps_P),
+               jnp.float32(V_A), jnp.float32(V_D), N)
+    return dict(
+        N=N, alpha_hat=float(alpha_hat), K_p=float(K_p), eps_P=float(eps_P),
+        V_A=float(V_A), V_D=float(V_D), alpha_V=float(V_A) / float(V_D),
+        Psi=float(d.Psi), case="Psi > lambda/2" if bool(d.wide) else "Psi <= lambda/2",
+        eps_D=float(d.eps_D), chi=float(d.chi), eta_star=float(d.eta_star),
+        eta_star_used=bool(d.eta_star_used), l_xi_min=float(d.l_xi_min),
+        eps_B=float(d.eps_B), V_B=float(d.V_B),
+        guarantee=bool(float(V_A) / float(V_D) < float(alpha_hat) < 1.0),
+    )

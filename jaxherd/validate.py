@@ -89,7 +89,8 @@ def check_params(values: dict) -> None:
         raise ValueError(f"V_A: must be below V_D = {merged['V_D']:g} (the defenders must be faster), "
                          f"got {merged['V_A']:g}")
     if not merged["hold_min"] <= merged["hold_max"]:
-        raise ValueError(f"hold_min: must be <= hold_max = {merged['hold_max']:g}, got {merged['hold_min']:g}")
+        raise ValueError(f"hold_min: must be <= hold_max = {merged['hold_max']:g}, "
+                         f"got {merged['hold_min']:g}")
 
 
 def check_N(N) -> None:

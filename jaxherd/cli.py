@@ -1,0 +1,150 @@
+"""``jaxherd`` command line: a thin layer over documented Python functions.
+
+Every subcommand parses its arguments, validates them (one-line errors, exit
+code 2, no traceback) and calls a function a notebook user can call too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from jaxherd import validate
+
+DESIGN_FLAGS = (("--alpha-hat", "alpha_hat"), ("--K-p", "K_p"), ("--eps-P", "eps_P"),
+                ("--V-A", "V_A"), ("--V-D", "V_D"))
+
+
+class UsageError(Exception):
+    """A bad argument: reported as one line with exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(message)
+
+
+def _parse_set(items) -> dict:
+    """``NAME=VALUE`` pairs (VALUE parsed as JSON, so lists work) into a dict."""
+    out = {}
+    for item in items or ():
+        name, sep, raw = item.partition("=")
+        if not sep:
+            raise UsageError(f"--set: expected NAME=VALUE, got {item!r}")
+        try:
+            out[name] = json.loads(raw)
+        except json.JSONDecodeError:
+            raise UsageError(f"--set {name}: {raw!r} is not a number or a list") from None
+    return out
+
+
+def _design_overrides(args) -> dict:
+    return {name: getattr(args, name) for _, name in DESIGN_FLAGS if getattr(args, name) is not None}
+
+
+def _add_design_flags(p):
+    p.add_argument("--N", type=int, default=3, help="number of defenders (>= 3)")
+    for flag, name in DESIGN_FLAGS:
+        p.add_argument(flag, dest=name, type=float, default=None)
+
+
+def cmd_design(args) -> int:
+    from jaxherd.design import design_report
+    from jaxherd.types import PARAM_DEFAULTS
+
+    validate.check_N(args.N)
+    values = _design_overrides(args)
+    validate.check_params(values)
+    merged = {k: values.get(k, PARAM_DEFAULTS[k]) for _, k in DESIGN_FLAGS}
+    rep = design_report(args.N, **merged)
+    if args.json:
+        print(json.dumps(rep))
+        return 0
+    print(f"N = {rep['N']}, alpha_hat = {rep['alpha_hat']:g}, K_p = {rep['K_p']:g}, "
+          f"eps_P = {rep['eps_P']:g} m, V_A = {rep['V_A']:g}, V_D = {rep['V_D']:g} m/s "
+          f"(alpha_V = {rep['alpha_V']:.4g})")
+    print(f"Psi       = {rep['Psi']:.4f} rad   case: {rep['case']}")
+    print(f"eps_D     = {rep['eps_D']:.4f} m   formation-target radius")
+    print(f"chi       = {rep['chi']:.4f}     eta* = {rep['eta_star']:.4f} rad "
+          f"({'used' if rep['eta_star_used'] else 'outside [0, lambda/2]'})")
+    print(f"l_xi_min  = {rep['l_xi_min']:.4f} m")
+    print(f"eps_B     = {rep['eps_B']:.4f} m   fence circumradius")
+    print(f"V_B       = {rep['V_B']:.4f} m/s beacon speed bound (Theorem 3)")
+    if not rep["guarantee"]:
+        print("warning: alpha_hat <= alpha_V: Theorem 3 guarantees nothing for this design")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from jaxherd.batch import simulate
+    from jaxherd.scenarios import SCENARIOS
+    from jaxherd.types import Config
+
+    validate.check_N(args.N)
+    if args.scenario not in SCENARIOS:
+        raise UsageError(f"--scenario: must be one of {', '.join(SCENARIOS)}, got {args.scenario!r}")
+    if args.seed < 0:
+        raise UsageError(f"--seed: must be an integer >= 0, got {args.seed}")
+    overrides = {**_parse_set(args.set), **_design_overrides(args)}
+    validate.check_params(overrides)
+    config = Config(N=args.N, controller=args.controller)
+    res = simulate(args.scenario, args.seed, args.cell, args.episode, config,
+                   record=args.plot is not None, **overrides)
+    s = res.summary
+    if args.plot:
+        from jaxherd.plots import plot_trajectory
+
+        plot_trajectory(res.frames, res.obstacles, res.params, config, args.plot, s)
+    if args.json:
+        out = dict(s)
+        out["outcome"] = out.pop("outcome_name")
+        out.update(scenario=args.scenario, seed=args.seed, cell=args.cell, episode=args.episode,
+                   controller=args.controller, N=args.N)
+        print(json.dumps(out))
+        return 0
+    print(f"outcome        {s['outcome_name']}")
+    print(f"capture_time   {s['capture_time']:.2f} s")
+    print(f"escort_time    {s['escort_time']:.2f} s")
+    print(f"min_J          {s['min_J']:.4f} (alpha_V)   min_J_hat {s['min_J_hat']:.4f} (alpha_hat)")
+    print(f"pc_events      {s['pc_events']}")
+    print(f"min_clearance  {s['min_clearance']:.3f} m   peak defender speed {s['peak_speed']:.2f} m/s")
+    if args.plot:
+        print(f"plot           {args.plot}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="jaxherd", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("design", help="print the formation design (Theorems 2 and 3)")
+    _add_design_flags(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_design)
+
+    p = sub.add_parser("run", help="simulate one episode")
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cell", type=int, default=0, help="sweep cell index (replays a sweep row)")
+    p.add_argument("--episode", type=int, default=0, help="episode index within the cell")
+    p.add_argument("--controller", choices=("corrected", "printed"), default="corrected")
+    _add_design_flags(p)
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
+    p.add_argument("--plot", metavar="FILE", help="save a trajectory figure")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_run)
+    return parser
+
+
+def main(argv=None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except (UsageError, ValueError) as err:
+        print(f"jaxherd: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
