@@ -1,0 +1,654 @@
+"""Plain-NumPy, float64, one-episode re-implementation of :func:`jaxherd.sim._step`.
+
+This module is the test suite's oracle and the benchmarks' baseline. It mirrors
+the JAX step formula by formula (the same guards, floors and clips, the same
+order of operations, the same outcome priority and freeze-when-dead rule, the
+same counter-based ``hash_uniform`` draws), but it is written for ONE episode,
+with Python control flow where the JAX code selects with ``where``.
+
+It imports numpy only (no jax), so it can serve as an independent baseline:
+the constants it shares with the JAX code are repeated here and the tests
+check that they agree.
+
+A state is a ``dict`` with the fields of :class:`jaxherd.types.State`, floats
+as float64 arrays, counters as int32 (``att_count`` uint32), flags as bool;
+``state["obstacles"]`` is a nested dict with the fields of
+:class:`jaxherd.types.Obstacles`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from functools import cache
+
+import numpy as np
+
+# --- Constants repeated from the JAX modules (the tests check they agree). ---
+RUNNING = -1  # types
+SUCCESS, BREACH, INTRUSION, CONTACT, COLLISION, TIMEOUT, NUMERICAL_FAULT = range(7)
+CAPTURE, ESCORT = 0, 1
+TINY = 1e-12  # numerics
+FAR = 1e6  # geometry: distance reported for an empty obstacle slot
+R_MAX = 0.999  # escort: funnel-ratio clip (fix 6)
+FLOOR = 1e-3  # escort: floor of l_a, l_d and cos(e_phi) - alpha_hat (fix 6)
+CROSSING_PENALTY = 1.0  # capture: [s] per pair of crossing paths
+AVOID_WEIGHT = 0.3  # attackers: weight of obstacle avoidance
+EXACT_MAX_N = 6  # Config.exact_assignment: exact enumeration for N <= 6 under "auto"
+
+PARAM_FIELDS = (
+    "V_A", "V_D", "alpha_hat", "K_p", "eps_P", "kappa", "K_inf", "K_delta",
+    "K_a", "K_r", "Gamma_cap", "K_int", "Gamma_int", "capture_tol", "K_h", "K_v",
+    "K_Ta", "K_Pr", "K_r_ect", "Gamma_ect", "agent_radius",
+    "R_e", "att_speed", "hold_min", "hold_max", "vertex_prob", "att_avoid_range",
+    "x_P", "r_P", "x_T", "r_T", "beacon_speed", "beacon_speed_abs",
+    "obstacle_jitter", "random_phase",
+)
+"""Field names of :class:`jaxherd.types.Params`, in order."""
+
+OBSTACLE_FIELDS = ("c0", "amp", "omega", "phase", "radius", "mask")
+"""Field names of :class:`jaxherd.types.Obstacles`, in order."""
+
+_INT32_FIELDS = frozenset(
+    {"step", "stage", "pc_events", "slot", "esc_steps", "att_vertex", "outcome", "breaches"})
+_UINT32_FIELDS = frozenset({"att_count"})
+_BOOL_FIELDS = frozenset({"alive", "mask"})
+
+SUMMARY_FIELDS = ("outcome", "steps", "capture_time", "escort_time", "min_J", "min_J_hat",
+                  "breaches", "pc_events", "min_clearance", "peak_speed")
+"""Keys of :func:`summarize`'s dict (the fields of :class:`jaxherd.types.Summary`)."""
+
+
+class _P:
+    """Params as float64 NumPy arrays, read by attribute like :class:`Params`."""
+
+    def __init__(self, params):
+        for name in PARAM_FIELDS:
+            setattr(self, name, np.asarray(getattr(params, name), np.float64))
+
+
+def _as_params(params) -> _P:
+    return params if isinstance(params, _P) else _P(params)
+
+
+def _convert_leaf(name, value):
+    if name in _BOOL_FIELDS:
+        return np.asarray(value, bool)
+    if name in _UINT32_FIELDS:
+        return np.asarray(value, np.uint32)
+    if name in _INT32_FIELDS:
+        return np.asarray(value, np.int32)
+    return np.asarray(value, np.float64)
+
+
+def state_from_jax(state) -> dict:
+    """Convert a :class:`jaxherd.types.State` (jax or numpy leaves) to a NumPy dict.
+
+    Args:
+      state: one episode's ``State`` NamedTuple (no batch axis).
+
+    Returns:
+      dict with one entry per ``State`` field: float leaves as float64 arrays,
+      counters as int32 (``att_count`` uint32), ``alive`` as bool, and
+      ``"obstacles"`` a nested dict of the ``Obstacles`` fields (``mask`` bool).
+    """
+    out = {}
+    for name, value in state._asdict().items():
+        if name == "obstacles":
+            out[name] = {k: _convert_leaf(k, getattr(value, k)) for k in OBSTACLE_FIELDS}
+        else:
+            out[name] = _convert_leaf(name, value)
+    return out
+
+
+def _key(key_words):
+    words = np.asarray(key_words).reshape(-1)
+    return np.uint32(words[0]), np.uint32(words[1])
+
+
+# --- numerics ---------------------------------------------------------------
+
+def safe_norm(x, axis=-1, keepdims=False, min_norm=0.0):
+    """Norm along ``axis``, 0 where the squared norm is <= TINY, floored at ``min_norm``."""
+    sq = np.sum(x * x, axis=axis, keepdims=keepdims)
+    positive = sq > TINY
+    norm = np.where(positive, np.sqrt(np.where(positive, sq, 1.0)), 0.0)
+    return np.maximum(norm, min_norm)
+
+
+def unit_vector(x, axis=-1):
+    """``x / |x|``, and the zero vector where the squared norm is <= TINY."""
+    sq = np.sum(x * x, axis=axis, keepdims=True)
+    positive = sq > TINY
+    return np.where(positive, x / np.sqrt(np.where(positive, sq, 1.0)), 0.0)
+
+
+def safe_div(num, den, fallback=0.0):
+    """``num / den`` where ``|den| > TINY``, ``fallback`` elsewhere."""
+    nonzero = np.abs(den) > TINY
+    return np.where(nonzero, num / np.where(nonzero, den, 1.0), fallback)
+
+
+def safe_sqrt(x):
+    """``sqrt(x)`` where ``x > TINY``, else 0."""
+    positive = x > TINY
+    return np.where(positive, np.sqrt(np.where(positive, x, 1.0)), 0.0)
+
+
+def saturate(v, bound):
+    """Clip the length of the vector ``v [2]`` (or the rows of ``[N, 2]``) at ``bound``."""
+    norm = safe_norm(v, keepdims=True)
+    return v * safe_div(np.minimum(norm, bound), norm, fallback=0.0)
+
+
+def rot90(v):
+    """Rotate 2-vectors counter-clockwise by 90 degrees."""
+    return np.stack([-v[..., 1], v[..., 0]], axis=-1)
+
+
+def _lowbias32(x):
+    x = x ^ (x >> np.uint32(16))
+    x = x * np.uint32(0x7FEB352D)
+    x = x ^ (x >> np.uint32(15))
+    x = x * np.uint32(0x846CA68B)
+    return x ^ (x >> np.uint32(16))
+
+
+def hash_uniform(k0, k1, counter):
+    """The counter-based uniform draws of :func:`jaxherd.numerics.hash_uniform`.
+
+    Args:
+      k0, k1: the episode key's two uint32 words.
+      counter: draw indices (any integer array; taken modulo 2**32).
+
+    Returns:
+      float32 array of the shape of ``counter``, values in [0, 1).
+    """
+    counter = np.asarray(counter)
+    # 1-d uint32 arrays wrap silently (numpy scalars would warn on overflow).
+    x = counter.reshape(-1).astype(np.uint32)
+    k0, k1 = np.uint32(k0), np.uint32(k1)
+    x = x * np.uint32(0x9E3779B9) + k1
+    x = _lowbias32(x ^ k0)
+    x = _lowbias32(x + k1)
+    u = (x >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
+    return u.reshape(counter.shape)
+
+
+# --- geometry and design ----------------------------------------------------
+
+def _ring(n, offset):
+    ang = (np.arange(n) + offset) * (2 * np.pi / n)
+    return np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+
+
+def beacons(centre, eps_B, n):
+    """Fence vertices ``[n, 2]``: centre + eps_B [cos(i lam), sin(i lam)]."""
+    return centre + eps_B * _ring(n, 0.0)
+
+
+def formation_targets(centre, eps_D, n):
+    """Formation targets ``[n, 2]``: centre + eps_D [cos((i+1/2) lam), sin(...)]."""
+    return centre + eps_D * _ring(n, 0.5)
+
+
+def edge_frames(n):
+    """Edge directions ``t [n, 2]`` and outward normals ``n_out [n, 2]``."""
+    n_out = _ring(n, 0.5)
+    return rot90(n_out), n_out
+
+
+def edge_variables(x_A, x_D, B_i, t, n_out):
+    """l_a, l_d, e_h and rho of every defender on its edge (signed), as a dict."""
+    l_d = np.sum((x_D - B_i) * n_out, axis=-1)
+    l_a = -np.sum((x_A - B_i) * n_out, axis=-1)
+    rho = safe_norm(x_A - x_D)
+    e_h = np.sum((x_D - x_A) * t, axis=-1)
+    return dict(l_a=l_a, l_d=l_d, e_h=e_h, rho=rho)
+
+
+def judgment_positions(l_a, l_d, rho, alpha):
+    """J = l_a + alpha^2 l_d - alpha rho."""
+    return l_a + alpha**2 * l_d - alpha * rho
+
+
+def polygon_inner_distance(p, vertices, n_out):
+    """Min over edges of the inward distance of ``p`` to the edge line."""
+    return np.min(-np.sum((p - vertices) * n_out, axis=-1))
+
+
+def f_eta(eta, eps_D, eps_P, alpha_hat):
+    """Appendix B's f(eta)."""
+    k = 1.0 - alpha_hat**2
+    rho = safe_sqrt(eps_P**2 + eps_D**2 - 2.0 * eps_P * eps_D * np.cos(eta))
+    return (eps_D - eps_P * np.cos(eta) - alpha_hat * rho) / k
+
+
+def design(p: _P, n: int) -> dict:
+    """Theorem 2/3 design: ``eps_D``, ``l_xi_min``, ``eps_B`` and ``V_B`` (dict)."""
+    alpha_hat, K_p, eps_P = p.alpha_hat, p.K_p, p.eps_P
+    half = np.pi / n
+    # eps_D (both cases of Theorem 2).
+    Psi = np.arcsin(np.clip(alpha_hat, -1.0 + 1e-7, 1.0 - 1e-7))
+    root = safe_sqrt(1.0 - alpha_hat**2)
+    inv_root = safe_div(1.0, root, fallback=0.0)
+    if Psi > half:
+        eps_D = K_p * eps_P * (np.sin(half) * alpha_hat * inv_root + np.cos(half))
+    else:
+        eps_D = K_p * eps_P * inv_root
+    chi = (eps_P**2 + (1.0 - alpha_hat**2) * eps_D**2) / (2.0 * eps_P * eps_D)
+    eta_star = np.arccos(np.clip(chi, -1.0 + 1e-7, 1.0 - 1e-7))
+    f_ends = np.minimum(f_eta(0.0, eps_D, eps_P, alpha_hat), f_eta(half, eps_D, eps_P, alpha_hat))
+    if (chi <= 1.0) and (eta_star <= half):
+        l_xi_min = np.minimum(f_ends, f_eta(eta_star, eps_D, eps_P, alpha_hat))
+    else:
+        l_xi_min = f_ends
+    eps_B = (eps_D - l_xi_min) / np.cos(half)
+    V_B = np.minimum((alpha_hat * p.V_D - p.V_A) / (1.0 + alpha_hat), p.V_A)
+    return dict(eps_D=eps_D, l_xi_min=l_xi_min, eps_B=eps_B, V_B=V_B)
+
+
+def beacon_speed(p: _P, V_B_theory):
+    """``beacon_speed_abs`` if positive, else ``beacon_speed`` times max(V_B, 0)."""
+    if p.beacon_speed_abs > 0:
+        return p.beacon_speed_abs
+    return p.beacon_speed * np.maximum(V_B_theory, 0.0)
+
+
+# --- world ------------------------------------------------------------------
+
+def obstacle_centres(obs: dict, t):
+    """Obstacle centres ``[M, 2]`` at time ``t``."""
+    return obs["c0"] + obs["amp"] * np.sin(obs["omega"] * t + obs["phase"])[:, None]
+
+
+def repulsion(points, centres, obs: dict, gain, reach, d_floor=1e-2):
+    """Obstacle repulsion on ``points [..., 2]`` and their clearances ``[...]``."""
+    diff = points[..., None, :] - centres
+    dist = np.where(obs["mask"], safe_norm(diff) - obs["radius"], FAR)
+    unit = unit_vector(diff)
+    d = np.maximum(dist, d_floor)
+    active = dist < reach
+    mag = np.where(active, gain * (1.0 / d - 1.0 / reach) / d**2, 0.0)
+    return np.sum(mag[..., None] * unit, axis=-2), np.min(dist, axis=-1)
+
+
+# --- capture stage ----------------------------------------------------------
+
+@cache
+def _permutations(n: int) -> np.ndarray:
+    return np.array(list(itertools.permutations(range(n))), dtype=np.int32)
+
+
+def _cross(a, b):
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def segments_cross(a, b, c, d):
+    """Whether segments ab and cd cross properly (shared end points do not count)."""
+    o1 = _cross(b - a, c - a)
+    o2 = _cross(b - a, d - a)
+    o3 = _cross(d - c, a - c)
+    o4 = _cross(d - c, b - c)
+    return (o1 * o2 < 0) & (o3 * o4 < 0)
+
+
+def assign_exact(x_D, targets, V_D, crossing_penalty=CROSSING_PENALTY) -> np.ndarray:
+    """Exact min over all N! permutations of travel time + penalty per crossing pair.
+
+    Ties go to the first permutation in ``itertools.permutations`` order.
+
+    Args:
+      x_D: defenders ``[N, 2]``.
+      targets: formation targets ``[N, 2]``.
+      V_D: defender speed bound.
+      crossing_penalty: travel time charged per pair of crossing paths [s].
+
+    Returns:
+      ``slot [N]`` int32: defender i goes to target ``slot[i]``.
+    """
+    n = x_D.shape[0]
+    cost = safe_norm(x_D[:, None, :] - targets[None, :, :]) / V_D
+    # crosses[i, j, k, l]: path x_D[i] -> targets[j] crosses path x_D[k] -> targets[l].
+    crosses = segments_cross(x_D[:, None, None, None, :], targets[None, :, None, None, :],
+                             x_D[None, None, :, None, :], targets[None, None, None, :, :])
+    rows = np.arange(n)
+    iu, ku = np.triu_indices(n, k=1)
+    perms = _permutations(n)
+    total = np.empty(len(perms))
+    for m, perm in enumerate(perms):
+        linear = np.sum(cost[rows, perm])
+        n_cross = np.sum(crosses[iu, perm[iu], ku, perm[ku]])
+        total[m] = linear + crossing_penalty * n_cross
+    return perms[np.argmin(total)].copy()
+
+
+def assign_hungarian(x_D, targets, V_D) -> np.ndarray:
+    """Minimum total travel time (SciPy's ``linear_sum_assignment``).
+
+    Raises:
+      NotImplementedError: if SciPy is not installed.
+    """
+    try:
+        from scipy.optimize import linear_sum_assignment
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise NotImplementedError("the Hungarian assignment of the reference needs SciPy") from None
+    cost = safe_norm(x_D[:, None, :] - targets[None, :, :]) / V_D
+    i, j = linear_sum_assignment(cost)
+    slot = np.zeros(x_D.shape[0], np.int32)
+    slot[i] = j
+    return slot
+
+
+def _exact_assignment(config) -> bool:
+    if config.assignment == "auto":
+        return config.N <= EXACT_MAX_N
+    return config.assignment == "exact"
+
+
+def assign(config, x_D, targets, V_D) -> np.ndarray:
+    """Formation slot of every defender ``[N]`` (exact or Hungarian, per config)."""
+    if _exact_assignment(config):
+        return assign_exact(x_D, targets, V_D)
+    return assign_hungarian(x_D, targets, V_D)
+
+
+def tracking_control(x_D, targets_of_defender, centres, obs, p: _P):
+    """Capture-stage APF tracking ``u [N, 2]``, saturated at V_D."""
+    n = x_D.shape[0]
+    f_att = p.K_a * (targets_of_defender - x_D)
+    f_obs, _ = repulsion(x_D, centres, obs, p.K_r, p.Gamma_cap)
+    f_int = np.zeros_like(x_D)
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            diff = x_D[i] - x_D[j]
+            rho = safe_norm(diff)
+            if rho < p.Gamma_int:
+                f_int[i] += p.K_int * (safe_div(1.0, rho, fallback=0.0) - 1.0 / p.Gamma_int) * diff
+    return saturate(f_att + f_obs + f_int, p.V_D)
+
+
+def capture_complete(x_A, x_D, slot, r_pc, dsn, p: _P, n: int) -> bool:
+    """Defenders within ``capture_tol`` of their targets, attacker inside, every J > 0."""
+    targets = formation_targets(r_pc, dsn["eps_D"], n)
+    near = np.all(safe_norm(x_D - targets[slot]) < p.capture_tol)
+    B = beacons(r_pc, dsn["eps_B"], n)
+    t, n_out = edge_frames(n)
+    inside = polygon_inner_distance(x_A, B, n_out) > 0
+    ev = edge_variables(x_A, x_D, B[slot], t[slot], n_out[slot])
+    J = judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], p.V_A / p.V_D)
+    wins = np.all((J > 0) & (ev["l_a"] > 0) & (ev["l_d"] > 0))
+    return bool(near and inside and wins)
+
+
+# --- escort stage -----------------------------------------------------------
+
+def _ppc_rate(e, s, s_dot, gain, law):
+    r = np.clip(safe_div(e, s), -R_MAX, R_MAX)
+    eps = np.arctanh(r)
+    weight = 1.0 if law == "standard" else 1.0 - r**2
+    return r * s_dot - gain * eps * s * weight
+
+
+def _law(config) -> str:
+    if config.ppc_law is not None:
+        return config.ppc_law
+    return "standard" if config.controller == "corrected" else "inverse"
+
+
+def game_layer(config, x_A, xA_prev, x_D, B_edge, t_edge, n_edge, v_Fc, tau,
+               ellD_prev, g_prev, f_prev, have_prev, p: _P):
+    """Escort control ``u [N, 2]`` and the current ``l_D``, ``g~``, ``f~`` ``[N]``."""
+    dt = config.dt
+    corrected = config.controller == "corrected"
+    ev = edge_variables(x_A, x_D, B_edge, t_edge, n_edge)
+    if corrected:
+        l_a, l_d, e_h = ev["l_a"], ev["l_d"], ev["e_h"]
+    else:
+        l_a, l_d, e_h = np.abs(ev["l_a"]), np.abs(ev["l_d"]), -ev["e_h"]
+    l_a = np.maximum(l_a, FLOOR)
+    l_d = np.maximum(l_d, FLOOR)
+    cos_e = np.clip(safe_div(l_a + l_d, ev["rho"], fallback=1.0), 0.0, 1.0)
+    # Tolerances of eq. (Rewrite).
+    a_hat = p.alpha_hat
+    F = (l_a / a_hat) * np.maximum(cos_e - a_hat, FLOOR) / (1.0 - a_hat * cos_e)
+    tan_bar_psi = safe_sqrt(1.0 - a_hat**2) / a_hat
+    ell_D, f_t, g_t = (1.0 - p.K_delta) * F, p.K_delta * F, (l_d + l_a) * tan_bar_psi
+    # Funnel rho(tau) and its rate.
+    decay = (1.0 - p.K_inf) * np.exp(-p.kappa * tau)
+    rho, rho_dot = decay + p.K_inf, -p.kappa * decay
+
+    if have_prev:
+        xA_dot = (x_A - xA_prev) / dt
+        ell_dot, g_dot, f_dot = (ell_D - ellD_prev) / dt, (g_t - g_prev) / dt, (f_t - f_prev) / dt
+    else:
+        xA_dot = np.zeros(2)
+        ell_dot = g_dot = f_dot = np.zeros_like(ell_D)
+    s_h, s_v = g_t * rho, f_t * rho
+    sdot_h = g_dot * rho + g_t * rho_dot
+    sdot_v = f_dot * rho + f_t * rho_dot
+    e_v = l_d - ell_D
+    law = _law(config)
+    eh_dot = _ppc_rate(e_h, s_h, sdot_h, p.K_h, law)
+    ev_dot = _ppc_rate(e_v, s_v, sdot_v, p.K_v, law)
+    g_h = eh_dot + np.sum(xA_dot * t_edge, axis=-1)
+    if corrected:
+        g_n = ev_dot + ell_dot + np.sum(v_Fc * n_edge, axis=-1)
+        u = g_h[:, None] * t_edge + g_n[:, None] * n_edge
+    else:
+        g_v = ev_dot - ell_dot
+        u = g_h[:, None] * t_edge + g_v[:, None] * rot90(t_edge)
+    return saturate(u, p.V_D), ell_D, g_t, f_t
+
+
+def plan_layer(config, x_D, centres, obs, V_B, p: _P):
+    """Fence velocity ``[2]``: the saturated sum of the defenders' plan-layer forces."""
+    f_goal = p.K_Ta * (p.x_T - x_D)
+    diff = x_D - p.x_P
+    d2 = np.maximum(np.sum(diff * diff, axis=-1), 1e-6)
+    sign = 1.0 if config.controller == "corrected" else -1.0
+    f_prot = sign * p.K_Pr * diff / (d2**2)[:, None]
+    f_obs, _ = repulsion(x_D, centres, obs, p.K_r_ect, p.Gamma_ect)
+    return saturate(np.sum(f_goal + f_prot + f_obs, axis=0), V_B)
+
+
+# --- attacker ---------------------------------------------------------------
+
+def draw_segment(k0, k1, count, p: _P, n: int):
+    """Heading segment number ``count``: ``(hold, vertex, angle)``.
+
+    ``angle`` is computed in float32 as in the JAX code (float32 draw times
+    float32(2 pi)), then widened to float64.
+    """
+    counter = np.full(3, count, np.uint32) * np.uint32(3) + np.arange(3, dtype=np.uint32)
+    u = hash_uniform(k0, k1, counter)
+    hold = p.hold_min + np.float64(u[0]) * (p.hold_max - p.hold_min)
+    if u[1] < p.vertex_prob:
+        vertex = min(int((u[2] * np.float32(n)).astype(np.int32)), n - 1)
+    else:
+        vertex = -1
+    angle = np.float64(np.float32(2 * np.pi) * u[2])
+    return hold, vertex, angle
+
+
+def paper_attacker(x_A, x_D, escorting, B, vertex, angle, centres, obs, p: _P):
+    """Attacker velocity ``[2]``: evasion, else the drive; plus mild obstacle avoidance."""
+    diff = x_A - x_D
+    rho = safe_norm(diff)
+    near = rho < p.R_e
+    r = np.maximum(rho, 1e-3)
+    mag = np.where(near, (1.0 / r - 1.0 / p.R_e) / r**2, 0.0)
+    f_ev = np.sum(mag[:, None] * unit_vector(diff), axis=0)
+    if np.any(near):
+        heading = unit_vector(f_ev)
+    elif not escorting:
+        heading = unit_vector(p.x_P - x_A)
+    elif vertex >= 0:
+        heading = unit_vector(B[vertex] - x_A)
+    else:
+        heading = np.array([np.cos(angle), np.sin(angle)])
+    f_obs, _ = repulsion(x_A, centres, obs, 1.0, p.att_avoid_range)
+    return p.att_speed * p.V_A * unit_vector(heading + AVOID_WEIGHT * f_obs)
+
+
+# --- step, rollout, summary -------------------------------------------------
+
+def _scalar(value, dtype):
+    return np.asarray(value, dtype)
+
+
+def _step(k0, k1, state: dict, config, p: _P) -> dict:
+    if not state["alive"]:
+        # A finished episode is frozen.
+        return dict(state)
+    n, dt = config.N, config.dt
+    t = np.float64(state["step"]) * dt
+    dsn = design(p, n)
+    V_B = beacon_speed(p, dsn["V_B"])
+    alpha = p.V_A / p.V_D
+    obs = state["obstacles"]
+    centres = obstacle_centres(obs, t)
+    x_A, x_D = state["x_A"], state["x_D"]
+    capturing = int(state["stage"]) == CAPTURE
+
+    # Capture stage: pursuit-circle event, then reassignment to the new targets.
+    event = capturing and bool(safe_norm(x_A - state["r_pc"]) >= p.eps_P)
+    r_pc = x_A.copy() if event else state["r_pc"]
+    targets = formation_targets(r_pc, dsn["eps_D"], n)
+    slot = assign(config, x_D, targets, p.V_D) if event else state["slot"]
+    done_capture = capturing and capture_complete(x_A, x_D, slot, r_pc, dsn, p, n)
+    escorting = (not capturing) or done_capture
+    c_F = r_pc.copy() if done_capture else state["c_F"]
+    capture_time = t if done_capture else state["capture_time"]
+
+    # Escort geometry (computed in both stages, as in the JAX step: the game
+    # layer's l_D, g~ and f~ are stored whatever the stage).
+    B = beacons(c_F, dsn["eps_B"], n)
+    t_all, n_all = edge_frames(n)
+    B_e, t_e, n_e = B[slot], t_all[slot], n_all[slot]
+    v_Fc = plan_layer(config, x_D, centres, obs, V_B, p)
+    u_esc, ell_D, g_t, f_t = game_layer(
+        config, x_A, state["xA_prev"], x_D, B_e, t_e, n_e, v_Fc,
+        np.float64(state["esc_steps"]) * dt, state["ellD_prev"], state["g_prev"], state["f_prev"],
+        int(state["esc_steps"]) > 0, p)
+    if escorting:
+        u_D = u_esc
+    else:
+        u_D = tracking_control(x_D, targets[slot], centres, obs, p)
+        v_Fc = np.zeros(2)
+
+    # Attacker: a new breakthrough segment whenever the current one has run out.
+    att_count, att_timer = state["att_count"], state["att_timer"]
+    att_vertex, att_angle = int(state["att_vertex"]), state["att_angle"]
+    new_segment = escorting and bool(att_timer <= 0)
+    if new_segment:
+        att_timer, att_vertex, att_angle = draw_segment(k0, k1, att_count, p, n)
+        att_count = (np.asarray([att_count], np.uint32) + np.uint32(1))[0]
+    if escorting:
+        att_timer = att_timer - dt
+    u_A = paper_attacker(x_A, x_D, escorting, B, att_vertex, att_angle, centres, obs, p)
+
+    ev = edge_variables(x_A, x_D, B_e, t_e, n_e)
+    J = judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
+    J_hat = judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], p.alpha_hat)
+
+    # Integrate (single integrators), then judge the new positions.
+    x_A1 = x_A + dt * u_A
+    x_D1 = x_D + dt * u_D
+    c_F1 = c_F + dt * v_Fc
+    agents = np.concatenate([x_A1[None], x_D1], axis=0)
+    _, clear = repulsion(agents, obstacle_centres(obs, t + dt), obs, 0.0, 1.0)
+    clearance = np.min(clear)
+    outside = escorting and bool(polygon_inner_distance(x_A1, beacons(c_F1, dsn["eps_B"], n), n_all) < 0)
+    finite = bool(np.all(np.isfinite(agents)) and np.all(np.isfinite(c_F1)))
+    # Outcome priority: the first condition that holds.
+    if not finite:
+        outcome = NUMERICAL_FAULT
+    elif clearance < p.agent_radius:
+        outcome = COLLISION
+    elif np.min(safe_norm(x_A1 - x_D1)) < p.agent_radius:
+        outcome = CONTACT
+    elif safe_norm(x_A1 - p.x_P) < p.r_P:
+        outcome = INTRUSION
+    elif outside:
+        outcome = BREACH
+    elif escorting and safe_norm(x_A1 - p.x_T) < p.r_T:
+        outcome = SUCCESS
+    elif int(state["step"]) + 1 >= config.horizon:
+        outcome = TIMEOUT
+    else:
+        outcome = RUNNING
+
+    min_J, min_J_hat = state["min_J"], state["min_J_hat"]
+    if escorting:
+        min_J = np.minimum(min_J, np.min(J))
+        min_J_hat = np.minimum(min_J_hat, np.min(J_hat))
+    min_clearance = np.minimum(state["min_clearance"], clearance) if finite else state["min_clearance"]
+    return dict(
+        step=_scalar(int(state["step"]) + 1, np.int32), x_A=x_A1, x_D=x_D1,
+        stage=_scalar(ESCORT if escorting else CAPTURE, np.int32), r_pc=np.array(r_pc, np.float64),
+        pc_events=_scalar(int(state["pc_events"]) + event, np.int32),
+        slot=np.array(slot, np.int32), c_F=c_F1,
+        esc_steps=_scalar(int(state["esc_steps"]) + escorting, np.int32),
+        xA_prev=np.array(x_A, np.float64), ellD_prev=ell_D, g_prev=g_t, f_prev=f_t,
+        att_count=_scalar(att_count, np.uint32), att_timer=_scalar(att_timer, np.float64),
+        att_vertex=_scalar(att_vertex, np.int32), att_angle=_scalar(att_angle, np.float64),
+        obstacles=obs, alive=_scalar(outcome == RUNNING, bool), outcome=_scalar(outcome, np.int32),
+        capture_time=_scalar(capture_time, np.float64),
+        min_J=_scalar(min_J, np.float64), min_J_hat=_scalar(min_J_hat, np.float64),
+        breaches=_scalar(int(state["breaches"]) + outside, np.int32),
+        min_clearance=_scalar(min_clearance, np.float64),
+        peak_speed=_scalar(np.maximum(state["peak_speed"], np.max(safe_norm(u_D))), np.float64),
+    )
+
+
+def step(key_words, state: dict, config, params) -> dict:
+    """Advance one episode by one control period (the reference of ``sim._step``).
+
+    Args:
+      key_words: the episode key's two uint32 words (``jax.random.key_data(key)``).
+      state: the current state dict (see :func:`state_from_jax`).
+      config: a :class:`jaxherd.types.Config`.
+      params: a :class:`jaxherd.types.Params` (jax or numpy leaves).
+
+    Returns:
+      The next state dict; a finished episode (``alive`` False) comes back unchanged.
+    """
+    k0, k1 = _key(key_words)
+    with np.errstate(all="ignore"):  # IEEE semantics without warnings, as in JAX
+        return _step(k0, k1, state, config, _as_params(params))
+
+
+def rollout(key_words, state: dict, config, params, steps: int):
+    """Run ``steps`` control periods from ``state``.
+
+    Args:
+      key_words: the episode key's two uint32 words.
+      state: the initial state dict.
+      config: a :class:`jaxherd.types.Config`.
+      params: a :class:`jaxherd.types.Params` (converted to float64 once).
+      steps: number of control periods.
+
+    Returns:
+      ``(final_state, states)`` with ``states[k]`` the state after ``k + 1`` periods.
+    """
+    k0, k1 = _key(key_words)
+    p = _as_params(params)
+    states = []
+    with np.errstate(all="ignore"):
+        for _ in range(steps):
+            state = _step(k0, k1, state, config, p)
+            states.append(state)
+    return state, states
+
+
+def summarize(state: dict, config) -> dict:
+    """Reduce a state dict to the fields of :class:`jaxherd.types.Summary` (a dict)."""
+    return dict(
+        outcome=state["outcome"], steps=state["step"], capture_time=state["capture_time"],
+        escort_time=np.float64(state["esc_steps"]) * config.dt,
+        min_J=state["min_J"], min_J_hat=state["min_J_hat"], breaches=state["breaches"],
+        pc_events=state["pc_events"], min_clearance=state["min_clearance"],
+        peak_speed=state["peak_speed"],
+    )

@@ -1,0 +1,215 @@
+"""The jitted JAX step against its plain-NumPy oracle :mod:`jaxherd.reference`, in float64.
+
+Positions and the pursuit-circle centre must agree to 1e-5 (absolute) after
+every step, every other float leaf too, and every discrete leaf (stage, slot,
+event and segment counters, outcome, aimed vertex, ...) exactly.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxherd import (
+    assignment,
+    attackers,
+    capture,
+    escort,
+    geometry,
+    numerics,
+    reference,
+    scenarios,
+    sim,
+    types,
+)
+from jaxherd.types import CAPTURE, ESCORT, RUNNING, Config, make_params
+
+ATOL = 1e-5
+STEPS = 100
+START = 140  # in the escort stage: capture completes at step 122 for this key
+KEY_SEED = 0
+
+_jit_step = jax.jit(sim._step, static_argnames="config")
+_jit_paper_state = jax.jit(scenarios.paper_state, static_argnames="config")
+
+
+@pytest.fixture(scope="module")
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+@pytest.fixture(scope="module")
+def params(x64):
+    p = make_params(dtype=jnp.float64)
+    assert p.V_A.dtype == jnp.float64, "float64 is not enabled"
+    return p
+
+
+@pytest.fixture(scope="module")
+def key(x64):
+    return jax.random.key(KEY_SEED)
+
+
+@pytest.fixture(scope="module")
+def key_words(key):
+    return np.asarray(jax.random.key_data(key))
+
+
+@pytest.fixture(scope="module")
+def initial(key, params):
+    return _jit_paper_state(key, Config(), params)
+
+
+@pytest.fixture(scope="module")
+def start_states(key, params, initial):
+    """The JAX state at step START of each controller's own rollout."""
+    out = {}
+    for controller in types.CONTROLLERS:
+        config = Config(controller=controller)
+        state = initial
+        for _ in range(START):
+            state, _ = _jit_step(key, state, config, params)
+        out[controller] = state
+    return out
+
+
+def _jstep(key, state, config, params):
+    return _jit_step(key, state, config, params)[0]
+
+
+def assert_agree(jax_state, ref_state, where=""):
+    """Floats to ATOL (absolute), everything discrete exactly."""
+    got = reference.state_from_jax(jax_state)
+    assert set(got) == set(ref_state)
+    for name, value in got.items():
+        if name == "obstacles":
+            for k, v in value.items():
+                np.testing.assert_array_equal(v, ref_state[name][k], err_msg=f"obstacles.{k} {where}")
+            continue
+        want = ref_state[name]
+        assert np.shape(value) == np.shape(want), f"{name} {where}"
+        if value.dtype.kind == "f":
+            np.testing.assert_allclose(value, want, rtol=0, atol=ATOL, err_msg=f"{name} {where}")
+        else:
+            np.testing.assert_array_equal(value, want, err_msg=f"{name} {where}")
+
+
+def test_constants_match_the_jax_modules():
+    assert reference.TINY == numerics.TINY
+    assert reference.FAR == geometry.FAR
+    assert reference.R_MAX == escort.R_MAX
+    assert reference.FLOOR == escort.FLOOR
+    assert reference.CROSSING_PENALTY == capture.CROSSING_PENALTY
+    assert reference.AVOID_WEIGHT == attackers.AVOID_WEIGHT
+    assert (reference.RUNNING, reference.CAPTURE, reference.ESCORT) == (RUNNING, CAPTURE, ESCORT)
+    codes = [getattr(reference, name.upper()) for name in types.OUTCOMES]
+    assert codes == list(range(len(types.OUTCOMES)))
+    assert reference.PARAM_FIELDS == types.Params._fields
+    assert reference.OBSTACLE_FIELDS == types.Obstacles._fields
+    assert reference.SUMMARY_FIELDS == types.Summary._fields
+    for n in range(3, 9):
+        assert reference._exact_assignment(Config(N=n)) == Config(N=n).exact_assignment
+
+
+def test_state_from_jax_dtypes(initial):
+    s = reference.state_from_jax(initial)
+    assert set(s) == set(types.State._fields)
+    assert s["x_D"].dtype == np.float64 and s["x_D"].shape == (3, 2)
+    assert s["slot"].dtype == np.int32 and s["att_count"].dtype == np.uint32
+    assert s["alive"].dtype == bool and s["obstacles"]["mask"].dtype == bool
+    assert set(s["obstacles"]) == set(types.Obstacles._fields)
+
+
+def test_hash_uniform_and_segments_are_exact(x64, params, key_words):
+    k0, k1 = (np.uint32(w) for w in key_words)
+    counter = np.concatenate([np.arange(3000), 2**32 - 1 - np.arange(100)]).astype(np.uint32)
+    want = np.asarray(numerics.hash_uniform(jnp.uint32(k0), jnp.uint32(k1), counter))
+    got = reference.hash_uniform(k0, k1, counter)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, want)
+
+    draw = jax.jit(jax.vmap(attackers.draw_segment, in_axes=(None, None, 0, None, None)),
+                   static_argnums=4)
+    hold, vertex, angle = (np.asarray(a) for a in draw(
+        jnp.uint32(k0), jnp.uint32(k1), jnp.arange(500, dtype=jnp.uint32), params, 3))
+    p = reference._as_params(params)
+    for c in range(500):
+        h, v, a = reference.draw_segment(k0, k1, np.uint32(c), p, 3)
+        assert v == vertex[c]
+        assert a == np.float64(angle[c])  # the angle is float32 arithmetic, widened
+        assert abs(h - hold[c]) <= 1e-15
+    assert {-1, 0, 1, 2} <= set(vertex.tolist())
+
+
+@pytest.mark.parametrize("n", [3, 4])
+def test_assign_exact_matches(x64, n):
+    rng = np.random.default_rng(n)
+    x_D = rng.uniform(-5.0, 5.0, (150, n, 2))
+    targets = rng.uniform(-5.0, 5.0, (150, n, 2))
+    # An exact tie (every path of length exactly 1, none crossing): first argmin = identity.
+    x_D[0] = 0.0
+    targets[0] = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])[:n]
+    fn = jax.jit(jax.vmap(assignment.assign_exact, in_axes=(0, 0, None, None)))
+    want = np.asarray(fn(x_D, targets, 3.0, capture.CROSSING_PENALTY))
+    got = np.stack([reference.assign_exact(x_D[b], targets[b], 3.0) for b in range(len(x_D))])
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got[0], np.arange(n))
+
+
+def test_paper_scenario_from_start(key, key_words, params, initial):
+    """100 steps of the capture stage from t = 0 (events and reassignment)."""
+    config = Config()
+    _, ref_states = reference.rollout(key_words, reference.state_from_jax(initial), config, params, STEPS)
+    state = initial
+    for k in range(STEPS):
+        state = _jstep(key, state, config, params)
+        assert_agree(state, ref_states[k], f"after step {k + 1}")
+    assert int(state.pc_events) > 0, "no pursuit-circle event covered"
+
+
+def test_escort_from_step_140(key, key_words, params, start_states):
+    """100 escort steps: game layer, plan layer and the attacker's random segments."""
+    config = Config()
+    state = start_states["corrected"]
+    assert int(state.step) == START and int(state.stage) == ESCORT and bool(state.alive)
+    ref_state = reference.state_from_jax(state)
+    vertices = set()
+    for k in range(STEPS):
+        state = _jstep(key, state, config, params)
+        ref_state = reference.step(key_words, ref_state, config, params)
+        assert_agree(state, ref_state, f"after step {START + k + 1}")
+        vertices.add(int(ref_state["att_vertex"]))
+    assert int(state.att_count) > int(start_states["corrected"].att_count) + 1
+    assert -1 in vertices and max(vertices) >= 0, "free and aimed headings not both covered"
+    want, got = sim.summarize(state, config), reference.summarize(ref_state, config)
+    assert set(got) == set(types.Summary._fields)
+    for name in types.Summary._fields:
+        np.testing.assert_allclose(got[name], np.asarray(getattr(want, name)), rtol=0, atol=ATOL,
+                                   err_msg=name)
+
+
+@pytest.mark.parametrize("start_from", ["printed", "corrected"])
+def test_printed_controller_from_step_140(key, key_words, params, start_states, start_from):
+    """The printed controller diverges fast: compare until the episode ends."""
+    config = Config(controller="printed")
+    state = start_states[start_from]
+    assert int(state.stage) == ESCORT and bool(state.alive)
+    ref_state = reference.state_from_jax(state)
+    for k in range(STEPS):
+        state = _jstep(key, state, config, params)
+        ref_state = reference.step(key_words, ref_state, config, params)
+        assert_agree(state, ref_state, f"after step {START + k + 1}")
+        if not bool(state.alive):
+            break
+
+
+def test_finished_episode_is_frozen(key, key_words, params, start_states):
+    config = Config()
+    dead = start_states["corrected"]._replace(alive=jnp.asarray(False),
+                                              outcome=jnp.asarray(types.BREACH, jnp.int32))
+    ref_dead = reference.state_from_jax(dead)
+    assert_agree(_jstep(key, dead, config, params), ref_dead, "JAX step of a finished episode")
+    assert_agree(dead, reference.step(key_words, ref_dead, config, params), "reference step")
