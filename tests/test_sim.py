@@ -1,0 +1,187 @@
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import keys_for
+from jaxherd import batch, scenarios, sim
+from jaxherd.types import (
+    BREACH, COLLISION, CONTACT, ESCORT, INTRUSION, NUMERICAL_FAULT, OUTCOMES, SUCCESS, TIMEOUT,
+    Config, make_params,
+)
+
+step_jit = jax.jit(sim._step, static_argnames="config")
+
+
+def stack_params(*overrides):
+    return jax.tree.map(lambda *x: jnp.stack(x), *[make_params(**o) for o in overrides])
+
+
+def run_steps(key, state, config, params, n, step_fn):
+    for _ in range(n):
+        state = step_fn(key, state, config, params)[0]
+    return state
+
+
+def test_paper_episode_reproduces_the_paper(paper_config):
+    s = batch.simulate("paper", seed=0, config=paper_config).summary
+    assert s["outcome_name"] == "success"
+    assert 4.0 <= s["capture_time"] <= 10.0
+    assert 50.0 <= s["escort_time"] <= 100.0
+    assert s["min_J"] > 0 and s["breaches"] == 0
+    assert s["pc_events"] > 0
+
+
+def test_corrected_controller_herds_randomised_paper_episodes(batch256):
+    oc = np.asarray(batch256["corrected"].outcome)
+    assert (oc == SUCCESS).mean() >= 0.95, {OUTCOMES[i]: int((oc == i).sum()) for i in set(oc)}
+    ok = oc == SUCCESS
+    assert np.all(np.asarray(batch256["corrected"].min_J)[ok] > 0)
+    # the worlds really differ: escort times spread over several seconds
+    assert np.ptp(np.asarray(batch256["corrected"].escort_time)[ok]) > 5.0
+
+
+def test_printed_controller_fails(batch256):
+    oc = np.asarray(batch256["printed"].outcome)
+    assert (oc == SUCCESS).mean() <= 0.20
+    assert (oc == BREACH).mean() >= 0.5  # it fails by letting the attacker through
+
+
+def test_summary_invariants(batch256, paper_params):
+    s = batch256["corrected"]
+    ok = np.asarray(s.outcome) == SUCCESS
+    assert np.all(np.asarray(s.peak_speed) <= float(paper_params.V_D) * (1 + 1e-5))
+    assert np.all(np.asarray(s.min_clearance)[ok] >= float(paper_params.agent_radius))
+    np.testing.assert_array_equal(np.asarray(s.breaches)[ok], 0)
+    steps = np.asarray(s.steps)[ok]
+    total = np.asarray(s.capture_time)[ok] + np.asarray(s.escort_time)[ok]
+    np.testing.assert_allclose(total, steps * 0.05, atol=0.051)
+
+
+def test_speed_bounds_along_a_recorded_episode(paper_config):
+    res = batch.simulate("paper", seed=3, config=paper_config, record=True)
+    f, p = res.frames, res.params
+    alive = np.asarray(f.alive)
+    x_A = np.asarray(f.x_A)[alive]
+    v_A = np.linalg.norm(np.diff(x_A, axis=0), axis=-1) / paper_config.dt
+    assert v_A.max() <= float(p.V_A) * (1 + 1e-4)
+    assert np.linalg.norm(np.asarray(f.u_D)[alive], axis=-1).max() <= float(p.V_D) * (1 + 1e-5)
+    stage = np.asarray(f.stage)[alive]
+    assert stage[0] == 0 and stage[-1] == ESCORT and np.all(np.diff(stage) >= 0)
+    J = np.asarray(f.J)[alive][stage == ESCORT]
+    np.testing.assert_allclose(J.min(), res.summary["min_J"], rtol=1e-5)
+
+
+def test_outcome_codes(paper_config):
+    params = stack_params(
+        dict(),  # success
+        dict(R_e=0.01),  # never evades: runs into a defender
+        dict(x_P=[0.0, 4.5]),  # protected area next to the attacker's start
+        dict(K_r=0.0, K_r_ect=0.0),  # no obstacle avoidance at all
+        dict(beacon_speed=0.0),  # the fence never moves
+        dict(alpha_hat=0.41),  # alpha_hat ~ alpha_V: bound ~ 0, fence ~ still
+        dict(beacon_speed=2.0),
+        dict(R_e=0.01),
+    )
+    s = batch.run_batch(keys_for(8), paper_config, params)
+    got = [OUTCOMES[i] for i in np.asarray(s.outcome)]
+    assert got[:6] == ["success", "contact", "intrusion", "collision", "timeout", "timeout"]
+    assert np.asarray(s.steps)[4] == paper_config.horizon
+    assert np.asarray(s.outcome)[2] == INTRUSION and np.asarray(s.capture_time)[2] == np.inf
+    assert COLLISION in np.asarray(s.outcome) and CONTACT in np.asarray(s.outcome)
+    assert TIMEOUT in np.asarray(s.outcome)
+
+
+def test_non_finite_state_is_a_numerical_fault(paper_config, paper_params):
+    key = batch.episode_key(0, 0, 0)
+    s0 = scenarios.paper_state(key, paper_config, paper_params)
+    bad = s0._replace(x_A=jnp.array([jnp.nan, 0.0]))
+    final, summary, _ = sim.rollout_jit(key, bad, paper_config, paper_params)
+    assert int(summary.outcome) == NUMERICAL_FAULT
+    assert int(summary.steps) == 1  # ended at once, then frozen
+    assert np.isfinite(float(summary.peak_speed))
+
+
+def test_vmap_equals_loop(paper_config, paper_params):
+    """The vmapped step equals the per-episode step, state by state.
+
+    Compared one step at a time from the same states: whole rollouts are
+    chaotic (a one-ulp difference from a different fusion grows), so a rollout
+    comparison would test the dynamics' sensitivity, not the batching.
+    """
+    keys = keys_for(8, seed=11)
+    states = jax.vmap(lambda k: scenarios.paper_state(k, paper_config, paper_params))(keys)
+    vstep = jax.jit(jax.vmap(lambda k, s: sim._step(k, s, paper_config, paper_params)[0]))
+    for t in range(160):  # capture (events, assignments) and the start of the escort
+        nxt = vstep(keys, states)
+        if t % 8 == 0 or t in range(118, 128):
+            for i in range(8):
+                one = step_jit(keys[i], jax.tree.map(lambda x, i=i: x[i], states), paper_config, paper_params)[0]
+                for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(nxt), strict=True):
+                    np.testing.assert_allclose(np.asarray(a, float), np.asarray(b[i], float),
+                                               rtol=1e-5, atol=1e-5)
+        states = nxt
+    assert np.all(np.asarray(states.stage) == ESCORT)
+
+
+def test_jit_and_no_jit_agree(paper_config, paper_params):
+    key = batch.episode_key(0, 0, 5)
+    s0 = scenarios.paper_state(key, paper_config, paper_params)
+    s_escort = run_steps(key, s0, paper_config, paper_params, 135, step_jit)
+    assert int(s_escort.stage) == ESCORT
+    for start in (s0, s_escort):
+        fast = run_steps(key, start, paper_config, paper_params, 8, step_jit)
+        with jax.disable_jit():
+            slow = run_steps(key, start, paper_config, paper_params, 8, sim._step)
+        for a, b in zip(jax.tree.leaves(fast), jax.tree.leaves(slow), strict=True):
+            np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-5, atol=1e-5)
+
+
+def test_new_param_values_do_not_recompile(paper_config):
+    keys = keys_for(8, seed=11)
+    batch.run_batch(keys, paper_config, stack_params(*[dict()] * 8))
+    size = batch.run_batch._cache_size()
+    s = batch.run_batch(keys, paper_config, stack_params(*[dict(alpha_hat=0.8, K_p=1.5, eps_P=0.7,
+                                                                 beacon_speed=0.5, V_A=1.0)] * 8))
+    assert batch.run_batch._cache_size() == size
+    assert np.all(np.isfinite(np.asarray(s.escort_time)))
+
+
+def test_same_key_same_episode_different_key_different_world(paper_config, paper_params):
+    a = scenarios.paper_state(batch.episode_key(0, 0, 1), paper_config, paper_params)
+    b = scenarios.paper_state(batch.episode_key(0, 0, 1), paper_config, paper_params)
+    c = scenarios.paper_state(batch.episode_key(0, 0, 2), paper_config, paper_params)
+    np.testing.assert_array_equal(a.obstacles.c0, b.obstacles.c0)
+    assert not np.allclose(a.obstacles.c0, c.obstacles.c0)
+    jit = np.asarray(a.obstacles.c0[:6]) - scenarios.PAPER_OBSTACLES[:, :2]
+    assert np.abs(jit).max() <= float(paper_params.obstacle_jitter) + 1e-6
+
+
+def test_exact_layout_without_jitter(paper_config):
+    p = make_params(obstacle_jitter=0.0, random_phase=0.0)
+    s = scenarios.paper_state(batch.episode_key(0, 0, 1), paper_config, p)
+    np.testing.assert_allclose(s.obstacles.c0[:6], scenarios.PAPER_OBSTACLES[:, :2])
+    np.testing.assert_allclose(s.obstacles.phase[:6], scenarios.PAPER_OBSTACLES[:, 6])
+    assert not bool(s.obstacles.mask[6:].any())
+
+
+def test_paper_scenario_needs_six_slots():
+    with pytest.raises(ValueError, match="M >= 6"):
+        scenarios.paper_state(batch.episode_key(0, 0, 0), Config(M=4), make_params())
+
+
+def test_hungarian_assignment_matches_exact_for_small_N():
+    cfg = dataclasses.replace(Config(), N=4, assignment="hungarian")
+    from jaxherd import capture
+    from jaxherd.geometry import formation_targets
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x_D = jnp.asarray(rng.uniform(-5, 5, (4, 2)), jnp.float32)
+        targets = formation_targets(jnp.asarray(rng.uniform(-1, 1, 2), jnp.float32), 1.3, 4)
+        hung = capture.assign(cfg, x_D, targets, 3.0)
+        exact_linear = capture.assignment.assign_exact(x_D, targets, 3.0, 0.0)
+        cost = capture.assignment.travel_cost(x_D, targets, 3.0)
+        np.testing.assert_allclose(cost[jnp.arange(4), hung].sum(), cost[jnp.arange(4), exact_linear].sum(),
+                                   rtol=1e-5)
