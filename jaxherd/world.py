@@ -28,4 +28,4 @@ def repulsion(p, centres, obs: Obstacles, gain, reach, d_floor=1e-2):
     d = jnp.maximum(dist, d_floor)
     active = dist < reach
     mag = jnp.where(active, gain * (1.0 / d - 1.0 / reach) / d**2, 0.0)
-    return jnp.sum(mag[..., None] * unit, axis=-2), jnp.min(dist, axis=-1)
+    return jnp.sum(mag[..., None] * unit, axis=-2), jnp.min(dist, axis=-1, initial=geometry.FAR)

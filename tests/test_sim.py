@@ -5,12 +5,22 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import keys_for
-from jaxherd import batch, scenarios, sim
+from jaxherd import batch, geometry, scenarios, sim
 from jaxherd.types import (
-    BREACH, COLLISION, CONTACT, ESCORT, INTRUSION, NUMERICAL_FAULT, OUTCOMES, SUCCESS, TIMEOUT,
-    Config, make_params,
+    BREACH,
+    COLLISION,
+    CONTACT,
+    ESCORT,
+    INTRUSION,
+    NUMERICAL_FAULT,
+    OUTCOMES,
+    SUCCESS,
+    TIMEOUT,
+    Config,
+    make_params,
 )
+
+from conftest import keys_for
 
 step_jit = jax.jit(sim._step, static_argnames="config")
 
@@ -118,7 +128,8 @@ def test_vmap_equals_loop(paper_config, paper_params):
         nxt = vstep(keys, states)
         if t % 8 == 0 or t in range(118, 128):
             for i in range(8):
-                one = step_jit(keys[i], jax.tree.map(lambda x, i=i: x[i], states), paper_config, paper_params)[0]
+                state_i = jax.tree.map(lambda x, i=i: x[i], states)
+                one = step_jit(keys[i], state_i, paper_config, paper_params)[0]
                 for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(nxt), strict=True):
                     np.testing.assert_allclose(np.asarray(a, float), np.asarray(b[i], float),
                                                rtol=1e-5, atol=1e-5)
@@ -185,3 +196,13 @@ def test_hungarian_assignment_matches_exact_for_small_N():
         cost = capture.assignment.travel_cost(x_D, targets, 3.0)
         np.testing.assert_allclose(cost[jnp.arange(4), hung].sum(), cost[jnp.arange(4), exact_linear].sum(),
                                    rtol=1e-5)
+
+
+def test_no_obstacle_slots():
+    from jaxherd.types import Obstacles
+    cfg, p = Config(M=0), make_params()
+    z = jnp.zeros((0, 2))
+    empty = Obstacles(z, z, jnp.zeros(0), jnp.zeros(0), jnp.zeros(0), jnp.zeros(0, bool))
+    s = sim.initial_state(jnp.zeros(2), scenarios.paper_defenders(cfg, p), empty, cfg, p)
+    s = run_steps(batch.episode_key(0, 0, 0), s, cfg, p, 3, step_jit)
+    assert bool(s.alive) and float(s.min_clearance) == geometry.FAR  # no obstacle anywhere
