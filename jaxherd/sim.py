@@ -40,6 +40,7 @@ class Frame(NamedTuple):
     r_pc: jax.Array  # [2]
     stage: jax.Array
     J: jax.Array  # [N] judgment function (alpha_V) of each defender on its edge
+    slot: jax.Array  # [N] int32, the fence edge (formation target) defender i guards
     centres: jax.Array  # [M, 2]
     alive: jax.Array
 
@@ -174,7 +175,7 @@ def _step(key, state: State, config: Config, params: Params):
     )
     # A finished episode is frozen: every leaf keeps its final value.
     new = jax.tree.map(lambda a, b: jnp.where(state.alive, a, b), new, state)
-    frame = Frame(t, x_A, x_D, u_D, c_F, r_pc, stage, J, centres, state.alive)
+    frame = Frame(t, x_A, x_D, u_D, c_F, r_pc, stage, J, slot, centres, state.alive)
     return new, frame
 
 
