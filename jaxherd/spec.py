@@ -1,0 +1,326 @@
+"""Sweep specs: a TOML file (or a dict of the same shape) checked into a :class:`Spec`.
+
+A spec has three tables::
+
+    [sweep]                       # name, episodes_per_cell, seed, scenario, horizon, dt
+    [axes]                        # name = [values...] or {start, stop, num}
+    [fixed]                       # name = value
+
+Any :class:`jaxherd.types.Params` field, any static :class:`jaxherd.types.Config`
+field but ``record`` and ``M``, and ``strategy`` may be an axis or fixed. Every
+check raises :class:`SpecError`: one line naming the file, the key and what is
+allowed. Parsing touches no file but the spec itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import typing
+from pathlib import Path
+
+import numpy as np
+import tomllib
+
+from jaxherd import validate
+from jaxherd.scenarios import SCENARIOS
+from jaxherd.types import Config, Params
+
+# ``record`` is for single-episode figures; ``M`` is set by the scenario.
+STATIC_KEYS = tuple(f.name for f in dataclasses.fields(Config) if f.name not in ("record", "M"))
+"""Config fields a spec may set (each distinct value compiles its own function)."""
+
+STRATEGIES = ("paper",)
+"""Attacker strategies the ``strategy`` key may name."""
+
+PARAM_KEYS = (*Params._fields, *STATIC_KEYS, "strategy")
+"""Every key allowed in ``[axes]`` and ``[fixed]``."""
+
+SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt")
+"""Keys allowed in ``[sweep]``."""
+
+DEFAULT_CHUNK_SIZE = 512
+"""Episodes per compiled batch unless ``--chunk-size`` says otherwise."""
+
+SECTIONS = ("sweep", "axes", "fixed")
+RANGE_KEYS = ("start", "stop", "num")
+MAX_SEED = 2**32 - 1
+
+_STATIC_TYPES = typing.get_type_hints(Config)
+
+
+class SpecError(ValueError):
+    """A bad sweep spec; the message is one line naming the key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """A checked sweep spec.
+
+    Attributes:
+      name: sweep name.
+      episodes_per_cell: episodes simulated in every cell.
+      seed: base seed of every episode key (``jaxherd.batch.episode_key``).
+      scenario: name in :data:`jaxherd.scenarios.SCENARIOS`.
+      horizon, dt: the ``[sweep]`` overrides of ``Config.horizon`` / ``Config.dt``
+        (None keeps the Config default).
+      axes: ``(name, values)`` pairs in spec order; the cells are their
+        Cartesian product, the last axis varying fastest.
+      fixed: ``name -> value`` overrides shared by every cell.
+      source: the spec as bytes (the file itself, or TOML written from a dict).
+      origin: where the spec came from (a path, or ``"<dict>"``), for messages.
+    """
+
+    name: str
+    episodes_per_cell: int
+    seed: int
+    scenario: str
+    horizon: int | None
+    dt: float | None
+    axes: tuple[tuple[str, tuple], ...]
+    fixed: dict
+    source: bytes
+    origin: str
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        return tuple(name for name, _ in self.axes)
+
+    @property
+    def num_cells(self) -> int:
+        return math.prod(len(values) for _, values in self.axes)
+
+    @property
+    def num_episodes(self) -> int:
+        return self.num_cells * self.episodes_per_cell
+
+    def cells(self) -> list[dict]:
+        """Every cell's values, ``fixed`` then axes, by spec name; list index = cell index."""
+        names = self.axis_names
+        return [{**self.fixed, **dict(zip(names, combo, strict=True))}
+                for combo in itertools.product(*(values for _, values in self.axes))]
+
+    def config(self, values: dict) -> Config:
+        """The static :class:`Config` of one cell's ``values``."""
+        base = {k: v for k, v in (("horizon", self.horizon), ("dt", self.dt)) if v is not None}
+        return Config(**base, **{k: v for k, v in values.items() if k in STATIC_KEYS})
+
+    def canonical(self) -> dict:
+        """Everything that decides the results, as plain JSON-able data."""
+        return dict(name=self.name, episodes_per_cell=self.episodes_per_cell, seed=self.seed,
+                    scenario=self.scenario, horizon=self.horizon, dt=self.dt,
+                    axes=[[n, list(v)] for n, v in self.axes], fixed=dict(sorted(self.fixed.items())))
+
+    @property
+    def hash(self) -> str:
+        """SHA-256 of :meth:`canonical`: equal for the same sweep whatever the comments or layout."""
+        return hashlib.sha256(json.dumps(self.canonical()).encode()).hexdigest()
+
+
+def traced_overrides(values: dict) -> dict:
+    """The :class:`Params` overrides among one cell's ``values``."""
+    return {k: v for k, v in values.items() if k in Params._fields}
+
+
+def load_spec(path) -> Spec:
+    """Read and check the TOML spec at ``path``.
+
+    Raises:
+      SpecError: unreadable file, TOML syntax or any check of :func:`parse_spec`.
+    """
+    path = Path(path)
+    try:
+        source = path.read_bytes()
+    except OSError as err:
+        raise SpecError(f"{path}: cannot read the spec ({err.strerror})") from None
+    try:
+        raw = tomllib.loads(source.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise SpecError(f"{path}: invalid TOML: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as err:
+        raise SpecError(f"{path}: invalid TOML: {' '.join(str(err).split())}") from None
+    return parse_spec(raw, origin=str(path), source=source, default_name=path.stem)
+
+
+def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
+               default_name: str = "sweep") -> Spec:
+    """Check a spec given as a dict (the parsed TOML) into a :class:`Spec`.
+
+    Args:
+      raw: ``{"sweep": {...}, "axes": {...}, "fixed": {...}}``.
+      origin: named in error messages.
+      source: the spec's bytes to copy into the output directory; None writes
+        TOML from ``raw``.
+      default_name: the sweep name when ``[sweep]`` has none.
+
+    Raises:
+      SpecError: one line naming the key and what is allowed.
+    """
+    def fail(msg):
+        raise SpecError(f"{origin}: {msg}")
+
+    if not isinstance(raw, dict):
+        fail(f"a spec must be a table of tables, got {type(raw).__name__}")
+    for key in raw:
+        if key not in SECTIONS:
+            fail(f"unknown section [{key}]; allowed: [sweep], [axes], [fixed]")
+    tables = {}
+    for section in SECTIONS:
+        table = raw.get(section, {})
+        if not isinstance(table, dict):
+            fail(f"[{section}] must be a table, got {_show(table)}")
+        tables[section] = table
+    sweep, axes_raw, fixed_raw = tables["sweep"], tables["axes"], tables["fixed"]
+
+    for key in sweep:
+        if key not in SWEEP_KEYS:
+            fail(f"[sweep] {key}: unknown key{_suggest(key, SWEEP_KEYS)}; allowed: {', '.join(SWEEP_KEYS)}")
+    if "episodes_per_cell" not in sweep:
+        fail("[sweep] episodes_per_cell: missing; give the number of episodes per cell (an integer >= 1)")
+    episodes = sweep["episodes_per_cell"]
+    if not _is_int(episodes) or episodes < 1:
+        fail(f"[sweep] episodes_per_cell: must be an integer >= 1, got {_show(episodes)}")
+    seed = sweep.get("seed", 0)
+    if not _is_int(seed) or not 0 <= seed <= MAX_SEED:
+        fail(f"[sweep] seed: must be an integer in [0, {MAX_SEED}], got {_show(seed)}")
+    name = sweep.get("name", default_name)
+    if not isinstance(name, str) or not name:
+        fail(f"[sweep] name: must be a non-empty string, got {_show(name)}")
+    scenario = _scenario(sweep.get("scenario", "paper"), fail)
+
+    for section, table in (("axes", axes_raw), ("fixed", fixed_raw)):
+        for key in table:
+            if key not in PARAM_KEYS:
+                fail(f"[{section}] {key}: unknown parameter{_suggest(key, PARAM_KEYS)}; allowed: "
+                     f"{', '.join(PARAM_KEYS)}")
+            if section == "fixed" and key in axes_raw:
+                fail(f"[fixed] {key}: also an axis; give it in [axes] or [fixed], not both")
+            if key in ("horizon", "dt") and key in sweep:
+                fail(f"[{section}] {key}: also set in [sweep]; give it once")
+
+    statics = {}
+    for key in ("horizon", "dt"):
+        if key in sweep:
+            statics[key] = _check_key("[sweep]", key, sweep[key], fail)
+
+    axes = []
+    for key, spec_value in axes_raw.items():
+        values = _axis_values(key, spec_value, fail)
+        values = tuple(_check_key("[axes]", key, v, fail) for v in values)
+        if len({json.dumps(v) for v in values}) != len(values):
+            fail(f"[axes] {key}: repeated value in {_show(list(values))}; every value must differ")
+        axes.append((key, values))
+    fixed = {key: _check_key("[fixed]", key, v, fail) for key, v in fixed_raw.items()}
+
+    spec = Spec(name=name, episodes_per_cell=episodes, seed=seed, scenario=scenario,
+                horizon=statics.get("horizon"), dt=statics.get("dt"), axes=tuple(axes), fixed=fixed,
+                source=source if source is not None else to_toml(raw).encode(), origin=origin)
+    sections = {**{k: "[fixed]" for k in fixed}, **{k: "[axes]" for k in axes_raw}}
+    for index, values in enumerate(spec.cells()):
+        try:
+            validate.check_params(traced_overrides(values))
+        except ValueError as err:
+            where = sections.get(str(err).partition(":")[0])
+            if where is None:
+                where = f"cell {index} ({', '.join(f'{k} = {values[k]}' for k in spec.axis_names)}):"
+            fail(f"{where} {err}")
+    return spec
+
+
+def _scenario(value, fail) -> str:
+    """The scenario name passed to ``run_batch``."""
+    if not isinstance(value, str) or value not in SCENARIOS:
+        fail(f"[sweep] scenario: must be one of {', '.join(SCENARIOS)}, got {_show(value)}")
+    return value
+
+
+def _axis_values(key, value, fail) -> list:
+    """An axis as a list: a non-empty list, or ``{start, stop, num}`` (``numpy.linspace``)."""
+    if isinstance(value, (list, tuple)):
+        if not value:
+            fail(f"[axes] {key}: empty axis; give at least one value")
+        return value
+    if isinstance(value, dict):
+        ok = (set(value) == set(RANGE_KEYS) and _is_number(value["start"]) and _is_number(value["stop"])
+              and _is_int(value["num"]) and value["num"] >= 1)
+        if not ok:
+            fail(f"[axes] {key}: a range must be {{start = number, stop = number, num = integer >= 1}}, "
+                 f"got {_show(value)}")
+        return np.linspace(value["start"], value["stop"], value["num"]).tolist()
+    fail(f"[axes] {key}: an axis must be a list of values or {{start, stop, num}}, got {_show(value)}")
+
+
+def _check_key(where, key, value, fail):
+    """Check one value of ``key``; returns it normalised (ints of float keys become floats)."""
+    if key == "strategy":
+        if not isinstance(value, str) or value not in STRATEGIES:
+            fail(f"{where} strategy: attacker strategy {_show(value)} is not available; "
+                 f"available: {', '.join(STRATEGIES)}")
+        return value
+    if key in STATIC_KEYS:
+        return _check_static(where, key, value, fail)
+    try:
+        validate.check_value(key, value)
+    except ValueError as err:
+        fail(f"{where} {err}")
+    return [float(v) for v in value] if isinstance(value, (list, tuple)) else float(value)
+
+
+def _check_static(where, key, value, fail):
+    hint = _STATIC_TYPES[key]
+    types = tuple(t for t in (typing.get_args(hint) or (hint,)) if t is not type(None))
+    if float in types and _is_number(value):
+        value = float(value)
+    elif not any(isinstance(value, t) and (t is bool or not isinstance(value, bool)) for t in types):
+        allowed = " or ".join(t.__name__ for t in types)
+        fail(f"{where} {key}: must be {'an' if allowed[0] in 'aeiou' else 'a'} {allowed}, got {_show(value)}")
+    try:
+        Config(**{key: value})
+    except ValueError as err:
+        fail(f"{where} {key}: {err}")
+    return value
+
+
+def to_toml(raw: dict) -> str:
+    """TOML text of a spec dict (tables of scalars, lists and ``{start, stop, num}`` tables)."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + "}"
+        raise SpecError(f"<dict>: cannot write {v!r} as TOML")
+
+    lines = []
+    for section, table in raw.items():
+        lines.append(f"[{section}]")
+        lines.extend(f"{k} = {value(v)}" for k, v in table.items())
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _show(v) -> str:
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _suggest(key, allowed) -> str:
+    close = difflib.get_close_matches(key, allowed, n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
