@@ -1,0 +1,605 @@
+"""Parameter sweeps: a spec becomes chunked, device-sharded, resumable Monte-Carlo
+runs and two parquet tables.
+
+The cells (the Cartesian product of the spec's axes) are grouped by static
+:class:`jaxherd.types.Config`; each group's ``cells x episodes`` are flattened
+(cell-major) into chunks of one fixed size, the last one padded, so each group
+compiles :func:`jaxherd.batch.run_batch` once. Every episode's key comes from
+``(seed, cell, episode)`` alone (:func:`jaxherd.batch.episode_key`), so the
+tables are bit-identical whatever the chunk size or the number of devices.
+
+Output directory::
+
+    DIR/manifest.json             versions, devices, spec hash, chunk size, chunks done
+    DIR/spec.toml                 the spec, byte for byte
+    DIR/episodes/part-GGGG-CCCCCC.parquet   one file per (static group, chunk)
+    DIR/cells.parquet             one row per cell, rebuilt from every chunk file
+
+Chunk files are written atomically, and a rerun skips those that exist: an
+interrupted sweep is finished by running the same command again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import math
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import jaxlib
+import numpy as np
+import pandas as pd
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+import jaxherd
+from jaxherd import io, sim
+from jaxherd.batch import broadcast_params, episode_key, run_batch
+from jaxherd.design import design
+from jaxherd.spec import DEFAULT_CHUNK_SIZE, STATIC_KEYS, Spec, load_spec, parse_spec, traced_overrides
+from jaxherd.types import OUTCOMES, PARAM_DEFAULTS, SUCCESS, Config, Params, Summary, make_params
+
+CALIBRATION_HORIZON = 200
+MIN_PER_DEVICE = 2
+"""XLA squeezes a batch axis of one, which compiles different float rounding:
+every device therefore simulates at least two episodes of a chunk, so the bits
+never depend on the chunk size."""
+Z95 = 1.959964
+"""Two-sided 95 % standard-normal quantile of the Wilson interval."""
+
+REPLAY_STATICS = ("N", "controller", "horizon", "dt")
+"""Static settings written in every row, so any row can be replayed."""
+
+DERIVED = ("eps_D", "eps_B", "V_B")
+CELL_ONLY = ("alpha_V", "V_beacon", "theory_guarantee")
+SUMMARY_COLUMNS = Summary._fields[1:]
+
+
+class SweepDirError(ValueError):
+    """The output directory cannot take this sweep (one-line message)."""
+
+
+def strategy_label(values: dict) -> str:
+    """The ``strategy`` column of a cell, from its spec values."""
+    return values.get("strategy", "paper")
+
+
+def wilson_interval(successes, n, z: float = Z95):
+    """Wilson score interval of a binomial proportion.
+
+    Args:
+      successes: ``[...]`` success counts.
+      n: ``[...]`` trial counts (NaN where 0).
+      z: standard-normal quantile (1.959964 for 95 %).
+
+    Returns:
+      ``(low, high)``, arrays of the broadcast shape.
+    """
+    k = np.asarray(successes, np.float64)
+    n = np.asarray(n, np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = k / n
+        z2n = z * z / n
+        centre = (p + z2n / 2) / (1 + z2n)
+        half = z * np.sqrt(p * (1 - p) / n + z2n / (4 * n)) / (1 + z2n)
+    return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Group:
+    """Cells sharing one static :class:`Config` (one compile)."""
+
+    index: int
+    config: Config
+    cells: np.ndarray  # [n_cells] int64 cell indices, ascending
+
+
+@dataclasses.dataclass
+class Plan:
+    """How a spec is executed: groups, chunking and the per-cell tables.
+
+    Attributes:
+      spec: the checked spec.
+      groups: static groups in order of their first cell.
+      chunk_size: episodes per chunk (a multiple of ``num_devices``).
+      num_devices: devices the batch axis is sharded over.
+      cells: one row per cell: the spec values, the replay statics, the
+        derived design and the theory flags (see ``docs/sweeps.md``).
+      params: ``Params`` field -> ``[n_cells, ...]`` float32 values.
+      notes: remarks for the user (e.g. a rounded chunk size).
+    """
+
+    spec: Spec
+    groups: list
+    chunk_size: int
+    num_devices: int
+    cells: pd.DataFrame
+    params: dict
+    notes: list
+
+    def num_chunks(self, group: Group) -> int:
+        return math.ceil(len(group.cells) * self.spec.episodes_per_cell / self.chunk_size)
+
+    def tasks(self) -> list:
+        """Every ``(group, chunk index)`` in execution order."""
+        return [(g, k) for g in self.groups for k in range(self.num_chunks(g))]
+
+    def chunk(self, group: Group, k: int):
+        """Cell and episode indices of chunk ``k``, padded with the last row.
+
+        Returns:
+          ``(cells [chunk_size] int32, episodes [chunk_size] int32, valid)``;
+          rows ``valid:`` are padding.
+        """
+        per_cell = self.spec.episodes_per_cell
+        flat = np.arange(k * self.chunk_size, min((k + 1) * self.chunk_size, len(group.cells) * per_cell))
+        valid = len(flat)
+        flat = np.concatenate([flat, np.full(self.chunk_size - valid, flat[-1])])
+        return group.cells[flat // per_cell].astype(np.int32), (flat % per_cell).astype(np.int32), valid
+
+
+def chunk_name(group: int, chunk: int) -> str:
+    return f"part-{group:04d}-{chunk:06d}.parquet"
+
+
+def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE) -> Plan:
+    """Group a spec's cells by static config and fix the chunk size.
+
+    The chunk size is capped at the largest group (so a small sweep does not
+    simulate padding) and rounded up to a multiple of the local device count,
+    with at least :data:`MIN_PER_DEVICE` episodes per device.
+    """
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"chunk_size: must be an integer >= 1, got {chunk_size!r}")
+    cells = spec.cells()
+    by_config = {}
+    for c, values in enumerate(cells):
+        by_config.setdefault(spec.config(values), []).append(c)
+    groups = [Group(i, cfg, np.asarray(idx, np.int64)) for i, (cfg, idx) in enumerate(by_config.items())]
+
+    notes = []
+    largest = max(len(g.cells) for g in groups) * spec.episodes_per_cell
+    size = min(chunk_size, largest)
+    devices = jax.device_count()
+    rounded = max(-(-size // devices), MIN_PER_DEVICE) * devices
+    if rounded != size:
+        notes.append(f"chunk size rounded up from {size} to {rounded}: a multiple of the {devices} device(s) "
+                     f"with at least {MIN_PER_DEVICE} episodes each")
+
+    overrides = [traced_overrides(v) for v in cells]
+    params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
+              for f in Params._fields}
+    table = _cell_table(spec, cells, groups, params)
+    return Plan(spec, groups, rounded, devices, table,
+                {f: v.astype(np.float32) for f, v in params.items()}, notes)
+
+
+def _cell_table(spec: Spec, cells: list, groups: list, params: dict) -> pd.DataFrame:
+    """Per-cell parameters by spec name, the replay statics, derived design and theory flags."""
+    names = list(dict.fromkeys([*spec.axis_names, *spec.fixed]))
+    table = pd.DataFrame({"cell": np.arange(len(cells), dtype=np.int64)})
+    table["scenario"] = spec.scenario
+    table["strategy"] = [strategy_label(v) for v in cells]
+    configs = [None] * len(cells)
+    for g in groups:
+        for c in g.cells:
+            configs[c] = g.config
+    for name in names:
+        table[name] = [v[name] for v in cells]
+    for name in REPLAY_STATICS:
+        if name not in names:
+            table[name] = [getattr(cfg, name) for cfg in configs]
+    derived = {k: np.zeros(len(cells), np.float32) for k in (*DERIVED, "V_beacon")}
+    for g in groups:
+        p = Params(**{f: jnp.asarray(v[g.cells], jnp.float32) for f, v in params.items()})
+        d = design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, g.config.N)
+        for k in DERIVED:
+            derived[k][g.cells] = np.asarray(getattr(d, k))
+        derived["V_beacon"][g.cells] = np.asarray(sim.beacon_speed(p, d.V_B))
+    for k in DERIVED:
+        table[k] = derived[k]
+    alpha_V = params["V_A"] / params["V_D"]
+    # alpha_hat = alpha_V is no guarantee even where rounding puts 1.2 / 3.0 just below 0.4.
+    above = (params["alpha_hat"] > alpha_V) & ~np.isclose(params["alpha_hat"], alpha_V, rtol=1e-9, atol=0.0)
+    absolute = params["beacon_speed_abs"] > 0
+    slow_enough = np.where(absolute, params["beacon_speed_abs"] <= derived["V_B"],
+                           params["beacon_speed"] <= 1.0)
+    table["alpha_V"] = alpha_V
+    table["V_beacon"] = derived["V_beacon"]
+    table["theory_guarantee"] = above & slow_enough
+    return table
+
+
+@dataclasses.dataclass
+class SweepReport:
+    """What :func:`run_sweep` did (or, for a dry run, would do).
+
+    Attributes:
+      name, out_dir: the sweep and its directory (None for a dry run without one).
+      cells, episodes, compiles, chunk_size, chunks_total: the plan.
+      chunks_done: chunks already on disk when the run started (resume).
+      chunks_run: chunks simulated by this call (0 for a dry run).
+      devices: e.g. ``"2 x cpu"``.
+      notes: remarks such as a rounded chunk size.
+      estimate_s: estimated run time (dry run only).
+      wall_s: time this call took (real run only).
+      table: the cells table (real run only).
+    """
+
+    name: str
+    out_dir: Path | None
+    cells: int
+    episodes: int
+    compiles: int
+    chunk_size: int
+    chunks_total: int
+    chunks_done: int
+    chunks_run: int
+    devices: str
+    notes: list
+    estimate_s: float | None = None
+    wall_s: float | None = None
+    table: pd.DataFrame | None = None
+
+    def lines(self) -> list:
+        """The report as the lines ``jaxherd sweep`` prints."""
+        out = [f"sweep {self.name}: {self.cells} cells x {self.episodes // max(self.cells, 1)} episodes "
+               f"= {self.episodes} episodes",
+               f"{self.compiles} static group(s) (one compile each), {self.chunks_total} chunks of "
+               f"{self.chunk_size} on {self.devices}"]
+        out += [f"note: {n}" for n in self.notes]
+        if self.chunks_done:
+            out.append(f"resume: {self.chunks_done} of {self.chunks_total} chunks already in {self.out_dir}")
+        if self.estimate_s is not None:
+            out.append(f"estimated time: {_duration(self.estimate_s)} "
+                       "(calibrated on one chunk; nothing written)")
+        if self.table is not None:
+            t = self.table
+            out.append(f"ran {self.chunks_run} chunks in {_duration(self.wall_s)}; overall success rate "
+                       f"{t.successes.sum() / t.n.sum():.3f}")
+            out.append(f"wrote {self.out_dir}/episodes/ and {self.out_dir}/cells.parquet")
+        return out
+
+
+def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overwrite: bool = False,
+              dry_run: bool = False, progress=False) -> SweepReport:
+    """Run (or resume) a sweep and write its tables.
+
+    Args:
+      spec: a TOML path, a spec dict (see :func:`jaxherd.spec.parse_spec`) or a
+        :class:`jaxherd.spec.Spec`.
+      out_dir: output directory; created if missing, resumed if it holds the
+        same spec. Optional for a dry run.
+      chunk_size: episodes per compiled batch (capped at the largest static
+        group, rounded up to a multiple of the device count).
+      overwrite: replace a sweep directory that holds a different spec.
+      dry_run: plan and time one calibration chunk; write nothing.
+      progress: False, True (stderr) or a text stream.
+
+    Returns:
+      A :class:`SweepReport`; after a real run its ``table`` is the cells table.
+
+    Raises:
+      jaxherd.spec.SpecError: a bad spec (nothing is written).
+      SweepDirError: ``out_dir`` holds something else (nothing is written).
+    """
+    t_start = time.perf_counter()
+    if isinstance(spec, (str, Path)):
+        spec = load_spec(spec)
+    elif isinstance(spec, dict):
+        spec = parse_spec(spec)
+    plan = plan_sweep(spec, chunk_size)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is None and not dry_run:
+        raise ValueError("out_dir: required unless dry_run")
+    done = _existing_chunks(out, plan, overwrite) if out is not None else set()
+    todo = [(g, k) for g, k in plan.tasks() if chunk_name(g.index, k) not in done]
+    report = SweepReport(spec.name, out, spec.num_cells, spec.num_episodes, len(plan.groups),
+                         plan.chunk_size, len(plan.tasks()), len(done), 0,
+                         f"{plan.num_devices} x {jax.devices()[0].platform}", plan.notes)
+    if dry_run:
+        report.estimate_s = _estimate(plan, todo)
+        return report
+
+    stream = sys.stderr if progress is True else progress or None
+    bar = Progress(spec.num_episodes, _episodes_in(plan, done), stream, spec.name) if stream else None
+    if bar:
+        for line in report.lines():
+            bar.message(line)
+    if overwrite:
+        _clear(out)
+    # The manifest comes first: a directory holding anything else is never mistaken for a sweep.
+    out.mkdir(parents=True, exist_ok=True)
+    io.remove_temporaries(out)
+    manifest = _manifest(out, plan, len(done))
+    io.write_bytes(out / "spec.toml", spec.source)
+    episodes_dir = out / "episodes"
+    episodes_dir.mkdir(exist_ok=True)
+    io.remove_temporaries(episodes_dir)
+
+    mesh = Mesh(np.asarray(jax.devices()), ("batch",))
+    sharding = NamedSharding(mesh, P("batch"))
+    pending = None
+    for task in [*todo, None]:
+        launched = _launch(plan, *task, sharding) if task is not None else None
+        if pending is not None:
+            n = _finish(plan, pending, episodes_dir)
+            report.chunks_run += 1
+            manifest["chunks_done"] += 1
+            manifest["runs"][-1]["chunks_run"] = report.chunks_run
+            io.write_json(out / "manifest.json", manifest)
+            if bar:
+                bar.update(n)
+        pending = launched
+    if bar:
+        bar.close()
+
+    report.table = cells_table(plan, episodes_dir)
+    io.write_parquet(out / "cells.parquet", report.table)
+    manifest["ended"] = manifest["runs"][-1]["ended"] = _now()
+    io.write_json(out / "manifest.json", manifest)
+    report.wall_s = time.perf_counter() - t_start
+    return report
+
+
+_keys = jax.jit(jax.vmap(episode_key, in_axes=(None, 0, 0)))
+
+
+def _run_chunk(plan: Plan, config: Config, cells, episodes, sharding) -> Summary:
+    """Dispatch one chunk (asynchronously) on the sharded batch axis."""
+    keys = jax.device_put(_keys(np.uint32(plan.spec.seed), cells, episodes), sharding)
+    params = jax.device_put(Params(**{f: v[cells] for f, v in plan.params.items()}), sharding)
+    return run_batch(keys, config, params, plan.spec.scenario)
+
+
+def _launch(plan: Plan, group: Group, k: int, sharding):
+    cells, episodes, valid = plan.chunk(group, k)
+    summary = _run_chunk(plan, group.config, cells, episodes, sharding)
+    return group, k, cells[:valid], episodes[:valid], summary
+
+
+def _finish(plan: Plan, pending, episodes_dir: Path) -> int:
+    """Wait for a launched chunk, write its rows; returns the number of episodes."""
+    group, k, cells, episodes, summary = pending
+    valid = len(cells)
+    values = {f: np.asarray(getattr(summary, f))[:valid] for f in Summary._fields}
+    rows = plan.cells.drop(columns=list(CELL_ONLY)).iloc[cells].reset_index(drop=True)
+    rows.insert(1, "episode", episodes.astype(np.int64))
+    rows.insert(2, "seed", np.int64(plan.spec.seed))
+    rows["outcome"] = np.asarray(OUTCOMES)[values["outcome"]]
+    rows["success"] = values["outcome"] == SUCCESS
+    for f in SUMMARY_COLUMNS:
+        rows[f] = values[f]
+    io.write_parquet(episodes_dir / chunk_name(group.index, k), rows)
+    return valid
+
+
+def cells_table(plan: Plan, episodes_dir) -> pd.DataFrame:
+    """The cells table, aggregated from every chunk file under ``episodes_dir``.
+
+    Returns:
+      One row per cell: :attr:`Plan.cells` plus ``n``, ``successes``,
+      ``success_rate``, ``ci_low``, ``ci_high``, ``rate_<outcome>`` for every
+      outcome, ``median_capture_time`` (over captured episodes) and
+      ``median_escort_time`` (over successful episodes).
+    """
+    ep = pd.read_parquet(episodes_dir, columns=["cell", "outcome", "capture_time", "escort_time"])
+    cells = plan.cells["cell"]
+    counts = pd.crosstab(ep["cell"], ep["outcome"]).reindex(index=cells, columns=list(OUTCOMES), fill_value=0)
+    n = counts.sum(axis=1).to_numpy()
+    successes = counts["success"].to_numpy()
+    table = plan.cells.copy()
+    table["n"] = n
+    table["successes"] = successes
+    with np.errstate(invalid="ignore", divide="ignore"):
+        table["success_rate"] = successes / n
+        table["ci_low"], table["ci_high"] = wilson_interval(successes, n)
+        for name in OUTCOMES:
+            table[f"rate_{name}"] = counts[name].to_numpy() / n
+    captured = ep[np.isfinite(ep["capture_time"])]
+    table["median_capture_time"] = captured.groupby("cell")["capture_time"].median().reindex(cells).to_numpy()
+    succeeded = ep[ep["outcome"] == OUTCOMES[SUCCESS]]
+    table["median_escort_time"] = succeeded.groupby("cell")["escort_time"].median().reindex(cells).to_numpy()
+    return table
+
+
+def _episodes_in(plan: Plan, names) -> int:
+    return sum(plan.chunk(g, k)[2] for g, k in plan.tasks() if chunk_name(g.index, k) in names)
+
+
+def _existing_chunks(out: Path, plan: Plan, overwrite: bool) -> set:
+    """The chunk files ``out`` already holds for this plan; refuses a foreign directory."""
+    if not out.exists():
+        return set()
+    if not out.is_dir():
+        raise SweepDirError(f"--out {out}: exists and is not a directory")
+    manifest_path = out / "manifest.json"
+    if not manifest_path.exists():
+        if any(out.iterdir()):
+            raise SweepDirError(f"--out {out}: exists and is not a jaxherd sweep directory "
+                                "(no manifest.json); choose another directory")
+        return set()
+    if overwrite:
+        return set()
+    old = io.read_json(manifest_path)
+    if old.get("spec_hash") != plan.spec.hash:
+        raise SweepDirError(f"--out {out}: holds a different sweep ({old.get('spec_name')!r}, another spec); "
+                            "pass --overwrite (overwrite=True) to replace it or choose another directory")
+    if old.get("chunk_size") != plan.chunk_size:
+        size = old.get("chunk_size")
+        raise SweepDirError(f"--out {out}: was run with chunk size {size}, this run uses {plan.chunk_size}; "
+                            f"resume with --chunk-size {size} or pass --overwrite")
+    expected = {chunk_name(g.index, k) for g, k in plan.tasks()}
+    return {p.name for p in (out / "episodes").glob("part-*.parquet")} & expected
+
+
+def _clear(out: Path) -> None:
+    """Remove what a previous sweep wrote in ``out`` (only jaxherd's own entries)."""
+    shutil.rmtree(out / "episodes", ignore_errors=True)
+    for name in ("cells.parquet", "spec.toml", "manifest.json"):
+        (out / name).unlink(missing_ok=True)
+
+
+def _manifest(out: Path, plan: Plan, chunks_done: int) -> dict:
+    """Start (or continue) ``manifest.json``: versions, devices, spec hash, chunks."""
+    path = out / "manifest.json"
+    old = io.read_json(path) if path.exists() else {}
+    dev = jax.devices()[0]
+    run = dict(started=_now(), ended=None, chunks_run=0, devices=jax.device_count(), platform=dev.platform,
+               device_kind=dev.device_kind, platform_version=dev.client.platform_version,
+               jaxherd=jaxherd.__version__, jax=jax.__version__, python=platform.python_version())
+    manifest = dict(
+        spec_name=plan.spec.name, spec_hash=plan.spec.hash, jaxherd=jaxherd.__version__, jax=jax.__version__,
+        jaxlib=jaxlib.__version__,
+        platform=dev.platform, device_kind=dev.device_kind, platform_version=dev.client.platform_version,
+        devices=jax.device_count(), chunk_size=plan.chunk_size, cells=plan.spec.num_cells,
+        episodes=plan.spec.num_episodes, chunks_total=len(plan.tasks()), chunks_done=chunks_done,
+        started=old.get("started", run["started"]), ended=None, runs=[*old.get("runs", []), run],
+    )
+    io.write_json(path, manifest)
+    return manifest
+
+
+def _estimate(plan: Plan, todo: list) -> float:
+    """Seconds to run ``todo``: one compile per group plus chunks scaled from a
+    short-horizon calibration of the first chunk."""
+    if not todo:
+        return 0.0
+    group = todo[0][0]
+    cal = dataclasses.replace(group.config, horizon=min(group.config.horizon, CALIBRATION_HORIZON))
+    cells, episodes, _ = plan.chunk(group, 0)
+    sharding = NamedSharding(Mesh(np.asarray(jax.devices()), ("batch",)), P("batch"))
+    t0 = time.perf_counter()
+    jax.block_until_ready(_run_chunk(plan, cal, cells, episodes, sharding))
+    t1 = time.perf_counter()
+    jax.block_until_ready(_run_chunk(plan, cal, cells, episodes, sharding))
+    t2 = time.perf_counter()
+    per_period = (t2 - t1) / cal.horizon
+    compiles = len({g.index for g, _ in todo})
+    return compiles * max(t1 - t0 - (t2 - t1), 0.0) + sum(per_period * g.config.horizon for g, _ in todo)
+
+
+def replay(row) -> dict:
+    """Simulate one episodes-table row again, bit for bit.
+
+    The row's episode (its key from ``seed``, ``cell`` and ``episode`` alone)
+    runs in a batch of :data:`MIN_PER_DEVICE` copies, compiled as the sweep
+    compiled it.
+
+    Args:
+      row: a mapping (e.g. a pandas row) with ``seed``, ``cell``, ``episode``,
+        ``scenario``, the static settings (``N``, ``controller``, ``horizon``,
+        ``dt``, ...) and the traced parameters by name.
+
+    Returns:
+      ``{summary field: numpy scalar}`` with ``outcome`` as its name.
+    """
+    config = Config(**{k: getattr(row[k], "item", lambda v=row[k]: v)() for k in STATIC_KEYS if k in row})
+    params = make_params(**{k: row[k] for k in Params._fields if k in row})
+    key = episode_key(int(row["seed"]), int(row["cell"]), int(row["episode"]))
+    summary = run_batch(jnp.stack([key] * MIN_PER_DEVICE), config,
+                        broadcast_params(params, MIN_PER_DEVICE), row["scenario"])
+    out = {f: np.asarray(getattr(summary, f))[0] for f in Summary._fields}
+    out["outcome"] = OUTCOMES[int(out["outcome"])]
+    return out
+
+
+def replay_command(row) -> str:
+    """The ``jaxherd run`` command that replays one episodes-table row.
+
+    ``jaxherd run`` compiles a single episode without a batch axis, so the
+    float statistics may differ from the row in their last bits (the episode,
+    its key and parameters are the same); :func:`replay` is exact.
+
+    Args:
+      row: a mapping (e.g. a pandas row) with ``seed``, ``cell``, ``episode``,
+        ``scenario``, the replay statics and the traced parameters.
+
+    Raises:
+      ValueError: the row's ``horizon`` or ``dt`` is not the ``jaxherd run``
+        default (replay with :func:`jaxherd.batch.simulate` and a ``Config``).
+    """
+    default = Config()
+    if row["horizon"] != default.horizon or row["dt"] != default.dt:
+        raise ValueError(f"horizon/dt: jaxherd run uses horizon {default.horizon}, dt {default.dt}; this row "
+                         f"has {row['horizon']}, {row['dt']}: replay with jaxherd.batch.simulate(config=...)")
+    extra = [k for k in STATIC_KEYS if k in row and k not in ("N", "controller", "horizon", "dt")]
+    if extra:
+        raise ValueError(f"{extra[0]}: jaxherd run cannot set it; "
+                         "replay with jaxherd.batch.simulate(config=...)")
+    parts = ["jaxherd run", f"--scenario {row['scenario']}", f"--seed {row['seed']}", f"--cell {row['cell']}",
+             f"--episode {row['episode']}", f"--N {row['N']}", f"--controller {row['controller']}"]
+    for name in Params._fields:
+        if name in row:
+            value = row[name]
+            if np.ndim(value):
+                text = "[" + ",".join(repr(float(v)) for v in value) + "]"
+            else:
+                text = repr(float(value))
+            parts.append(f"--set {name}={text}")
+    return " ".join(parts)
+
+
+class Progress:
+    """Episodes done, rate and ETA on a text stream.
+
+    On a terminal one line redrawn with ``\\r``; otherwise a plain line every
+    ``interval`` seconds and at the end.
+    """
+
+    def __init__(self, total: int, done: int = 0, stream=None, label: str = "sweep",
+                 interval: float = 10.0, clock=time.monotonic):
+        self.total, self.done, self.start_done = total, done, done
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+        self.label, self.interval, self.clock = label, interval, clock
+        self.t0 = self.last = clock()
+
+    def message(self, text: str) -> None:
+        print(text, file=self.stream, flush=True)
+
+    def update(self, n: int) -> None:
+        self.done += n
+        now = self.clock()
+        if self.tty:
+            self.stream.write("\r" + self.line(now))
+            self.stream.flush()
+        elif now - self.last >= self.interval:
+            self.message(self.line(now))
+            self.last = now
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\r")
+        self.message(self.line(self.clock()))
+
+    def line(self, now: float) -> str:
+        """``label [bar] done/total episodes, rate, ETA`` at clock time ``now``."""
+        elapsed = now - self.t0
+        rate = (self.done - self.start_done) / elapsed if elapsed > 0 else 0.0
+        left = self.total - self.done
+        eta = _duration(left / rate) if rate > 0 else "?"
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * round(30 * frac)
+        return (f"{self.label} [{bar:<30}] {self.done}/{self.total} episodes ({100 * frac:.0f}%), "
+                f"{rate:.1f} episodes/s, ETA {eta}")
+
+
+def _duration(seconds: float) -> str:
+    seconds = round(seconds)
+    if seconds < 60:
+        return f"{seconds} s"
+    minutes, s = divmod(seconds, 60)
+    if minutes < 60:
+        return f"{minutes} min {s:02d} s"
+    return f"{minutes // 60} h {minutes % 60:02d} min"
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")

@@ -1,0 +1,347 @@
+"""Sweeps end to end: tables, bitwise reproducibility across chunk sizes and
+devices, SIGKILL and resume, directory refusals, dry run, replay, statistics.
+
+One small spec (12 cells in 2 static groups, 36 short episodes) is run once
+per module at chunk size 8; the other tests reuse its compiled functions.
+"""
+
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from pandas.testing import assert_frame_equal
+
+from jaxherd import cli, sweep
+from jaxherd.batch import run_batch, simulate
+from jaxherd.design import design_report
+from jaxherd.spec import load_spec, parse_spec
+from jaxherd.types import OUTCOMES, Config
+
+SPEC = """\
+[sweep]
+name = "tiny"
+episodes_per_cell = 3
+seed = 7
+horizon = 200
+[axes]
+alpha_hat = [0.4, 0.65, 0.8]
+N = [3, 4]
+beacon_speed = [1.0, 2.5]
+[fixed]
+eps_P = 0.5
+"""
+CHUNK = 8
+REQUIRED = ["cell", "episode", "seed", "alpha_hat", "N", "beacon_speed", "eps_P", "eps_D", "eps_B", "V_B",
+            "outcome", "success", "steps", "capture_time", "escort_time", "min_J", "min_J_hat", "breaches",
+            "pc_events", "min_clearance", "strategy"]
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sweep_argv(spec, out, chunk=CHUNK, *extra):
+    return ["sweep", str(spec), "--out", str(out), "--chunk-size", str(chunk), "--quiet", *extra]
+
+
+def cli_subprocess(argv, devices=1, **kwargs):
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
+    return subprocess.Popen([sys.executable, "-m", "jaxherd.cli", *argv], env=env, cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def tables(out):
+    """(episodes sorted by cell and episode, cells) of a sweep directory."""
+    episodes = pd.read_parquet(out / "episodes").sort_values(["cell", "episode"], ignore_index=True)
+    return episodes, pd.read_parquet(out / "cells.parquet")
+
+
+def assert_same_tables(a, b):
+    for x, y in zip(tables(a), tables(b), strict=True):
+        assert_frame_equal(x, y, check_exact=True)
+
+
+@pytest.fixture(scope="module")
+def spec_path(tmp_path_factory):
+    path = tmp_path_factory.mktemp("spec") / "tiny.toml"
+    path.write_text(SPEC)
+    return path
+
+
+@pytest.fixture(scope="module")
+def base(spec_path, tmp_path_factory):
+    """The reference run: chunk size 8, one device, in process."""
+    out = tmp_path_factory.mktemp("base") / "run"
+    report = sweep.run_sweep(spec_path, out, chunk_size=CHUNK)
+    assert report.chunks_run == report.chunks_total == 6 and report.compiles == 2
+    return out
+
+
+def test_episodes_table(base):
+    episodes, _ = tables(base)
+    spec = load_spec(base / "spec.toml")
+    cells = spec.cells()
+    assert set(REQUIRED) <= set(episodes.columns)
+    assert len(episodes) == 36
+    assert list(episodes["cell"]) == [c for c in range(12) for _ in range(3)]
+    assert list(episodes["episode"]) == [0, 1, 2] * 12
+    assert (episodes["seed"] == 7).all() and (episodes["strategy"] == "paper").all()
+    assert (episodes["horizon"] == 200).all() and (episodes["controller"] == "corrected").all()
+    for name in ("alpha_hat", "N", "beacon_speed", "eps_P"):
+        assert list(episodes[name]) == [cells[c][name] for c in episodes["cell"]]
+    assert set(episodes["outcome"]) <= set(OUTCOMES)
+    assert (episodes["success"] == (episodes["outcome"] == "success")).all()
+    assert (episodes["steps"] <= 200).all() and (episodes["steps"] > 0).all()
+    row = episodes[episodes["cell"] == 7].iloc[0]  # alpha_hat 0.65, N 4
+    expect = design_report(4, alpha_hat=0.65, K_p=2.0, eps_P=0.5)
+    for name in ("eps_D", "eps_B", "V_B"):
+        assert row[name] == pytest.approx(expect[name], rel=1e-5)
+    # The design depends on alpha_hat and N, not on the beacon speed.
+    assert (episodes.groupby(["alpha_hat", "N"])[["eps_D", "eps_B", "V_B"]].nunique() == 1).all().all()
+    assert episodes["eps_B"].nunique() == 6
+
+
+def test_cells_table(base):
+    episodes, cells = tables(base)
+    assert list(cells["cell"]) == list(range(12))
+    assert (cells["n"] == 3).all()
+    assert list(cells["successes"]) == list(episodes.groupby("cell")["success"].sum())
+    assert np.array_equal(cells["success_rate"], cells["successes"] / 3)
+    low, high = sweep.wilson_interval(cells["successes"], cells["n"])
+    assert np.array_equal(cells["ci_low"], low) and np.array_equal(cells["ci_high"], high)
+    rates = cells[[f"rate_{o}" for o in OUTCOMES]]
+    assert np.allclose(rates.sum(axis=1), 1.0)
+    timeout = episodes.groupby("cell")["outcome"].apply(lambda s: (s == "timeout").mean())
+    assert np.array_equal(cells["rate_timeout"], timeout)
+    captured = episodes[np.isfinite(episodes["capture_time"])].groupby("cell")["capture_time"].median()
+    assert np.allclose(cells["median_capture_time"], captured.reindex(range(12)), equal_nan=True)
+    # alpha_hat = 0.4 = alpha_V and beacon speed 2.5 x the bound are outside the theory.
+    expect = (cells["alpha_hat"] > 0.4) & (cells["beacon_speed"] <= 1.0)
+    assert list(cells["theory_guarantee"]) == list(expect) and expect.sum() == 4
+
+
+def test_outputs_spec_copy_and_manifest(base, spec_path):
+    assert (base / "spec.toml").read_bytes() == spec_path.read_bytes()
+    manifest = json.loads((base / "manifest.json").read_text())
+    assert manifest["spec_hash"] == load_spec(spec_path).hash
+    assert manifest["chunks_done"] == manifest["chunks_total"] == 6 and manifest["chunk_size"] == CHUNK
+    assert manifest["devices"] == 1 and manifest["platform"] == "cpu" and manifest["jax"]
+    assert manifest["started"] <= manifest["ended"]
+    assert sorted(p.name for p in (base / "episodes").iterdir()) == [
+        f"part-{g:04d}-{k:06d}.parquet" for g in range(2) for k in range(3)]
+
+
+def test_bitwise_equal_across_chunk_sizes_one_compile_per_group(base, spec_path, tmp_path):
+    before = run_batch._cache_size()
+    report = sweep.run_sweep(spec_path, tmp_path / "c5", chunk_size=5)
+    assert report.chunks_total == 8  # 18 episodes per group: 5 + 5 + 5 + 3 (padded)
+    assert run_batch._cache_size() - before == 2
+    assert_same_tables(base, tmp_path / "c5")
+
+
+def test_bitwise_equal_on_two_devices(base, spec_path, tmp_path):
+    # Chunk size 5 is rounded up to 6 (a multiple of 2 devices): another shape too, same bits.
+    proc = cli_subprocess(sweep_argv(spec_path, tmp_path / "d2", 5), devices=2)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    assert "note: chunk size rounded up from 5 to 6: a multiple of the 2 device(s)" in out
+    assert "6 chunks of 6 on 2 x cpu" in out
+    manifest = json.loads((tmp_path / "d2" / "manifest.json").read_text())
+    assert manifest["devices"] == 2 and manifest["chunk_size"] == 6
+    assert_same_tables(base, tmp_path / "d2")
+
+
+def test_sigkill_then_rerun_gives_the_same_tables(base, spec_path, tmp_path, capsys):
+    out = tmp_path / "killed"
+    proc = cli_subprocess(sweep_argv(spec_path, out))
+    # Group 0's chunks land within milliseconds; group 1 still has to compile.
+    deadline = time.monotonic() + 120
+    while not list((out / "episodes").glob("part-*.parquet")) and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()[1]
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+    assert proc.returncode == -signal.SIGKILL
+    written = len(list((out / "episodes").glob("part-*.parquet")))
+    assert 1 <= written < 6 and not (out / "cells.parquet").exists()
+
+    assert cli.main(sweep_argv(spec_path, out)) == 0
+    assert f"resume: {written} of 6 chunks already in {out}" in capsys.readouterr().out
+    assert_same_tables(base, out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    killed, resumed = manifest["runs"]
+    assert killed["ended"] is None and resumed["chunks_run"] == 6 - written
+    assert manifest["chunks_done"] == 6 and not list(out.rglob("*.tmp"))
+
+    # A finished directory reruns nothing and keeps its tables.
+    report = sweep.run_sweep(spec_path, out, chunk_size=CHUNK)
+    assert report.chunks_run == 0 and report.chunks_done == 6
+    assert_same_tables(base, out)
+
+
+def test_a_different_spec_is_refused_unless_overwrite(base, spec_path, tmp_path, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(base, out)
+    other = tmp_path / "other.toml"
+    other.write_text(SPEC.replace("seed = 7", "seed = 8"))
+    snapshot = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert cli.main(sweep_argv(other, out)) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds a different sweep ('tiny', another spec); pass --overwrite" in err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == snapshot
+
+    assert cli.main(sweep_argv(other, out, CHUNK, "--overwrite")) == 0
+    episodes, _ = tables(out)
+    assert (episodes["seed"] == 8).all() and len(episodes) == 36
+    assert (out / "spec.toml").read_bytes() == other.read_bytes()
+
+
+def test_a_different_chunk_size_is_refused(base, spec_path, capsys):
+    assert cli.main(sweep_argv(spec_path, base, 4)) == 2
+    err = capsys.readouterr().err
+    assert "was run with chunk size 8, this run uses 4; resume with --chunk-size 8" in err
+
+
+def test_a_foreign_directory_is_refused_even_with_overwrite(spec_path, tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("keep me")
+    for extra in ((), ("--overwrite",)):
+        assert cli.main(sweep_argv(spec_path, tmp_path, CHUNK, *extra)) == 2
+        assert "is not a jaxherd sweep directory" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+def test_dry_run_plans_and_writes_nothing(base, spec_path, tmp_path, capsys):
+    argv = ["sweep", str(spec_path), "--dry-run", "--chunk-size", "8", "--out", str(tmp_path / "n")]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "sweep tiny: 12 cells x 3 episodes = 36 episodes" in out
+    assert "2 static group(s) (one compile each), 6 chunks of 8 on 1 x cpu" in out
+    assert "estimated time:" in out
+    assert not (tmp_path / "n").exists()
+    report = sweep.run_sweep(spec_path, base, chunk_size=CHUNK, dry_run=True)
+    assert report.chunks_done == 6 and report.estimate_s == 0.0
+
+
+def test_rows_replay_bitwise(base):
+    episodes, _ = tables(base)
+    for cell, episode in ((9, 2), (8, 0), (0, 1)):  # N = 3
+        row = episodes[(episodes["cell"] == cell) & (episodes["episode"] == episode)].iloc[0]
+        again = sweep.replay(row)
+        assert again["outcome"] == row["outcome"]
+        for name in sweep.SUMMARY_COLUMNS:
+            assert again[name] == row[name] and again[name].dtype == row[name].dtype, name
+
+
+def test_simulate_replays_the_same_episode(base):
+    # The unbatched single-episode compile may round differently in the last bits.
+    episodes, _ = tables(base)
+    row = episodes[(episodes["cell"] == 9) & (episodes["episode"] == 2)].iloc[0]
+    config = Config(N=int(row["N"]), horizon=int(row["horizon"]), dt=float(row["dt"]))
+    res = simulate(row["scenario"], int(row["seed"]), int(row["cell"]), int(row["episode"]), config,
+                   alpha_hat=row["alpha_hat"], beacon_speed=row["beacon_speed"], eps_P=row["eps_P"])
+    assert res.summary["outcome_name"] == row["outcome"]
+    for name in sweep.SUMMARY_COLUMNS:
+        assert res.summary[name] == pytest.approx(row[name], rel=1e-4), name
+
+
+def test_replay_command():
+    row = dict(scenario="paper", seed=3, cell=5, episode=11, N=4, controller="printed", horizon=4000,
+               dt=0.05, alpha_hat=0.55, x_P=np.array([5.0, 21.0]), strategy="paper")
+    command = sweep.replay_command(row)
+    assert command == ("jaxherd run --scenario paper --seed 3 --cell 5 --episode 11 --N 4 "
+                       "--controller printed --set alpha_hat=0.55 --set x_P=[5.0,21.0]")
+    args = cli.build_parser().parse_args(command.split()[1:])
+    assert (args.seed, args.cell, args.episode, args.N, args.controller) == (3, 5, 11, 4, "printed")
+    assert cli._parse_set(args.set) == {"alpha_hat": 0.55, "x_P": [5.0, 21.0]}
+    with pytest.raises(ValueError, match="horizon/dt"):
+        sweep.replay_command({**row, "horizon": 200})
+
+
+def test_plan_theory_guarantee_and_derived_design():
+    spec = parse_spec({"sweep": {"episodes_per_cell": 1},
+                       "axes": {"alpha_hat": [0.3, 0.4, 0.5], "beacon_speed": [1.0, 1.01]}})
+    cells = sweep.plan_sweep(spec).cells
+    assert list(cells["theory_guarantee"]) == [False, False, False, False, True, False]
+    assert (cells.loc[cells["alpha_hat"] <= 0.4, "V_beacon"] < 1e-6).all()  # no bound, no beacon motion
+    v_b = cells["V_B"].to_numpy()
+    assert v_b[4] == pytest.approx((0.5 * 3.0 - 1.2) / 1.5)
+    assert np.allclose(cells["V_beacon"][4:], [v_b[4], 1.01 * v_b[4]])
+
+    spec = parse_spec({"sweep": {"episodes_per_cell": 1},
+                       "axes": {"beacon_speed_abs": [0.0, 0.3, 0.5]}, "fixed": {"beacon_speed": 2.0}})
+    cells = sweep.plan_sweep(spec).cells
+    # 0 m/s falls back to twice the bound; 0.3 m/s is below V_B = 0.4545 m/s, 0.5 m/s above it.
+    assert list(cells["theory_guarantee"]) == [False, True, False]
+    assert np.allclose(cells["V_beacon"], [2 * cells["V_B"][0], 0.3, 0.5])
+
+
+def test_plan_chunks_cover_every_episode_once():
+    spec = parse_spec({"sweep": {"episodes_per_cell": 7, "horizon": 50},
+                       "axes": {"N": [3, 5], "K_p": [1.5, 2.0, 2.5]}})
+    plan = sweep.plan_sweep(spec, chunk_size=4)
+    seen = []
+    for group, k in plan.tasks():
+        cells, episodes, valid = plan.chunk(group, k)
+        assert len(cells) == len(episodes) == 4
+        assert {spec.config(spec.cells()[c]).N for c in cells} == {group.config.N}
+        seen += list(zip(cells[:valid].tolist(), episodes[:valid].tolist(), strict=True))
+    assert sorted(seen) == [(c, e) for c in range(6) for e in range(7)]
+    assert len(plan.tasks()) == 2 * 6  # 21 episodes per group in chunks of 4
+    assert sweep.plan_sweep(spec, chunk_size=10_000).chunk_size == 21  # capped at the largest group
+    assert sweep.plan_sweep(spec, chunk_size=1).chunk_size == 2  # never a batch of one
+
+
+def test_wilson_interval_hand_values():
+    low, high = sweep.wilson_interval([8, 0, 10], [10, 10, 10])
+    # 8/10: centre 0.99207/1.38415 = 0.716735, half-width 0.313616/1.38415 = 0.226577.
+    assert np.allclose(low, [0.490158, 0.0, 0.722467], atol=1e-6)
+    assert np.allclose(high, [0.943312, 0.277533, 1.0], atol=1e-6)
+    low, high = sweep.wilson_interval(0, 0)
+    assert np.isnan(low) and np.isnan(high)
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_plain_lines_every_interval():
+    clock, stream = _Clock(), io.StringIO()
+    bar = sweep.Progress(100, done=20, stream=stream, label="s", interval=10.0, clock=clock)
+    for t in (4.0, 8.0, 12.0, 16.0):
+        clock.t = t
+        bar.update(10)
+    clock.t = 20.0
+    bar.update(40)
+    bar.close()
+    lines = stream.getvalue().splitlines()
+    assert lines == [
+        "s [###############               ] 50/100 episodes (50%), 2.5 episodes/s, ETA 20 s",
+        "s [##############################] 100/100 episodes (100%), 4.0 episodes/s, ETA 0 s",
+    ]
+
+
+def test_progress_redraws_one_line_on_a_terminal():
+    clock, stream = _Clock(), _Terminal()
+    bar = sweep.Progress(10, stream=stream, label="s", clock=clock)
+    for t in (1.0, 2.0):
+        clock.t = t
+        bar.update(5)
+    bar.close()
+    text = stream.getvalue()
+    assert text.count("\r") == 3 and text.count("\n") == 1 and text.endswith("ETA 0 s\n")
+    assert "\rs [###############               ] 5/10 episodes (50%), 5.0 episodes/s, ETA 1 s" in text
