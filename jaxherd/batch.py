@@ -9,6 +9,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
 
 from jaxherd import scenarios, sim
 from jaxherd.types import OUTCOMES, Config, Obstacles, Params, Summary, make_params
@@ -36,9 +39,68 @@ def episode_jit(key, config: Config, params: Params, scenario: str = "paper"):
     return episode(key, config, params, scenario)
 
 
-@partial(jax.jit, static_argnames=("config", "scenario"))
-def run_batch(keys, config: Config, params: Params, scenario: str = "paper") -> Summary:
-    """Summaries of a batch of episodes.
+SUB_BATCH = 64
+"""Episodes stepped together in one vmapped block: their working set stays in
+cache (a plain vmap over thousands of episodes falls out of it)."""
+
+BLOCK = 25
+"""Control periods between two early-exit checks."""
+
+
+def _run_sub(keys, params: Params, config: Config, scenario: str) -> Summary:
+    """Run ``[S]`` episodes in blocks of :data:`BLOCK` periods until all have ended.
+
+    An ended episode is frozen by the step, so the extra periods of its block
+    change nothing: the summaries equal those of a full-horizon scan.
+    """
+    states = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(keys, params)
+    vstep = jax.vmap(lambda k, s, p: sim.step(k, s, config, p))
+    n_blocks = -(-config.horizon // BLOCK)
+
+    def cond(carry):
+        s, i = carry
+        return (i < n_blocks) & jnp.any(s.alive)
+
+    def body(carry):
+        s, i = carry
+        s = jax.lax.fori_loop(0, BLOCK, lambda _, s: vstep(keys, s, params), s)
+        return s, i + 1
+
+    final, _ = jax.lax.while_loop(cond, body, (states, jnp.zeros((), jnp.int32)))
+    return jax.vmap(lambda s: sim.summarize(s, config))(final)
+
+
+def _run_local(keys, params: Params, config: Config, scenario: str, sub_batch: int) -> Summary:
+    """Run a batch on one device as a sequence (``lax.map``) of sub-batches.
+
+    The batch is padded to whole sub-batches of exactly ``sub_batch``: XLA's
+    vectorised code differs in the last bits between shapes, and a chaotic
+    episode amplifies that, so every episode must see the same shape for its
+    result to be independent of the batch it came in.
+    """
+    n = keys.shape[0]
+    sub = sub_batch
+    pad = (-n) % sub
+
+    def padded(x):
+        fill = jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])
+        x = jnp.concatenate([x, fill]) if pad else x
+        return x.reshape((-1, sub) + x.shape[1:])
+
+    out = jax.lax.map(lambda kp: _run_sub(kp[0], kp[1], config, scenario),
+                      (padded(keys), jax.tree.map(padded, params)))
+    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:])[:n], out)
+
+
+@partial(jax.jit, static_argnames=("config", "scenario", "sub_batch"))
+def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
+              sub_batch: int = SUB_BATCH) -> Summary:
+    """Summaries of a batch of episodes, with early exit.
+
+    The batch is split over all local devices (when its size divides evenly),
+    and on each device into sub-batches of ``sub_batch`` episodes stepped in
+    blocks until every episode of the sub-batch has ended. Each episode's
+    result depends on its key and parameters alone.
 
     Args:
       keys: ``[B]`` PRNG keys, one per episode.
@@ -46,17 +108,21 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper") -> 
       params: :class:`Params` whose every leaf has a leading batch axis ``B``
         (use :func:`broadcast_params` for one shared value).
       scenario: a name in :data:`jaxherd.scenarios.SCENARIOS`.
+      sub_batch: episodes stepped together (static).
 
     Returns:
       A :class:`Summary` of ``[B]`` arrays.
     """
     if config.record:
         raise ValueError("run_batch returns summaries only: use a Config with record=False")
-
-    def one(key, p):
-        return episode(key, config, p, scenario)[1]
-
-    return jax.vmap(one)(keys, params)
+    local = partial(_run_local, config=config, scenario=scenario, sub_batch=sub_batch)
+    devices = jax.devices()
+    if len(devices) == 1 or keys.shape[0] % len(devices):
+        return local(keys, params)
+    mesh = Mesh(np.array(devices), ("batch",))
+    sharded = jax.shard_map(local, mesh=mesh, in_specs=(P("batch"), P("batch")),
+                            out_specs=P("batch"), check_vma=False)
+    return sharded(keys, params)
 
 
 def broadcast_params(params: Params, batch: int) -> Params:

@@ -108,7 +108,7 @@ def test_non_finite_state_is_a_numerical_fault(paper_config, paper_params):
     key = batch.episode_key(0, 0, 0)
     s0 = scenarios.paper_state(key, paper_config, paper_params)
     bad = s0._replace(x_A=jnp.array([jnp.nan, 0.0]))
-    final, summary, _ = sim.rollout_jit(key, bad, paper_config, paper_params)
+    summary = sim.summarize(run_steps(key, bad, paper_config, paper_params, 5, step_jit), paper_config)
     assert int(summary.outcome) == NUMERICAL_FAULT
     assert int(summary.steps) == 1  # ended at once, then frozen
     assert np.isfinite(float(summary.peak_speed))
@@ -188,14 +188,21 @@ def test_hungarian_assignment_matches_exact_for_small_N():
     from jaxherd import capture
     from jaxherd.geometry import formation_targets
     rng = np.random.default_rng(0)
-    for _ in range(20):
-        x_D = jnp.asarray(rng.uniform(-5, 5, (4, 2)), jnp.float32)
-        targets = formation_targets(jnp.asarray(rng.uniform(-1, 1, 2), jnp.float32), 1.3, 4)
-        hung = capture.assign(cfg, x_D, targets, 3.0)
-        exact_linear = capture.assignment.assign_exact(x_D, targets, 3.0, 0.0)
-        cost = capture.assignment.travel_cost(x_D, targets, 3.0)
-        np.testing.assert_allclose(cost[jnp.arange(4), hung].sum(), cost[jnp.arange(4), exact_linear].sum(),
-                                   rtol=1e-5)
+    x_D = jnp.asarray(rng.uniform(-5, 5, (50, 4, 2)), jnp.float32)
+    centres = jnp.asarray(rng.uniform(-1, 1, (50, 2)), jnp.float32)
+
+    @jax.jit
+    @jax.vmap
+    def both(x, c):
+        targets = formation_targets(c, 1.3, 4)
+        cost = capture.assignment.travel_cost(x, targets, 3.0)
+        hung = capture.assign(cfg, x, targets, 3.0)
+        exact = capture.assignment.assign_exact(x, targets, 3.0, 0.0)
+        return cost[jnp.arange(4), hung].sum(), cost[jnp.arange(4), exact].sum(), hung
+
+    hung_cost, exact_cost, hung = both(x_D, centres)
+    np.testing.assert_allclose(hung_cost, exact_cost, rtol=1e-5)
+    assert np.all(np.sort(np.asarray(hung), axis=1) == np.arange(4))  # a permutation
 
 
 def test_no_obstacle_slots():
