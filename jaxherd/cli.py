@@ -76,7 +76,8 @@ def cmd_design(args) -> int:
     return 0
 
 
-def cmd_run(args) -> int:
+def _episode(args, record: bool):
+    """Check the episode flags of ``run`` and ``figure`` and simulate: ``(config, result)``."""
     from jaxherd.batch import simulate
     from jaxherd.scenarios import SCENARIOS
     from jaxherd.types import Config
@@ -89,11 +90,41 @@ def cmd_run(args) -> int:
     overrides = {**_parse_set(args.set), **_design_overrides(args)}
     validate.check_params(overrides)
     config = Config(N=args.N, controller=args.controller)
-    res = simulate(args.scenario, args.seed, args.cell, args.episode, config,
-                   record=args.plot is not None, **overrides)
+    return config, simulate(args.scenario, args.seed, args.cell, args.episode, config, record=record,
+                            **overrides)
+
+
+def cmd_figure(args) -> int:
+    from jaxherd.figures import paper_figures
+
+    if args.frames < 2:
+        raise UsageError(f"--frames: must be an integer >= 2, got {args.frames}")
+    config, res = _episode(args, record=True)
+    paths = paper_figures(res, config, args.out, gif_frames=args.frames)
+    print(f"outcome {res.summary['outcome_name']}; wrote {len(paths)} files:")
+    print("\n".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_heatmap(args) -> int:
+    from pathlib import Path
+
+    from jaxherd.plots import heatmap, metric_name
+
+    metric = metric_name(args.metric)
+    out = Path(args.out) if args.out else Path(args.dir) / f"heatmap_{metric}_{args.x}_{args.y}.png"
+    if out.suffix not in (".png", ".pdf", ".svg"):
+        raise UsageError(f"--out: must end in .png, .pdf or .svg, got {str(out)!r}")
+    heatmap(args.dir, args.x, args.y, metric=metric, facet=args.facet, out=out)
+    print(out)
+    return 0
+
+
+def cmd_run(args) -> int:
+    config, res = _episode(args, record=args.plot is not None)
     s = res.summary
     if args.plot:
-        from jaxherd.plots import plot_trajectory
+        from jaxherd.figures import plot_trajectory
 
         plot_trajectory(res.frames, res.obstacles, res.params, config, args.plot, s)
     if args.json:
@@ -114,6 +145,16 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _add_episode_flags(p):
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cell", type=int, default=0, help="sweep cell index (replays a sweep row)")
+    p.add_argument("--episode", type=int, default=0, help="episode index within the cell")
+    p.add_argument("--controller", choices=("corrected", "printed"), default="corrected")
+    _add_design_flags(p)
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jaxherd", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -124,16 +165,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_design)
 
     p = sub.add_parser("run", help="simulate one episode")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--cell", type=int, default=0, help="sweep cell index (replays a sweep row)")
-    p.add_argument("--episode", type=int, default=0, help="episode index within the cell")
-    p.add_argument("--controller", choices=("corrected", "printed"), default="corrected")
-    _add_design_flags(p)
-    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
+    _add_episode_flags(p)
     p.add_argument("--plot", metavar="FILE", help="save a trajectory figure")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("figure", help="the paper's Section V figures of one episode (see docs/figures.md)")
+    _add_episode_flags(p)
+    p.add_argument("--out", metavar="DIR", default="figures", help="output directory (default figures/)")
+    p.add_argument("--frames", type=int, default=150, help="frames of the GIF (default 150)")
+    p.set_defaults(func=cmd_figure)
+
+    p = sub.add_parser("heatmap", help="a metric of a sweep over two fields, with the theory drawn on")
+    p.add_argument("dir", help="sweep directory (cells.parquet, spec.toml)")
+    p.add_argument("--x", required=True, help="field on the horizontal axis, e.g. alpha_hat")
+    p.add_argument("--y", required=True, help="field on the vertical axis, e.g. K_p")
+    p.add_argument("--metric", default="success_rate",
+                   help="success_rate (default), <outcome>_rate, capture_time or escort_time")
+    p.add_argument("--facet", help="one panel per value of this field, e.g. strategy")
+    p.add_argument("--out", metavar="FILE", help="output .png, .pdf or .svg (default DIR/heatmap_...png)")
+    p.set_defaults(func=cmd_heatmap)
     return parser
 
 

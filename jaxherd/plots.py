@@ -1,92 +1,479 @@
-"""Figures (matplotlib, Agg backend: no display needed)."""
+"""Success-region heatmaps of a sweep, and the house plotting style (matplotlib, Agg).
+
+:func:`heatmap` draws one metric of a sweep's cells table over two fields,
+pooling the other axes n-weighted (:func:`aggregate_cells`), with the theory
+on top (:func:`theory_curves`). The one-episode figures of the paper are in
+:mod:`jaxherd.figures`.
+"""
 
 from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
+import matplotlib.patheffects as pe  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, Polygon  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
-from jaxherd import design  # noqa: E402
-from jaxherd.types import CAPTURE, ESCORT, Config, Params  # noqa: E402
+from jaxherd.design import beacon_speed_bound  # noqa: E402
+from jaxherd.spec import load_spec  # noqa: E402
+from jaxherd.sweep import wilson_interval  # noqa: E402
+from jaxherd.types import OUTCOMES, PARAM_DEFAULTS  # noqa: E402
 
-COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000")
+COLUMN_WIDTH = 3.5
+"""Width of one column of a two-column paper [in]."""
+TEXT_WIDTH = 7.16
+"""Width of the full text of a two-column paper [in]."""
+PAPER_RC = {
+    "font.size": 7, "axes.titlesize": 8, "axes.labelsize": 7, "xtick.labelsize": 7,
+    "ytick.labelsize": 7, "legend.fontsize": 7, "figure.titlesize": 8, "axes.linewidth": 0.6,
+    "xtick.major.width": 0.6, "ytick.major.width": 0.6, "legend.frameon": False,
+    "font.family": "DejaVu Sans", "mathtext.fontset": "dejavusans",
+}
+"""Matplotlib settings readable at paper-column width (no font below 7 pt)."""
+DEFENDER_COLOURS = ("#0072B2", "#E69F00", "#CC79A7", "#56B4E9", "#882255", "#117733", "#999933", "#332288")
+"""Colour-blind-safe defender colours (Okabe-Ito, then Tol), cycled beyond 8."""
+
+RATE_METRICS = tuple(f"{name}_rate" for name in OUTCOMES)
+TIME_METRICS = ("capture_time", "escort_time")
+METRICS = RATE_METRICS + TIME_METRICS
+"""Metrics :func:`heatmap` can draw (``rate_<outcome>`` and ``median_<x>_time`` are accepted too)."""
+CI_HALF_WIDTH = 0.05
+"""Cells whose 95 % interval is wider than +- this are marked."""
+CONTOUR_LEVELS = (0.5, 0.95)
+RESULT_COLUMNS = frozenset({"cell", "n", "successes", "ci_low", "ci_high", "theory_guarantee",
+                            "eps_D", "eps_B", "V_B", "alpha_V", "V_beacon", *METRICS})
+"""Columns of a cells table that are results or derived values, never axes."""
+CMAP = "cividis"
+ALPHA_LINE = dict(color="#D55E00", lw=1.6, ls="-")
+BEACON_LINE = dict(color="#CC79A7", lw=1.6, ls="--")
+ALPHA_LABEL = r"$\hat\alpha_V = \alpha_V$: no guarantee below"
+BOUND_LABEL = r"Theorem-3 bound $\bar V_B$: no guarantee above"
+LABELS = {
+    "alpha_hat": r"design speed ratio $\hat\alpha_V$", "K_p": r"zoom factor $K_p$",
+    "eps_P": r"pursuit-circle radius $\epsilon_P$ [m]", "beacon_speed": r"beacon speed / $\bar V_B$",
+    "beacon_speed_abs": "beacon speed [m/s]", "V_A": r"attacker speed $\bar V_A$ [m/s]",
+    "V_D": r"defender speed $\bar V_D$ [m/s]", "N": "defenders N", "R_e": r"escape range $R_e$ [m]",
+    "success_rate": "success rate", "capture_time": "median capture time [s]",
+    "escort_time": "median escort time of successes [s]",
+}
 
 
-def _fence(c_F, eps_B, n):
-    ang = np.arange(n) * 2 * np.pi / n
-    return c_F + eps_B * np.stack([np.cos(ang), np.sin(ang)], -1)
+def defender_colour(i: int) -> str:
+    """Colour of defender ``i``."""
+    return DEFENDER_COLOURS[i % len(DEFENDER_COLOURS)]
 
 
-def _obstacles(ax, frames, obstacles, k):
-    mask = np.asarray(obstacles.mask)
-    for c, r in zip(np.asarray(frames.centres[k])[mask], np.asarray(obstacles.radius)[mask], strict=True):
-        ax.add_patch(Circle(c, r, fc="0.6", ec="0.3", lw=0.6))
+def metric_name(metric: str) -> str:
+    """The canonical name of a metric: ``rate_breach`` -> ``breach_rate``,
+    ``median_escort_time`` -> ``escort_time``.
+
+    Raises:
+      ValueError: for anything else than :data:`METRICS` or those spellings.
+    """
+    name = metric
+    if name.startswith("rate_"):
+        name = f"{name[5:]}_rate"
+    if name.startswith("median_"):
+        name = name[7:]
+    if name not in METRICS:
+        raise ValueError(f"--metric: must be one of {', '.join(METRICS)}, got {metric!r}")
+    return name
 
 
-def plot_trajectory(frames, obstacles, params: Params, config: Config, path,
-                    summary: dict | None = None, snapshots: int = 4):
-    """Capture and escort paths, the fence at a few instants, obstacles and both areas.
+def canonical_columns(df: pd.DataFrame) -> pd.DataFrame:
+    """Rename a cells table's ``rate_<outcome>`` and ``median_<x>_time`` columns to
+    the names of :data:`METRICS` (a table may use either spelling)."""
+    renames = {}
+    for col in df.columns:
+        if col.startswith(("rate_", "median_")):
+            try:
+                renames[col] = metric_name(col)
+            except ValueError:
+                continue
+    return df.rename(columns=renames)
+
+
+def _rint(a) -> np.ndarray:
+    return np.rint(np.asarray(a, np.float64)).astype(np.int64)
+
+
+def aggregate_cells(df: pd.DataFrame, keys, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Pool the cells that share the values of ``keys``, n-weighted.
+
+    Counts are pooled, never rates: each group's ``n`` and ``successes`` are
+    sums, every ``<outcome>_rate`` is the pooled count over the pooled ``n``,
+    and ``ci_low``/``ci_high`` are the Wilson 95 % interval of the pooled
+    success count. A group with a single cell keeps its median times; a
+    larger one takes the exact median over its episodes when ``episodes`` is
+    given (capture time over captured episodes, escort time over successful
+    ones), otherwise the weighted mean of the cell medians (weights: ``n`` for
+    capture time, successes for escort time), and says so in
+    ``result.attrs["pooled_medians"]``.
 
     Args:
-      frames: stacked :class:`jaxherd.sim.Frame` of a recorded episode.
-      obstacles: the episode's :class:`jaxherd.types.Obstacles`.
-      params: the episode's parameters.
-      config: its static configuration.
-      path: output file (png, pdf or svg).
-      summary: the episode summary (its outcome goes into the title).
-      snapshots: how many fence snapshots to draw in the escort stage.
+      df: a cells table (``n``, ``successes`` and the rates; either spelling
+        of :func:`canonical_columns`).
+      keys: the fields to keep; every other axis is pooled.
+      episodes: the sweep's episode table, with the ``keys`` columns,
+        ``outcome``, ``capture_time`` and ``escort_time`` (optional).
+
+    Returns:
+      One row per distinct ``keys`` value, in order of first appearance:
+      the keys, ``cells`` (cells pooled), ``n``, ``successes``,
+      ``success_rate``, ``ci_low``, ``ci_high``, the ``<outcome>_rate`` and
+      time columns present in ``df``, and ``theory_guarantee`` (all pooled
+      cells guaranteed) when present.
     """
-    alive = np.asarray(frames.alive)
-    last = int(alive.sum())
-    stage = np.asarray(frames.stage)[:last]
-    t = np.asarray(frames.t)[:last]
-    x_A = np.asarray(frames.x_A)[:last]
-    x_D = np.asarray(frames.x_D)[:last]
-    c_F = np.asarray(frames.c_F)[:last]
-    n = config.N
-    dsn = design.design_report(n, float(params.alpha_hat), float(params.K_p), float(params.eps_P),
-                               float(params.V_A), float(params.V_D))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), constrained_layout=True)
-    esc = np.nonzero(stage == ESCORT)[0]
-    cap = np.nonzero(stage == CAPTURE)[0]
-    for ax, idx, title in ((axes[0], cap, "capture stage"), (axes[1], esc, "escort stage")):
-        ax.set_aspect("equal")
-        ax.set_title(title)
-        ax.add_patch(Circle(np.asarray(params.x_P), float(params.r_P), fc="#D55E00", alpha=0.15,
-                            ec="#D55E00", label="protected area"))
-        ax.add_patch(Circle(np.asarray(params.x_T), float(params.r_T), fc="#009E73", alpha=0.15,
-                            ec="#009E73", label="safe area"))
-        if len(idx) == 0:
-            ax.text(0.5, 0.5, "not reached", transform=ax.transAxes, ha="center")
+    df = canonical_columns(df)
+    keys = list(keys)
+    rates = [m for m in RATE_METRICS if m in df.columns and m != "success_rate"]
+    counts = pd.DataFrame({m: _rint(df[m] * df["n"]) for m in rates}, index=df.index)
+    work = pd.concat([df[keys], df[["n", "successes"]].astype(np.int64), counts], axis=1)
+    work["cells"] = 1
+    grouped = work.groupby(keys, sort=False, dropna=False)
+    out = grouped[["cells", "n", "successes", *rates]].sum().reset_index()
+    n = out["n"].to_numpy(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out["success_rate"] = out["successes"] / n
+        for m in rates:
+            out[m] = out[m] / n
+    out["ci_low"], out["ci_high"] = wilson_interval(out["successes"], np.where(n > 0, n, np.nan))
+    if "theory_guarantee" in df.columns:
+        guaranteed = df.groupby(keys, sort=False, dropna=False)["theory_guarantee"].all()
+        out["theory_guarantee"] = guaranteed.to_numpy()
+    times = [m for m in TIME_METRICS if m in df.columns]
+    pooled = bool(times) and bool((out["cells"] > 1).any())
+    out.attrs["pooled_medians"] = None
+    if pooled and episodes is not None:
+        out.attrs["pooled_medians"] = "exact"
+        for m in times:
+            keep = episodes["outcome"] == OUTCOMES[0] if m == "escort_time" else np.isfinite(episodes[m])
+            med = episodes[keep].groupby(keys, sort=False, dropna=False)[m].median()
+            out[m] = med.reindex(pd.MultiIndex.from_frame(out[keys]) if len(keys) > 1 else out[keys[0]]
+                                 ).to_numpy()
+    elif pooled:
+        out.attrs["pooled_medians"] = "weighted mean of cell medians"
+        for m in times:
+            w = (df["successes"] if m == "escort_time" else df["n"]).astype(np.float64)
+            w = w.where(df[m].notna(), 0.0)
+            part = pd.DataFrame({"wv": w * df[m].fillna(0.0), "w": w})
+            part[keys] = df[keys]
+            s = part.groupby(keys, sort=False, dropna=False)[["wv", "w"]].sum()
+            with np.errstate(invalid="ignore", divide="ignore"):
+                out[m] = (s["wv"] / s["w"].where(s["w"] > 0)).to_numpy()
+    else:
+        for m in times:
+            out[m] = df.groupby(keys, sort=False, dropna=False)[m].first().to_numpy()
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class TheoryCurve:
+    """A theory boundary in the data coordinates of a heatmap."""
+
+    label: str
+    x: np.ndarray
+    y: np.ndarray
+    style: dict
+    bounded: str  # "x" or "y": the axis whose value the theory fixes
+
+
+def theory_curves(x: str, y: str, x_range, y_range, values: dict, points: int = 200) -> list:
+    """The theory boundaries of a heatmap over fields ``x`` and ``y``.
+
+    * ``alpha_hat`` on an axis: the line alpha_hat = alpha_V = V_A / V_D (a
+      curve if the other axis is ``V_A`` or ``V_D``); Theorem 3 guarantees
+      nothing below it.
+    * ``beacon_speed`` (a fraction of the bound) on an axis: the line 1.0.
+    * ``beacon_speed_abs`` [m/s] on an axis: the Theorem-3 bound
+      V_B = min((alpha_hat V_D - V_A) / (1 + alpha_hat), V_A), a curve if the
+      other axis is ``alpha_hat``, ``V_A`` or ``V_D``; drawn where V_B > 0.
+
+    Args:
+      x, y: the heatmap's fields.
+      x_range, y_range: ``(low, high)`` extent of each axis in data units.
+      values: ``alpha_hat``, ``V_A``, ``V_D`` where they are fixed (None
+        where they vary within the data: a line needing them is skipped
+        with a warning).
+      points: samples along a curve.
+
+    Returns:
+      A list of :class:`TheoryCurve`.
+    """
+    out = []
+    for bounded, other, other_range in ((x, y, y_range), (y, x, x_range)):
+        if bounded not in ("alpha_hat", "beacon_speed", "beacon_speed_abs"):
             continue
-        _obstacles(ax, frames, obstacles, idx[-1])
-        ax.plot(x_A[idx, 0], x_A[idx, 1], "k-", lw=1.2, label="attacker")
-        for i in range(n):
-            ax.plot(x_D[idx, i, 0], x_D[idx, i, 1], "-", color=COLOURS[i % 8], lw=1, label=f"D{i}")
-        ax.plot(x_A[idx[0], 0], x_A[idx[0], 1], "ko", ms=3)
-        ax.plot(x_D[idx[0], :, 0], x_D[idx[0], :, 1], "s", color="0.3", ms=3)
-    if len(esc):
-        ax = axes[1]
-        ax.plot(c_F[esc, 0], c_F[esc, 1], ":", color="0.4", lw=1, label="fence centre")
-        picks = np.linspace(esc[0], esc[-1], snapshots).astype(int)
-        for k in picks:
-            ax.add_patch(Polygon(_fence(c_F[k], dsn["eps_B"], n), closed=True, fill=False,
-                                 ec="0.2", lw=0.8, ls="--"))
-            ax.annotate(f"{t[k] - t[esc[0]]:.1f}s", c_F[k] + dsn["eps_B"], fontsize=7)
-    areas = np.stack([np.asarray(params.x_T), np.asarray(params.x_P)])
-    pts = np.concatenate([x_A, x_D.reshape(-1, 2), areas])
-    lo, hi = pts.min(0) - 3, pts.max(0) + 3
-    for ax in axes:
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-    axes[0].legend(fontsize=7, loc="upper left")
-    if summary is not None:
-        fig.suptitle(f"outcome: {summary['outcome_name']}  capture {summary['capture_time']:.1f} s, "
-                     f"escort {summary['escort_time']:.1f} s")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+        varying = other in ("alpha_hat", "V_A", "V_D")
+        o = np.linspace(*other_range, points) if varying else np.asarray(other_range, np.float64)
+        env = {k: values.get(k) for k in ("alpha_hat", "V_A", "V_D")}
+        if varying:
+            env[other] = o
+        label, style = BOUND_LABEL, BEACON_LINE
+        if bounded == "alpha_hat":
+            needs, label, style = ("V_A", "V_D"), ALPHA_LABEL, ALPHA_LINE
+        elif bounded == "beacon_speed":
+            needs = ()
+        else:
+            needs = ("alpha_hat", "V_A", "V_D")
+        missing = [k for k in needs if env[k] is None]
+        if missing:
+            warnings.warn(f"theory line for {bounded} skipped: {', '.join(missing)} varies within the "
+                          "pooled cells", stacklevel=2)
+            continue
+        if bounded == "alpha_hat":
+            b = np.broadcast_to(np.asarray(env["V_A"]) / np.asarray(env["V_D"]), o.shape)
+        elif bounded == "beacon_speed":
+            b = np.ones_like(o)
+        else:
+            b = np.asarray(beacon_speed_bound(np.asarray(env["alpha_hat"], np.float64),
+                                              np.asarray(env["V_A"], np.float64),
+                                              np.asarray(env["V_D"], np.float64)), np.float64)
+            b = np.where(np.broadcast_to(b, o.shape) > 0, np.broadcast_to(b, o.shape), np.nan)
+        b = b.astype(np.float64)
+        if bounded == x:
+            out.append(TheoryCurve(label, b, o, style, "x"))
+        else:
+            out.append(TheoryCurve(label, o, b, style, "y"))
+    return out
+
+
+def load_cells(source):
+    """A cells table and its axis names, from a sweep directory or a DataFrame.
+
+    Args:
+      source: a sweep directory (``cells.parquet``, ``spec.toml``) or a cells
+        DataFrame (its axes are then the columns that vary, less
+        :data:`RESULT_COLUMNS`).
+
+    Returns:
+      ``(cells, axes, episodes_dir)``; ``episodes_dir`` is None for a DataFrame.
+
+    Raises:
+      ValueError: if the directory has no ``cells.parquet``.
+    """
+    if isinstance(source, pd.DataFrame):
+        df = canonical_columns(source)
+        axes = [c for c in df.columns if c not in RESULT_COLUMNS and df[c].nunique(dropna=False) > 1]
+        return df, axes, None
+    root = Path(source)
+    if not (root / "cells.parquet").is_file():
+        raise ValueError(f"heatmap: {root} has no cells.parquet (is it a sweep directory?)")
+    df = canonical_columns(pd.read_parquet(root / "cells.parquet"))
+    spec = root / "spec.toml"
+    if spec.is_file():
+        axes = list(load_spec(spec).axis_names)
+    else:
+        axes = load_cells(df)[1]
+    episodes = root / "episodes"
+    return df, axes, episodes if episodes.is_dir() else None
+
+
+def _levels(series: pd.Series) -> list:
+    """An axis's values: sorted if numeric, else in order of first appearance."""
+    vals = list(dict.fromkeys(series.tolist()))
+    if pd.api.types.is_numeric_dtype(series) and not pd.api.types.is_bool_dtype(series):
+        return sorted(vals)
+    return vals
+
+
+def _numeric(series: pd.Series) -> bool:
+    return pd.api.types.is_numeric_dtype(series) and not pd.api.types.is_bool_dtype(series)
+
+
+def _edges(centres: np.ndarray) -> np.ndarray:
+    """Cell edges halfway between the values (half a spacing beyond the ends)."""
+    if len(centres) == 1:
+        h = 0.5 * abs(centres[0]) if centres[0] else 0.5
+        return np.array([centres[0] - h, centres[0] + h])
+    mid = (centres[1:] + centres[:-1]) / 2
+    return np.concatenate([[2 * centres[0] - mid[0]], mid, [2 * centres[-1] - mid[-1]]])
+
+
+def _fixed(df: pd.DataFrame, name: str):
+    """A parameter's value if it is one value in ``df`` (its default if absent), else None."""
+    if name not in df.columns:
+        return float(PARAM_DEFAULTS[name])
+    vals = df[name].dropna().unique()
+    return float(vals[0]) if len(vals) == 1 else None
+
+
+def _label(name: str) -> str:
+    return LABELS.get(name, name.replace("_", " "))
+
+
+def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | None = None, out=None):
+    """Heatmap of one metric of a sweep over two fields, with the theory on top.
+
+    Colour is the metric of each (x, y) cell, pooled n-weighted over every
+    other axis (:func:`aggregate_cells`; the title names them). Each square
+    is annotated with its value and n; rate squares whose 95 % Wilson interval
+    is wider than +-5 % are hatched; rate maps get contours at 50 % and 95 %;
+    :func:`theory_curves` are drawn with a legend. ``facet`` draws one panel
+    per value of a third field, all on one colour scale.
+
+    Args:
+      cells: a sweep directory or a cells DataFrame.
+      x, y: fields for the horizontal and vertical axes.
+      metric: ``success_rate``, ``<outcome>_rate``, ``capture_time`` or ``escort_time``.
+      facet: a field with one panel per value (optional).
+      out: file to save (``.png``, ``.pdf``, ``.svg``), optional.
+
+    Returns:
+      The :class:`matplotlib.figure.Figure` (close it when done).
+
+    Raises:
+      ValueError: on an unknown field or metric.
+    """
+    df, axes, episodes_dir = load_cells(cells)
+    metric = metric_name(metric)
+    fields = [("--x", x), ("--y", y)] + ([("--facet", facet)] if facet else [])
+    for flag, name in fields:
+        if name not in df.columns:
+            raise ValueError(f"{flag}: no field {name!r} in the cells table; axes: {', '.join(axes)}")
+    if len({name for _, name in fields}) < len(fields):
+        raise ValueError("--x, --y and --facet must be different fields")
+    for name in ("n", "successes", *([] if metric == "success_rate" else [metric])):
+        if name not in df.columns:
+            raise ValueError(f"heatmap: the cells table has no {name!r} column")
+    keys = [x, y] + ([facet] if facet else [])
+    pooled = [a for a in axes if a not in keys]
+    episodes = None
+    if metric in TIME_METRICS and pooled and episodes_dir is not None:
+        episodes = pd.read_parquet(episodes_dir, columns=[*keys, "outcome", *TIME_METRICS])
+    agg = aggregate_cells(df, keys, episodes)
+    rate = metric in RATE_METRICS
+    if rate:
+        vmin, vmax = 0.0, 1.0
+    else:
+        vmin, vmax = float(np.nanmin(agg[metric])), float(np.nanmax(agg[metric]))
+    facets = _levels(df[facet]) if facet else [None]
+    xs, ys = _levels(df[x]), _levels(df[y])
+    ncols = min(len(facets), 3)
+    nrows = -(-len(facets) // ncols)
+    width = max(4.0, max(2.4, 0.46 * len(xs) + 1.0) * ncols + 0.9)
+    height = max(2.0, 0.34 * len(ys) + 1.0) * nrows + 1.2
+    with plt.rc_context(PAPER_RC):
+        fig, grid = plt.subplots(nrows, ncols, figsize=(width, height), constrained_layout=True,
+                                 squeeze=False, sharex=True, sharey=True)
+        handles = {}
+        for ax, value in zip(grid.flat, facets, strict=False):
+            sub = agg if value is None else agg[agg[facet] == value]
+            src = df if value is None else df[df[facet] == value]
+            mesh = _panel(ax, sub, src, x, y, xs, ys, metric, vmin, vmax, handles)
+            if value is not None:
+                ax.set_title(f"{facet} = {value}")
+        for ax in grid.flat[len(facets):]:
+            ax.set_axis_off()
+        for ax in grid[-1]:
+            ax.set_xlabel(_label(x))
+        for ax in grid[:, 0]:
+            ax.set_ylabel(_label(y))
+        fig.colorbar(mesh, ax=grid, label=_label(metric), shrink=0.9)
+        if rate:
+            handles["ci"] = Patch(fc="none", ec="0.35", hatch="////", lw=0,
+                                  label=f"95% CI wider than ±{CI_HALF_WIDTH:.0%}")
+        fig.legend(handles=list(handles.values()), loc="outside lower center", ncols=2 if width >= 5.5 else 1)
+        fig.suptitle(_title(metric, pooled, agg.attrs["pooled_medians"]))
+        if out is not None:
+            fig.savefig(out, dpi=200)
+    return fig
+
+
+def _title(metric: str, pooled: list, medians) -> str:
+    what = _label(metric)
+    if not pooled:
+        return f"{what}\none sweep cell per square"
+    how = "median over episodes" if medians == "exact" else medians
+    how = "n-weighted" if metric in RATE_METRICS else how
+    return f"{what}\npooled over {', '.join(pooled)} ({how})"
+
+
+def _positions(series: pd.Series, levels: list):
+    """Centres and edges of an axis (data units if numeric, else 0..k-1)."""
+    if _numeric(series):
+        c = np.asarray(levels, np.float64)
+        return c, _edges(c)
+    c = np.arange(len(levels), dtype=np.float64)
+    return c, np.arange(len(levels) + 1) - 0.5
+
+
+def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
+    xc, xe = _positions(src[x], xs)
+    yc, ye = _positions(src[y], ys)
+    Z = np.full((len(ys), len(xs)), np.nan)
+    n = np.zeros_like(Z, dtype=np.int64)
+    ix = {v: i for i, v in enumerate(xs)}
+    iy = {v: i for i, v in enumerate(ys)}
+    for row in agg.itertuples(index=False):
+        r = row._asdict()
+        j, i = iy[r[y]], ix[r[x]]
+        Z[j, i], n[j, i] = r[metric], r["n"]
+    ax.set_facecolor("0.85")
+    cmap = plt.get_cmap(CMAP)
+    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), cmap=cmap, vmin=vmin, vmax=vmax, shading="flat")
+    rate = metric in RATE_METRICS
+    if rate:
+        lo, hi = wilson_interval(_rint(np.nan_to_num(Z) * n), np.where(n > 0, n, np.nan))
+    for j in range(len(ys)):
+        for i in range(len(xs)):
+            if n[j, i] == 0 or not np.isfinite(Z[j, i]):
+                continue
+            shade = cmap((Z[j, i] - vmin) / (vmax - vmin) if vmax > vmin else 0.5)
+            luminance = 0.2126 * shade[0] + 0.7152 * shade[1] + 0.0722 * shade[2]
+            text = f"{Z[j, i]:.2f}" if rate else f"{Z[j, i]:.0f}"
+            ax.text(xc[i], yc[j], f"{text}\n{n[j, i]}", ha="center", va="center", fontsize=7,
+                    linespacing=1.0, color="k" if luminance > 0.45 else "w")
+            if rate and (hi[j, i] - lo[j, i]) / 2 > CI_HALF_WIDTH:
+                ax.add_patch(Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j], fill=False,
+                                       hatch="////", ec="0.35", lw=0))
+    if rate and len(xs) > 1 and len(ys) > 1:
+        levels = [v for v in CONTOUR_LEVELS if np.nanmin(Z) < v < np.nanmax(Z)]
+        styles = {0.5: "--", 0.95: "-"}
+        if levels:
+            cs = ax.contour(xc, yc, np.ma.masked_invalid(Z), levels=levels, colors="w", linewidths=1.0,
+                            linestyles=[styles[v] for v in levels])
+            cs.set(path_effects=[pe.withStroke(linewidth=2.0, foreground="k")])
+        for v in CONTOUR_LEVELS:
+            handles[f"c{v}"] = Line2D([], [], color="w", lw=1.0, ls=styles[v],
+                                      path_effects=[pe.withStroke(linewidth=2.0, foreground="k")],
+                                      label=f"{v:.0%} contour")
+    values = {k: _fixed(src, k) for k in ("alpha_hat", "V_A", "V_D")}
+    lims = {"x": [xe[0], xe[-1]], "y": [ye[0], ye[-1]]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a skipped line is reported once, by the drawing call
+        for curve in theory_curves(x, y, tuple(lims["x"]), tuple(lims["y"]), values):
+            _include(lims[curve.bounded], curve.x if curve.bounded == "x" else curve.y)
+    # Drawn over the widened limits, so that a line spans the whole panel.
+    for curve in theory_curves(x, y, tuple(lims["x"]), tuple(lims["y"]), values):
+        line, = ax.plot(curve.x, curve.y, label=curve.label, **curve.style,
+                        path_effects=[pe.withStroke(linewidth=3.0, foreground="w")])
+        handles.setdefault(curve.label, line)
+    ax.set_xlim(*lims["x"])
+    ax.set_ylim(*lims["y"])
+    _ticks(ax.set_xticks, src[x], xc, xs)
+    _ticks(ax.set_yticks, src[y], yc, ys)
+    return mesh
+
+
+def _include(lim: list, values: np.ndarray):
+    """Widen ``lim`` (in place) to show ``values``, with a small margin."""
+    finite = values[np.isfinite(values)]
+    if len(finite) == 0:
+        return
+    pad = 0.04 * (lim[1] - lim[0])
+    lim[0] = min(lim[0], finite.min() - pad)
+    lim[1] = max(lim[1], finite.max() + pad)
+
+
+def _ticks(setter, series, centres, levels):
+    labels = [f"{v:g}" if _numeric(series) else str(v) for v in levels]
+    setter(centres, labels)
