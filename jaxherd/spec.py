@@ -286,19 +286,18 @@ def _check_static(where, key, value, fail):
 
 
 def to_toml(raw: dict) -> str:
-    """TOML text of a spec dict (tables of scalars, lists and ``{start, stop, num}`` tables)."""
+    """TOML text of a checked spec dict (tables of numbers, strings, lists and
+    ``{start, stop, num}`` tables)."""
     def value(v):
         if isinstance(v, bool):
             return "true" if v else "false"
         if isinstance(v, (int, float)):
             return repr(v)
-        if isinstance(v, str):
-            return json.dumps(v)
         if isinstance(v, (list, tuple)):
             return "[" + ", ".join(value(x) for x in v) + "]"
         if isinstance(v, dict):
             return "{" + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + "}"
-        raise SpecError(f"<dict>: cannot write {v!r} as TOML")
+        return json.dumps(v)  # a string: JSON escapes are TOML escapes
 
     lines = []
     for section, table in raw.items():

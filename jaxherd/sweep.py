@@ -560,6 +560,7 @@ class Progress:
         self.tty = getattr(self.stream, "isatty", lambda: False)()
         self.label, self.interval, self.clock = label, interval, clock
         self.t0 = self.last = clock()
+        self.width = 0  # longest line drawn: a shorter redraw pads over it
 
     def message(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
@@ -568,16 +569,22 @@ class Progress:
         self.done += n
         now = self.clock()
         if self.tty:
-            self.stream.write("\r" + self.line(now))
-            self.stream.flush()
+            self.redraw(self.line(now))
         elif now - self.last >= self.interval:
             self.message(self.line(now))
             self.last = now
 
     def close(self) -> None:
         if self.tty:
-            self.stream.write("\r")
-        self.message(self.line(self.clock()))
+            self.redraw(self.line(self.clock()))
+            self.stream.write("\n")
+        else:
+            self.message(self.line(self.clock()))
+
+    def redraw(self, line: str) -> None:
+        self.width = max(self.width, len(line))
+        self.stream.write("\r" + line.ljust(self.width))
+        self.stream.flush()
 
     def line(self, now: float) -> str:
         """``label [bar] done/total episodes, rate, ETA`` at clock time ``now``."""

@@ -344,4 +344,15 @@ def test_progress_redraws_one_line_on_a_terminal():
     bar.close()
     text = stream.getvalue()
     assert text.count("\r") == 3 and text.count("\n") == 1 and text.endswith("ETA 0 s\n")
-    assert "\rs [###############               ] 5/10 episodes (50%), 5.0 episodes/s, ETA 1 s" in text
+    assert "\rs [###############               ] 5/10 episodes (50%), 5.0 episodes/s, ETA 1 s\r" in text
+
+
+def test_progress_pads_a_shorter_redraw():
+    clock, stream = _Clock(), _Terminal()
+    bar = sweep.Progress(1000, stream=stream, label="s", clock=clock)
+    clock.t = 1.0
+    bar.update(1)  # ETA 16 min 39 s
+    clock.t = 2.0
+    bar.update(997)  # ETA 0 s: shorter, padded to the same width
+    first, second = stream.getvalue().split("\r")[1:]
+    assert len(first) == len(second) and second.rstrip().endswith("ETA 0 s")
