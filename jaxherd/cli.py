@@ -11,6 +11,7 @@ import json
 import sys
 
 from jaxherd import validate
+from jaxherd.spec import DEFAULT_CHUNK_SIZE
 
 DESIGN_FLAGS = (("--alpha-hat", "alpha_hat"), ("--K-p", "K_p"), ("--eps-P", "eps_P"),
                 ("--V-A", "V_A"), ("--V-D", "V_D"))
@@ -145,6 +146,22 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from jaxherd.sweep import run_sweep
+
+    if args.out is None and not args.dry_run:
+        raise UsageError("sweep: --out DIR is required (except with --dry-run)")
+    if args.chunk_size < 1:
+        raise UsageError(f"--chunk-size: must be an integer >= 1, got {args.chunk_size}")
+    report = run_sweep(args.spec, args.out, chunk_size=args.chunk_size, overwrite=args.overwrite,
+                       dry_run=args.dry_run, progress=not args.quiet)
+    if args.dry_run or args.quiet:
+        print("\n".join(report.lines()))
+    else:
+        print("\n".join(report.lines()[-2:]))
+    return 0
+
+
 def _add_episode_flags(p):
     p.add_argument("--scenario", default="paper")
     p.add_argument("--seed", type=int, default=0)
@@ -185,6 +202,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--facet", help="one panel per value of this field, e.g. strategy")
     p.add_argument("--out", metavar="FILE", help="output .png, .pdf or .svg (default DIR/heatmap_...png)")
     p.set_defaults(func=cmd_heatmap)
+
+    p = sub.add_parser("sweep", help="run (or resume) a parameter sweep from a TOML spec")
+    p.add_argument("spec", help="sweep spec (TOML), e.g. sweeps/smoke.toml")
+    p.add_argument("--out", metavar="DIR", help="output directory (rerun to resume)")
+    p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE,
+                   help=f"episodes per compiled batch (default {DEFAULT_CHUNK_SIZE})")
+    p.add_argument("--overwrite", action="store_true", help="replace a sweep directory with another spec")
+    p.add_argument("--dry-run", action="store_true", help="plan and time it; write nothing")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_sweep)
     return parser
 
 
