@@ -44,52 +44,67 @@ SUB_BATCH = 64
 cache (a plain vmap over thousands of episodes falls out of it)."""
 
 BLOCK = 25
-"""Control periods between two early-exit checks."""
-
-
-def _run_sub(keys, params: Params, config: Config, scenario: str) -> Summary:
-    """Run ``[S]`` episodes in blocks of :data:`BLOCK` periods until all have ended.
-
-    An ended episode is frozen by the step, so the extra periods of its block
-    change nothing: the summaries equal those of a full-horizon scan.
-    """
-    states = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(keys, params)
-    vstep = jax.vmap(lambda k, s, p: sim.step(k, s, config, p))
-    n_blocks = -(-config.horizon // BLOCK)
-
-    def cond(carry):
-        s, i = carry
-        return (i < n_blocks) & jnp.any(s.alive)
-
-    def body(carry):
-        s, i = carry
-        s = jax.lax.fori_loop(0, BLOCK, lambda _, s: vstep(keys, s, params), s)
-        return s, i + 1
-
-    final, _ = jax.lax.while_loop(cond, body, (states, jnp.zeros((), jnp.int32)))
-    return jax.vmap(lambda s: sim.summarize(s, config))(final)
+"""Control periods between two checks for ended episodes."""
 
 
 def _run_local(keys, params: Params, config: Config, scenario: str, sub_batch: int) -> Summary:
-    """Run a batch on one device as a sequence (``lax.map``) of sub-batches.
+    """Run a batch on one device through ``sub_batch`` lanes fed from a queue.
 
-    The batch is padded to whole sub-batches of exactly ``sub_batch``: XLA's
-    vectorised code differs in the last bits between shapes, and a chaotic
-    episode amplifies that, so every episode must see the same shape for its
-    result to be independent of the batch it came in.
+    Each lane steps one episode at a time, in blocks of :data:`BLOCK` control
+    periods; after every block the lanes whose episode has ended write its
+    summary and take the next episode of the batch, so a lane idles only
+    when the queue is empty. An ended episode is frozen by the step, so the
+    rest of its block changes nothing: every summary equals that of a
+    full-horizon scan. Lanes always have the same shape: XLA's vectorised
+    code differs in the last bits between shapes and a chaotic episode
+    amplifies that, so a fixed shape makes each result independent of the
+    batch it came in.
     """
     n = keys.shape[0]
-    sub = sub_batch
-    pad = (-n) % sub
+    lanes = sub_batch
+    pad = (-n) % lanes
+    if pad:  # fewer episodes than lanes (or a ragged tail): repeat the first
+        keys = jnp.concatenate([keys, jnp.broadcast_to(keys[:1], (pad,) + keys.shape[1:])])
+        params = jax.tree.map(lambda x: jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])]),
+                              params)
+    total = n + pad
 
-    def padded(x):
-        fill = jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])
-        x = jnp.concatenate([x, fill]) if pad else x
-        return x.reshape((-1, sub) + x.shape[1:])
+    def start(ep):
+        k, p = keys[ep], jax.tree.map(lambda x: x[ep], params)
+        return k, p, jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(k, p)
 
-    out = jax.lax.map(lambda kp: _run_sub(kp[0], kp[1], config, scenario),
-                      (padded(keys), jax.tree.map(padded, params)))
-    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:])[:n], out)
+    vstep = jax.vmap(lambda k, s, p: sim.step(k, s, config, p))
+    lane_ep = jnp.arange(lanes)
+    k0, p0, s0 = start(lane_ep)
+    empty = jax.eval_shape(lambda s: jax.vmap(lambda x: sim.summarize(x, config))(s), s0)
+    out = jax.tree.map(lambda x: jnp.zeros((total,) + x.shape[1:], x.dtype), empty)
+
+    def cond(c):
+        return jnp.any(c[0] < total)
+
+    def body(c):
+        lane_ep, next_ep, k, p, s, out = c
+        s = jax.lax.fori_loop(0, BLOCK, lambda _, s: vstep(k, s, p), s)
+        done = (~s.alive) & (lane_ep < total)
+        summary = jax.vmap(lambda x: sim.summarize(x, config))(s)
+        slot = jnp.where(done, lane_ep, total)  # out of range: dropped
+        out = jax.tree.map(lambda o, v: o.at[slot].set(v, mode="drop"), out, summary)
+        new_ep = next_ep + jnp.cumsum(done) - 1
+        lane_ep = jnp.where(done, jnp.where(new_ep < total, new_ep, total), lane_ep)
+        next_ep = next_ep + jnp.sum(done)
+
+        def refill(args):
+            k, p, s = args
+            k1, p1, s1 = start(jnp.minimum(lane_ep, total - 1))
+            pick = lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+            return (jnp.where(done, k1, k), jax.tree.map(pick, p1, p), jax.tree.map(pick, s1, s))
+
+        k, p, s = jax.lax.cond(jnp.any(done), refill, lambda args: args, (k, p, s))
+        return lane_ep, next_ep, k, p, s, out
+
+    carry = (lane_ep, jnp.asarray(lanes, lane_ep.dtype), k0, p0, s0, out)
+    out = jax.lax.while_loop(cond, body, carry)[-1]
+    return jax.tree.map(lambda x: x[:n], out)
 
 
 @partial(jax.jit, static_argnames=("config", "scenario", "sub_batch"))
@@ -97,10 +112,10 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
               sub_batch: int = SUB_BATCH) -> Summary:
     """Summaries of a batch of episodes, with early exit.
 
-    The batch is split over all local devices (when its size divides evenly),
-    and on each device into sub-batches of ``sub_batch`` episodes stepped in
-    blocks until every episode of the sub-batch has ended. Each episode's
-    result depends on its key and parameters alone.
+    The batch is split over all local devices (when its size divides evenly);
+    on each device ``sub_batch`` lanes step episodes in blocks and take the
+    next episode as soon as theirs has ended (early exit without idle lanes).
+    Each episode's result depends on its key and parameters alone.
 
     Args:
       keys: ``[B]`` PRNG keys, one per episode.
@@ -108,7 +123,7 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
       params: :class:`Params` whose every leaf has a leading batch axis ``B``
         (use :func:`broadcast_params` for one shared value).
       scenario: a name in :data:`jaxherd.scenarios.SCENARIOS`.
-      sub_batch: episodes stepped together (static).
+      sub_batch: lanes, i.e. episodes stepped together (static).
 
     Returns:
       A :class:`Summary` of ``[B]`` arrays.

@@ -1,0 +1,175 @@
+"""Throughput of the jitted, vmapped rollout against the plain-NumPy baseline.
+
+Run from the repository root::
+
+    python benchmarks/throughput.py --quick          # < 2 minutes
+    python benchmarks/throughput.py                  # the full table
+    python benchmarks/throughput.py --devices 1      # one XLA host device
+
+Writes a markdown table to stdout and ``--json`` (default
+``benchmarks/results.json``). "Alive env-steps" count only the control periods
+of episodes still running; compile time is reported apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import sys
+import time
+
+
+def _parse():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="a small subset (< 2 minutes)")
+    p.add_argument("--devices", type=int, default=2, help="XLA host devices (default 2: one per core)")
+    p.add_argument("--json", default="benchmarks/results.json")
+    p.add_argument("--baseline-episodes", type=int, default=2)
+    return p.parse_args()
+
+
+ARGS = _parse() if __name__ == "__main__" else None
+if ARGS is not None:
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + f" --xla_force_host_platform_device_count={ARGS.devices}")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxherd import batch, reference, scenarios, sim  # noqa: E402
+from jaxherd.types import ESCORT, Config, make_params  # noqa: E402
+
+
+def keys_for(n, seed=0):
+    return jax.vmap(lambda e: batch.episode_key(seed, 0, e))(np.arange(n))
+
+
+def rollout_rate(n_batch, config, scenario, reps=1):
+    """Alive env-steps/s of ``run_batch`` (compile excluded), compile time, horizon used."""
+    params = batch.broadcast_params(make_params(), n_batch)
+    keys = keys_for(n_batch)
+    t0 = time.perf_counter()
+    compiled = batch.run_batch.lower(keys, config, params, scenario).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(keys, params))
+    best = np.inf
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(compiled(keys, params))
+        best = min(best, time.perf_counter() - t0)
+    alive = int(np.asarray(out.steps).sum())
+    return dict(batch=n_batch, N=config.N, M=config.M, scenario=scenario,
+                alive_steps_per_s=alive / best, seconds=best, compile_s=compile_s,
+                mean_steps=alive / n_batch,
+                success=float(np.mean(np.asarray(out.outcome) == 0)))
+
+
+def stage_costs(n_batch, config, periods=200):
+    """Seconds per env-step of a capture-stage and an escort-stage step (vmapped, jitted)."""
+    p = make_params()
+    keys = keys_for(n_batch)
+    states = jax.vmap(lambda k: scenarios.paper_state(k, config, p))(keys)
+
+    @jax.jit
+    def advance(s):
+        vstep = jax.vmap(lambda k, s: sim.step(k, s, config, p))
+        return jax.lax.fori_loop(0, periods, lambda _, s: vstep(keys, s), s)
+
+    jax.block_until_ready(advance(states))
+    t0 = time.perf_counter()
+    after = jax.block_until_ready(advance(states))  # periods 0..199: all capture
+    capture = (time.perf_counter() - t0) / (periods * n_batch)
+    assert not bool(jnp.any(jax.vmap(lambda s: s.stage)(states) == ESCORT))
+    escort_states = advance(after)  # 200..399
+    t0 = time.perf_counter()
+    jax.block_until_ready(advance(escort_states))  # 400..599: escort
+    escort = (time.perf_counter() - t0) / (periods * n_batch)
+    frac = float(jnp.mean(escort_states.stage == ESCORT))
+    return dict(batch=n_batch, capture_step_ns=capture * 1e9, escort_step_ns=escort * 1e9,
+                escort_fraction=frac)
+
+
+def early_exit_saving(config, n_batch=1024):
+    """Share of the horizon's env-steps that early exit does not compute (paper scenario)."""
+    out = batch.run_batch(keys_for(n_batch), config, batch.broadcast_params(make_params(), n_batch))
+    steps = np.asarray(out.steps).reshape(-1, batch.SUB_BATCH)
+    blocks = np.ceil(steps.max(axis=1) / batch.BLOCK) * batch.BLOCK
+    computed = np.minimum(blocks, config.horizon).sum() * batch.SUB_BATCH
+    return dict(alive_fraction=float(steps.sum() / computed),
+                horizon_saved=float(1 - computed / (steps.size * config.horizon)))
+
+
+def main():
+    quick = ARGS.quick
+    rows = []
+    batches = (64, 4096) if quick else (1, 64, 1024, 4096, 16384)
+    for b in batches:
+        rows.append(rollout_rate(b, Config(), "paper"))
+        print(f"  batch {b}: {rows[-1]['alive_steps_per_s'] / 1e6:.3f} M alive env-steps/s", file=sys.stderr)
+    if not quick:
+        for n, m in ((5, 8), (8, 8), (3, 16)):
+            rows.append(rollout_rate(4096, Config(N=n, M=m), "paper"))
+        if "random" in scenarios.SCENARIOS:
+            rows.append(rollout_rate(4096, Config(), "random"))
+    stages = [stage_costs(4096, Config())]
+    if not quick:
+        stages.append(stage_costs(16384, Config()))
+    base = numpy_baseline(Config(), ARGS.baseline_episodes)
+    saving = early_exit_saving(Config())
+    ref_row = next(r for r in rows if r["batch"] == 4096 and r["N"] == 3 and r["M"] == 8)
+    result = dict(
+        machine=dict(platform=platform.platform(), processor=platform.processor(),
+                     cpus=os.cpu_count(), devices=[str(d) for d in jax.devices()],
+                     jax=jax.__version__, numpy=np.__version__),
+        rollouts=rows, stage_costs=stages, numpy_baseline_steps_per_s=base,
+        ratio_vs_numpy=ref_row["alive_steps_per_s"] / base, early_exit=saving,
+        peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    )
+    with open(ARGS.json, "w") as fh:
+        json.dump(result, fh, indent=2)
+    print(markdown(result))
+
+
+def numpy_baseline(config, n):
+    """Env-steps/s of :mod:`jaxherd.reference` on the same episodes, one at a time."""
+    p = make_params()
+    keys = keys_for(n)
+    total, seconds = 0, 0.0
+    for i in range(n):
+        state = reference.state_from_jax(scenarios.paper_state(keys[i], config, p))
+        words = np.asarray(jax.random.key_data(keys[i]))
+        t0 = time.perf_counter()
+        final, _ = reference.rollout(words, state, config, p, config.horizon)
+        seconds += time.perf_counter() - t0
+        total += int(final["step"])
+    return total / seconds
+
+
+def markdown(r):
+    lines = ["| scenario | N | M | batch | alive env-steps/s | compile [s] | mean steps | success |",
+             "|---|---|---|---|---|---|---|---|"]
+    for x in r["rollouts"]:
+        lines.append(f"| {x['scenario']} | {x['N']} | {x['M']} | {x['batch']} | "
+                     f"{x['alive_steps_per_s'] / 1e6:.3f} M | {x['compile_s']:.1f} | "
+                     f"{x['mean_steps']:.0f} | {x['success']:.3f} |")
+    lines.append("")
+    for s in r["stage_costs"]:
+        lines.append(f"- batch {s['batch']}: capture-stage step {s['capture_step_ns']:.0f} ns, "
+                     f"escort-stage step {s['escort_step_ns']:.0f} ns per env-step")
+    lines.append(f"- NumPy baseline (jaxherd.reference, one episode at a time): "
+                 f"{r['numpy_baseline_steps_per_s']:.0f} env-steps/s; JAX at batch 4,096 is "
+                 f"{r['ratio_vs_numpy']:.0f}x that")
+    e = r["early_exit"]
+    lines.append(f"- early exit: {100 * e['horizon_saved']:.0f} % of the horizon not computed; "
+                 f"{100 * e['alive_fraction']:.0f} % of computed env-steps are alive")
+    lines.append(f"- peak RSS {r['peak_rss_mib']:.0f} MiB; devices: {len(r['machine']['devices'])}, "
+                 f"{r['machine']['cpus']} CPUs, {r['machine']['processor'] or r['machine']['platform']}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
