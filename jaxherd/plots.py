@@ -378,9 +378,6 @@ def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | No
         for ax in grid[:, 0]:
             ax.set_ylabel(_label(y))
         fig.colorbar(mesh, ax=grid, label=_label(metric), shrink=0.9)
-        if rate:
-            handles["ci"] = Patch(fc="none", ec="0.35", hatch="////", lw=0,
-                                  label=f"95% CI wider than ±{CI_HALF_WIDTH:.0%}")
         fig.legend(handles=list(handles.values()), loc="outside lower center", ncols=2 if width >= 5.5 else 1)
         fig.suptitle(_title(metric, pooled, agg.attrs["pooled_medians"]))
         if out is not None:
@@ -435,6 +432,8 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
             if rate and (hi[j, i] - lo[j, i]) / 2 > CI_HALF_WIDTH:
                 ax.add_patch(Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j], fill=False,
                                        hatch="////", ec="0.35", lw=0))
+                handles["ci"] = Patch(fc="none", ec="0.35", hatch="////", lw=0,
+                                      label=f"95% CI wider than ±{CI_HALF_WIDTH:.0%}")
     if rate and len(xs) > 1 and len(ys) > 1:
         levels = [v for v in CONTOUR_LEVELS if np.nanmin(Z) < v < np.nanmax(Z)]
         styles = {0.5: "--", 0.95: "-"}
@@ -442,7 +441,7 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
             cs = ax.contour(xc, yc, np.ma.masked_invalid(Z), levels=levels, colors="w", linewidths=1.0,
                             linestyles=[styles[v] for v in levels])
             cs.set(path_effects=[pe.withStroke(linewidth=2.0, foreground="k")])
-        for v in CONTOUR_LEVELS:
+        for v in levels:
             handles[f"c{v}"] = Line2D([], [], color="w", lw=1.0, ls=styles[v],
                                       path_effects=[pe.withStroke(linewidth=2.0, foreground="k")],
                                       label=f"{v:.0%} contour")
@@ -477,3 +476,28 @@ def _include(lim: list, values: np.ndarray):
 def _ticks(setter, series, centres, levels):
     labels = [f"{v:g}" if _numeric(series) else str(v) for v in levels]
     setter(centres, labels)
+
+
+def outcome_table(cells, keys) -> str:
+    """A markdown table of the outcomes per value of ``keys``, pooled n-weighted.
+
+    Args:
+      cells: a sweep directory or a cells DataFrame.
+      keys: the fields of the rows (e.g. ``["strategy"]``); every other axis is pooled.
+
+    Returns:
+      Markdown: the keys, n, the success rate with its Wilson 95 % interval,
+      and the rate of every other outcome that occurs.
+    """
+    df, _, _ = load_cells(cells)
+    agg = aggregate_cells(df, list(keys))
+    others = [m for m in RATE_METRICS[1:] if m in agg.columns and (agg[m] > 0).any()]
+    head = [*keys, "n", "success [95 % CI]", *(m.removesuffix("_rate") for m in others)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in agg.itertuples(index=False):
+        r = r._asdict()
+        cells_ = [f"{r[k]:g}" if isinstance(r[k], float) else str(r[k]) for k in keys]
+        cells_ += [str(r["n"]), f"{r['success_rate']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}]"]
+        cells_ += [f"{r[m]:.3f}" for m in others]
+        lines.append("| " + " | ".join(cells_) + " |")
+    return "\n".join(lines)

@@ -177,6 +177,18 @@ def test_facets_share_one_colour_scale():
     assert [ax.get_title() for ax in fig.axes[:2]] == ["strategy = paper", "strategy = vertex"]
 
 
+def test_categorical_axis_and_outcome_table():
+    rows = [dict(alpha_hat=a, strategy=s, n=100, successes=60 + 10 * i)
+            for a in (0.45, 0.65) for i, s in enumerate(["paper", "vertex", "otp"])]
+    ax = plots.heatmap(pd.DataFrame(rows), "alpha_hat", "strategy").axes[0]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["paper", "vertex", "otp"]  # spec order
+    table = plots.outcome_table(hand_table(), ["beacon_speed"]).splitlines()
+    # beacon_speed 1.0 pools 90+990+50+1000 of 2150; breaches 10+10 of 2150.
+    assert table[0] == "| beacon_speed | n | success [95 % CI] | breach | timeout |"
+    assert table[2].startswith(f"| 1 | 2150 | {2130 / 2150:.3f} [")
+    assert table[2].endswith(f"| {20 / 2150:.3f} | 0.000 |")
+
+
 def test_bad_fields_and_metrics():
     with pytest.raises(ValueError, match="--y: no field 'nope'"):
         plots.heatmap(hand_table(), "alpha_hat", "nope")
