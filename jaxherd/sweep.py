@@ -561,6 +561,7 @@ class Progress:
         self.label, self.interval, self.clock = label, interval, clock
         self.t0 = self.last = clock()
         self.width = 0  # longest line drawn: a shorter redraw pads over it
+        self.shown = None  # episodes done in the last plain line
 
     def message(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
@@ -571,15 +572,18 @@ class Progress:
         if self.tty:
             self.redraw(self.line(now))
         elif now - self.last >= self.interval:
-            self.message(self.line(now))
-            self.last = now
+            self.plain(now)
 
     def close(self) -> None:
         if self.tty:
             self.redraw(self.line(self.clock()))
             self.stream.write("\n")
-        else:
-            self.message(self.line(self.clock()))
+        elif self.shown != self.done:
+            self.plain(self.clock())
+
+    def plain(self, now: float) -> None:
+        self.message(self.line(now))
+        self.last, self.shown = now, self.done
 
     def redraw(self, line: str) -> None:
         self.width = max(self.width, len(line))

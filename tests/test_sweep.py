@@ -333,6 +333,13 @@ def test_progress_plain_lines_every_interval():
         "s [###############               ] 50/100 episodes (50%), 2.5 episodes/s, ETA 20 s",
         "s [##############################] 100/100 episodes (100%), 4.0 episodes/s, ETA 0 s",
     ]
+    # When the last update already printed the final count, close adds nothing.
+    clock, stream = _Clock(), io.StringIO()
+    bar = sweep.Progress(10, stream=stream, label="s", interval=10.0, clock=clock)
+    clock.t = 10.0
+    bar.update(10)
+    bar.close()
+    assert stream.getvalue() == f"s [{'#' * 30}] 10/10 episodes (100%), 1.0 episodes/s, ETA 0 s\n"
 
 
 def test_progress_redraws_one_line_on_a_terminal():
