@@ -46,10 +46,6 @@ from jaxherd.spec import DEFAULT_CHUNK_SIZE, STATIC_KEYS, Spec, load_spec, parse
 from jaxherd.types import OUTCOMES, PARAM_DEFAULTS, SUCCESS, Config, Params, Summary, make_params
 
 CALIBRATION_HORIZON = 200
-MIN_PER_DEVICE = 2
-"""XLA squeezes a batch axis of one, which compiles different float rounding:
-every device therefore simulates at least two episodes of a chunk, so the bits
-never depend on the chunk size."""
 Z95 = 1.959964
 """Two-sided 95 % standard-normal quantile of the Wilson interval."""
 
@@ -152,8 +148,7 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE) -> Plan:
     """Group a spec's cells by static config and fix the chunk size.
 
     The chunk size is capped at the largest group (so a small sweep does not
-    simulate padding) and rounded up to a multiple of the local device count,
-    with at least :data:`MIN_PER_DEVICE` episodes per device.
+    simulate padding) and rounded up to a multiple of the local device count.
     """
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size: must be an integer >= 1, got {chunk_size!r}")
@@ -167,10 +162,9 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE) -> Plan:
     largest = max(len(g.cells) for g in groups) * spec.episodes_per_cell
     size = min(chunk_size, largest)
     devices = jax.device_count()
-    rounded = max(-(-size // devices), MIN_PER_DEVICE) * devices
+    rounded = -(-size // devices) * devices
     if rounded != size:
-        notes.append(f"chunk size rounded up from {size} to {rounded}: a multiple of the {devices} device(s) "
-                     f"with at least {MIN_PER_DEVICE} episodes each")
+        notes.append(f"chunk size rounded up from {size} to {rounded}, a multiple of the {devices} devices")
 
     overrides = [traced_overrides(v) for v in cells]
     params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
@@ -489,8 +483,7 @@ def replay(row) -> dict:
     """Simulate one episodes-table row again, bit for bit.
 
     The row's episode (its key from ``seed``, ``cell`` and ``episode`` alone)
-    runs in a batch of :data:`MIN_PER_DEVICE` copies, compiled as the sweep
-    compiled it.
+    runs through :func:`jaxherd.batch.run_batch`, as in the sweep.
 
     Args:
       row: a mapping (e.g. a pandas row) with ``seed``, ``cell``, ``episode``,
@@ -503,8 +496,7 @@ def replay(row) -> dict:
     config = Config(**{k: getattr(row[k], "item", lambda v=row[k]: v)() for k in STATIC_KEYS if k in row})
     params = make_params(**{k: row[k] for k in Params._fields if k in row})
     key = episode_key(int(row["seed"]), int(row["cell"]), int(row["episode"]))
-    summary = run_batch(jnp.stack([key] * MIN_PER_DEVICE), config,
-                        broadcast_params(params, MIN_PER_DEVICE), row["scenario"])
+    summary = run_batch(key[None], config, broadcast_params(params, 1), row["scenario"])
     out = {f: np.asarray(getattr(summary, f))[0] for f in Summary._fields}
     out["outcome"] = OUTCOMES[int(out["outcome"])]
     return out

@@ -150,7 +150,7 @@ def test_bitwise_equal_on_two_devices(base, spec_path, tmp_path):
     proc = cli_subprocess(sweep_argv(spec_path, tmp_path / "d2", 5), devices=2)
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
-    assert "note: chunk size rounded up from 5 to 6: a multiple of the 2 device(s)" in out
+    assert "note: chunk size rounded up from 5 to 6, a multiple of the 2 devices" in out
     assert "6 chunks of 6 on 2 x cpu" in out
     manifest = json.loads((tmp_path / "d2" / "manifest.json").read_text())
     assert manifest["devices"] == 2 and manifest["chunk_size"] == 6
@@ -294,7 +294,6 @@ def test_plan_chunks_cover_every_episode_once():
     assert sorted(seen) == [(c, e) for c in range(6) for e in range(7)]
     assert len(plan.tasks()) == 2 * 6  # 21 episodes per group in chunks of 4
     assert sweep.plan_sweep(spec, chunk_size=10_000).chunk_size == 21  # capped at the largest group
-    assert sweep.plan_sweep(spec, chunk_size=1).chunk_size == 2  # never a batch of one
 
 
 def test_wilson_interval_hand_values():
