@@ -91,14 +91,18 @@ def metric_name(metric: str) -> str:
 def canonical_columns(df: pd.DataFrame) -> pd.DataFrame:
     """Rename a cells table's ``rate_<outcome>`` and ``median_<x>_time`` columns to
     the names of :data:`METRICS` (a table may use either spelling)."""
-    renames = {}
+    renames, duplicates = {}, []
     for col in df.columns:
         if col.startswith(("rate_", "median_")):
             try:
-                renames[col] = metric_name(col)
+                name = metric_name(col)
             except ValueError:
                 continue
-    return df.rename(columns=renames)
+            if name in df.columns:  # e.g. rate_success beside success_rate
+                duplicates.append(col)
+            else:
+                renames[col] = name
+    return df.drop(columns=duplicates).rename(columns=renames)
 
 
 def _rint(a) -> np.ndarray:

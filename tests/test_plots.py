@@ -97,6 +97,7 @@ def test_aggregate_cells_exact_medians_from_episodes_and_identity_without_poolin
     assert agg.attrs["pooled_medians"] == "exact"
     assert agg["escort_time"].tolist() == [20.0, 5.0]  # successes only
     assert agg["capture_time"].tolist() == [7.0, 6.0]  # captured (finite) only
+    assert list(plots.canonical_columns(cells).columns).count("success_rate") == 1
     same = plots.aggregate_cells(cells, ["alpha_hat", "K_p", "beacon_speed"])
     assert (same["cells"] == 1).all()
     np.testing.assert_allclose(same["success_rate"], cells["success_rate"])
