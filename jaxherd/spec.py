@@ -20,11 +20,11 @@ import hashlib
 import itertools
 import json
 import math
+import tomllib
 import typing
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
 from jaxherd import validate
 from jaxherd.scenarios import SCENARIOS

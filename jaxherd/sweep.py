@@ -379,8 +379,8 @@ def cells_table(plan: Plan, episodes_dir) -> pd.DataFrame:
 
     Returns:
       One row per cell: :attr:`Plan.cells` plus ``n``, ``successes``,
-      ``success_rate``, ``ci_low``, ``ci_high``, ``rate_<outcome>`` for every
-      outcome, ``median_capture_time`` (over captured episodes) and
+      ``success_rate``, ``ci_low``, ``ci_high``, ``<outcome>_rate`` for every
+      other outcome, ``median_capture_time`` (over captured episodes) and
       ``median_escort_time`` (over successful episodes).
     """
     ep = pd.read_parquet(episodes_dir, columns=["cell", "outcome", "capture_time", "escort_time"])
@@ -394,8 +394,8 @@ def cells_table(plan: Plan, episodes_dir) -> pd.DataFrame:
     with np.errstate(invalid="ignore", divide="ignore"):
         table["success_rate"] = successes / n
         table["ci_low"], table["ci_high"] = wilson_interval(successes, n)
-        for name in OUTCOMES:
-            table[f"rate_{name}"] = counts[name].to_numpy() / n
+        for name in OUTCOMES[1:]:  # success_rate is above
+            table[f"{name}_rate"] = counts[name].to_numpy() / n
     captured = ep[np.isfinite(ep["capture_time"])]
     table["median_capture_time"] = captured.groupby("cell")["capture_time"].median().reindex(cells).to_numpy()
     succeeded = ep[ep["outcome"] == OUTCOMES[SUCCESS]]
@@ -605,4 +605,4 @@ def _duration(seconds: float) -> str:
 
 
 def _now() -> str:
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")

@@ -2,10 +2,10 @@
 
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
-import tomllib
 
 from jaxherd import cli
 from jaxherd.spec import PARAM_KEYS, STATIC_KEYS, SpecError, load_spec, parse_spec

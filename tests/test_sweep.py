@@ -115,10 +115,10 @@ def test_cells_table(base):
     assert np.array_equal(cells["success_rate"], cells["successes"] / 3)
     low, high = sweep.wilson_interval(cells["successes"], cells["n"])
     assert np.array_equal(cells["ci_low"], low) and np.array_equal(cells["ci_high"], high)
-    rates = cells[[f"rate_{o}" for o in OUTCOMES]]
+    rates = cells[["success_rate"] + [f"{o}_rate" for o in OUTCOMES[1:]]]
     assert np.allclose(rates.sum(axis=1), 1.0)
     timeout = episodes.groupby("cell")["outcome"].apply(lambda s: (s == "timeout").mean())
-    assert np.array_equal(cells["rate_timeout"], timeout)
+    assert np.array_equal(cells["timeout_rate"], timeout)
     captured = episodes[np.isfinite(episodes["capture_time"])].groupby("cell")["capture_time"].median()
     assert np.allclose(cells["median_capture_time"], captured.reindex(range(12)), equal_nan=True)
     # alpha_hat = 0.4 = alpha_V and beacon speed 2.5 x the bound are outside the theory.
