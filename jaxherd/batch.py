@@ -145,6 +145,35 @@ def broadcast_params(params: Params, batch: int) -> Params:
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), params)
 
 
+@partial(jax.jit, static_argnames=("config", "scenario", "sub_batch"))
+def record_episode(key, config: Config, params: Params, scenario: str = "paper",
+                   sub_batch: int = SUB_BATCH):
+    """One episode and its frames, computed in :func:`run_batch`'s lane shape.
+
+    The episode fills all ``sub_batch`` lanes (the vmapped step shape of
+    ``run_batch``), which keeps its trajectory close to the batch one: a
+    single-episode program rounds differently in the last bits, and a chaotic
+    episode amplifies that. The recording loop itself is compiled apart, so
+    equality with ``run_batch`` is not guaranteed to the last bit.
+
+    Returns:
+      ``(final_state, summary, frames)`` of the episode; ``frames`` is a
+      :class:`jaxherd.sim.Frame` stacked over ``config.horizon`` periods.
+    """
+    keys = jnp.repeat(key[None], sub_batch, axis=0)
+    lane_params = broadcast_params(params, sub_batch)
+    states = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(keys, lane_params)
+    vstep = jax.vmap(lambda k, s, p: sim._step(k, s, config, p))
+
+    def body(s, _):
+        s1, frame = vstep(keys, s, lane_params)
+        return s1, jax.tree.map(lambda x: x[0], frame)
+
+    final, frames = jax.lax.scan(body, states, None, length=config.horizon)
+    final = jax.tree.map(lambda x: x[0], final)
+    return final, sim.summarize(final, config), frames
+
+
 class EpisodeResult(NamedTuple):
     """What :func:`simulate` returns."""
 
@@ -161,9 +190,12 @@ def simulate(scenario: str = "paper", seed: int = 0, cell: int = 0, episode_inde
     Args:
       scenario: scenario name.
       seed, cell, episode_index: the episode key (:func:`episode_key`), so a
-        sweep row ``(seed, cell, episode)`` is replayed exactly.
+        sweep row ``(seed, cell, episode)`` is replayed exactly: the summary
+        comes from :func:`run_batch`, bit for bit the sweep's numbers.
       config: static configuration (default ``Config()``).
-      record: also return the frames of every control period.
+      record: also return the frames of every control period (from
+        :func:`record_episode`, whose trajectory equals the batch one up to
+        rounding in the last bits).
       **overrides: parameter values by :class:`Params` field name.
 
     Returns:
@@ -171,11 +203,11 @@ def simulate(scenario: str = "paper", seed: int = 0, cell: int = 0, episode_inde
       ``outcome_name``, the :class:`Params` used, the stacked
       :class:`jaxherd.sim.Frame` (None unless ``record``) and the obstacles.
     """
-    config = Config() if config is None else config
-    config = dataclasses.replace(config, record=record)
+    config = dataclasses.replace(Config() if config is None else config, record=False)
     params = make_params(**overrides)
     key = episode_key(seed, cell, episode_index)
-    final, summary, frames = episode_jit(key, config, params, scenario)
-    out = {k: v.item() for k, v in summary._asdict().items()}
+    summary = run_batch(key[None], config, broadcast_params(params, 1), scenario)
+    final, _, frames = record_episode(key, config, params, scenario)
+    out = {k: v.item() for k, v in jax.tree.map(lambda x: x[0], summary)._asdict().items()}
     out["outcome_name"] = OUTCOMES[out["outcome"]]
-    return EpisodeResult(out, params, frames, final.obstacles)
+    return EpisodeResult(out, params, frames if record else None, final.obstacles)

@@ -88,9 +88,13 @@ def _episode(args, record: bool):
         raise UsageError(f"--scenario: must be one of {', '.join(SCENARIOS)}, got {args.scenario!r}")
     if args.seed < 0:
         raise UsageError(f"--seed: must be an integer >= 0, got {args.seed}")
+    if args.horizon < 1:
+        raise UsageError(f"--horizon: must be an integer >= 1, got {args.horizon}")
+    if not args.dt > 0:
+        raise UsageError(f"--dt: must be > 0, got {args.dt}")
     overrides = {**_parse_set(args.set), **_design_overrides(args)}
     validate.check_params(overrides)
-    config = Config(N=args.N, controller=args.controller)
+    config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
     return config, simulate(args.scenario, args.seed, args.cell, args.episode, config, record=record,
                             **overrides)
 
@@ -168,6 +172,8 @@ def _add_episode_flags(p):
     p.add_argument("--cell", type=int, default=0, help="sweep cell index (replays a sweep row)")
     p.add_argument("--episode", type=int, default=0, help="episode index within the cell")
     p.add_argument("--controller", choices=("corrected", "printed"), default="corrected")
+    p.add_argument("--horizon", type=int, default=4000, help="control periods (default 4000)")
+    p.add_argument("--dt", type=float, default=0.05, help="control period [s] (default 0.05)")
     _add_design_flags(p)
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
 

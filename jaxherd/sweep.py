@@ -505,28 +505,27 @@ def replay(row) -> dict:
 def replay_command(row) -> str:
     """The ``jaxherd run`` command that replays one episodes-table row.
 
-    ``jaxherd run`` compiles a single episode without a batch axis, so the
-    float statistics may differ from the row in their last bits (the episode,
-    its key and parameters are the same); :func:`replay` is exact.
+    ``jaxherd run`` computes the episode in the same lane shape as the sweep
+    (:func:`jaxherd.batch.record_episode`), so it reproduces the row exactly.
 
     Args:
       row: a mapping (e.g. a pandas row) with ``seed``, ``cell``, ``episode``,
         ``scenario``, the replay statics and the traced parameters.
 
     Raises:
-      ValueError: the row's ``horizon`` or ``dt`` is not the ``jaxherd run``
-        default (replay with :func:`jaxherd.batch.simulate` and a ``Config``).
+      ValueError: the row has a static setting ``jaxherd run`` cannot set.
     """
     default = Config()
-    if row["horizon"] != default.horizon or row["dt"] != default.dt:
-        raise ValueError(f"horizon/dt: jaxherd run uses horizon {default.horizon}, dt {default.dt}; this row "
-                         f"has {row['horizon']}, {row['dt']}: replay with jaxherd.batch.simulate(config=...)")
     extra = [k for k in STATIC_KEYS if k in row and k not in ("N", "controller", "horizon", "dt")]
     if extra:
         raise ValueError(f"{extra[0]}: jaxherd run cannot set it; "
                          "replay with jaxherd.batch.simulate(config=...)")
     parts = ["jaxherd run", f"--scenario {row['scenario']}", f"--seed {row['seed']}", f"--cell {row['cell']}",
              f"--episode {row['episode']}", f"--N {row['N']}", f"--controller {row['controller']}"]
+    if row["horizon"] != default.horizon:
+        parts.append(f"--horizon {row['horizon']}")
+    if row["dt"] != default.dt:
+        parts.append(f"--dt {row['dt']!r}")
     for name in Params._fields:
         if name in row:
             value = row[name]

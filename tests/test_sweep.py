@@ -239,7 +239,7 @@ def test_rows_replay_bitwise(base):
 
 
 def test_simulate_replays_the_same_episode(base):
-    # The unbatched single-episode compile may round differently in the last bits.
+    # simulate() runs the episode in the sweep's lane shape: the same bits.
     episodes, _ = tables(base)
     row = episodes[(episodes["cell"] == 9) & (episodes["episode"] == 2)].iloc[0]
     config = Config(N=int(row["N"]), horizon=int(row["horizon"]), dt=float(row["dt"]))
@@ -247,7 +247,7 @@ def test_simulate_replays_the_same_episode(base):
                    alpha_hat=row["alpha_hat"], beacon_speed=row["beacon_speed"], eps_P=row["eps_P"])
     assert res.summary["outcome_name"] == row["outcome"]
     for name in sweep.SUMMARY_COLUMNS:
-        assert res.summary[name] == pytest.approx(row[name], rel=1e-4), name
+        assert res.summary[name] == row[name], name
 
 
 def test_replay_command():
@@ -259,8 +259,11 @@ def test_replay_command():
     args = cli.build_parser().parse_args(command.split()[1:])
     assert (args.seed, args.cell, args.episode, args.N, args.controller) == (3, 5, 11, 4, "printed")
     assert cli._parse_set(args.set) == {"alpha_hat": 0.55, "x_P": [5.0, 21.0]}
-    with pytest.raises(ValueError, match="horizon/dt"):
-        sweep.replay_command({**row, "horizon": 200})
+    short = sweep.replay_command({**row, "horizon": 200, "dt": 0.1})
+    assert short.endswith("--controller printed --horizon 200 --dt 0.1 "
+                          "--set alpha_hat=0.55 --set x_P=[5.0,21.0]")
+    args = cli.build_parser().parse_args(short.split()[1:])
+    assert (args.horizon, args.dt) == (200, 0.1)
 
 
 def test_plan_theory_guarantee_and_derived_design():
