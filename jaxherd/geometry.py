@@ -128,5 +128,6 @@ def obstacle_distance(p, centres, radii, mask):
     unit vectors from each obstacle centre to the point ``[..., M, 2]``.
     """
     diff = p[..., None, :] - centres
-    dist = numerics.safe_norm(diff) - radii
-    return jnp.where(mask, dist, FAR), numerics.unit_vector(diff)
+    norm = numerics.safe_norm(diff)
+    unit = diff * numerics.safe_div(1.0, norm)[..., None]  # one root per pair, not two
+    return jnp.where(mask, norm - radii, FAR), unit

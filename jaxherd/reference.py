@@ -264,12 +264,13 @@ def obstacle_centres(obs: dict, t):
 def repulsion(points, centres, obs: dict, gain, reach, d_floor=1e-2):
     """Obstacle repulsion on ``points [..., 2]`` and their clearances ``[...]``."""
     diff = points[..., None, :] - centres
-    dist = np.where(obs["mask"], safe_norm(diff) - obs["radius"], FAR)
-    unit = unit_vector(diff)
-    d = np.maximum(dist, d_floor)
+    norm = safe_norm(diff)
+    dist = np.where(obs["mask"], norm - obs["radius"], FAR)
+    unit = diff * safe_div(1.0, norm)[..., None]
+    inv_d = 1.0 / np.maximum(dist, d_floor)
     active = dist < reach
-    mag = np.where(active, gain * (1.0 / d - 1.0 / reach) / d**2, 0.0)
-    return np.sum(mag[..., None] * unit, axis=-2), np.min(dist, axis=-1)
+    mag = np.where(active, gain * (inv_d - 1.0 / reach) * inv_d * inv_d, 0.0)
+    return np.sum(mag[..., None] * unit, axis=-2), np.min(dist, axis=-1, initial=FAR)
 
 
 # --- capture stage ----------------------------------------------------------

@@ -25,7 +25,7 @@ def repulsion(p, centres, obs: Obstacles, gain, reach, d_floor=1e-2):
       distance to any obstacle boundary.
     """
     dist, unit = geometry.obstacle_distance(p, centres, obs.radius, obs.mask)
-    d = jnp.maximum(dist, d_floor)
+    inv_d = 1.0 / jnp.maximum(dist, d_floor)
     active = dist < reach
-    mag = jnp.where(active, gain * (1.0 / d - 1.0 / reach) / d**2, 0.0)
+    mag = jnp.where(active, gain * (inv_d - 1.0 / reach) * inv_d * inv_d, 0.0)
     return jnp.sum(mag[..., None] * unit, axis=-2), jnp.min(dist, axis=-1, initial=geometry.FAR)
