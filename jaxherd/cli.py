@@ -2,12 +2,17 @@
 
 Every subcommand parses its arguments, validates them (one-line errors, exit
 code 2, no traceback) and calls a function a notebook user can call too.
+
+On the CPU the command line runs one XLA host device per core (batches are
+sharded over devices, so every core works); set ``XLA_FLAGS`` yourself with
+``--xla_force_host_platform_device_count=K`` to choose another count.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from jaxherd import validate
@@ -221,7 +226,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _use_every_core() -> None:
+    """One XLA host device per CPU core, unless ``XLA_FLAGS`` already says.
+
+    Effective only before JAX's first computation (when it reads the flags),
+    i.e. when ``main`` is the program's entry point.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        count = os.cpu_count() or 1
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={count}".strip()
+
+
 def main(argv=None) -> int:
+    _use_every_core()
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
