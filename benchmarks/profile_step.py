@@ -1,0 +1,56 @@
+"""Where a step's work goes: XLA's HLO cost analysis of the whole step and of
+its parts, for one paper episode (N = 3, M = 8).
+
+    python benchmarks/profile_step.py
+
+Prints a markdown table of flops and transcendental operations per env-step
+(the numbers the compiler's cost model assigns; they are counts, not seconds).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxherd import batch, capture, design, escort, geometry, scenarios, sim, world
+from jaxherd.types import Config, make_params
+
+
+def cost(fn, *args):
+    analysis = jax.jit(fn).lower(*args).compile().cost_analysis()
+    return int(analysis.get("flops", 0)), int(analysis.get("transcendentals", 0))
+
+
+def main():
+    cfg, p = Config(), make_params()
+    key = batch.episode_key(0, 0, 0)
+    s = scenarios.paper_state(key, cfg, p)
+    dsn = design.design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, cfg.N)
+    targets = geometry.formation_targets(s.r_pc, dsn.eps_D, cfg.N)
+    agents = jnp.concatenate([s.x_A[None], s.x_D])
+    rows = [
+        ("whole step", cost(lambda k, s: sim.step(k, s, cfg, p), key, s), "both stages' work, every period"),
+        ("assignment (N! = 6 permutations)",
+         cost(lambda x, t: capture.assign(cfg, x, t, p.V_D), s.x_D, targets),
+         "capture only; needed at pursuit-circle events"),
+        ("capture tracking (APF)", cost(lambda x, t, o: capture.tracking_control(
+            x, t, world.obstacle_centres(o, 1.0), o, p), s.x_D, targets, s.obstacles), "capture only"),
+        ("capture-complete test", cost(lambda a, x, sl, r: capture.capture_complete(
+            a, x, sl, r, dsn.eps_D, dsn.eps_B, p, cfg.N), s.x_A, s.x_D, s.slot, s.r_pc), "capture only"),
+        ("plan layer (fence velocity)", cost(lambda x, o: escort.plan_layer(
+            cfg, x, world.obstacle_centres(o, 1.0), o, dsn.V_B, p), s.x_D, s.obstacles), "escort"),
+        ("obstacle distances, 4 agents x 8 slots", cost(lambda a, o: world.repulsion(
+            a, world.obstacle_centres(o, 1.0), o, 1.0, 1.0), agents, s.obstacles),
+         "one of several such evaluations per step"),
+        ("design (Theorems 2, 3)",
+         cost(lambda q: design.design(q.alpha_hat, q.K_p, q.eps_P, q.V_A, q.V_D, cfg.N), p),
+         "loop-invariant"),
+    ]
+    print("| part | flops | transcendentals | note |")
+    print("|---|---|---|---|")
+    for name, (flops, trans), note in rows:
+        print(f"| {name} | {flops} | {trans} | {note} |")
+
+
+if __name__ == "__main__":
+    main()
