@@ -18,7 +18,9 @@ import json
 import os
 import platform
 import resource
+import subprocess
 import sys
+import tempfile
 import time
 
 
@@ -68,39 +70,96 @@ def rollout_rate(n_batch, config, scenario, reps=1):
                 success=float(np.mean(np.asarray(out.outcome) == 0)))
 
 
-def stage_costs(n_batch, config, periods=200):
-    """Seconds per env-step of a capture-stage and an escort-stage step (vmapped, jitted)."""
+def stage_costs(n_batch, config, periods=100):
+    """Nanoseconds per env-step of a capture-stage and of an escort-stage step.
+
+    Jitted and vmapped in lanes of ``batch.SUB_BATCH`` episodes (``lax.map``
+    over them), as ``run_batch`` steps them, on one device.
+    """
     p = make_params()
-    keys = keys_for(n_batch)
-    states = jax.vmap(lambda k: scenarios.paper_state(k, config, p))(keys)
+    lanes = batch.SUB_BATCH
+    keys = keys_for(n_batch).reshape(-1, lanes)
+    states = jax.vmap(jax.vmap(lambda k: scenarios.paper_state(k, config, p)))(keys)
 
     @jax.jit
     def advance(s):
         vstep = jax.vmap(lambda k, s: sim.step(k, s, config, p))
-        return jax.lax.fori_loop(0, periods, lambda _, s: vstep(keys, s), s)
+        return jax.lax.map(lambda ks: jax.lax.fori_loop(0, periods, lambda _, s: vstep(ks[0], s), ks[1]),
+                           (keys, s))
 
-    jax.block_until_ready(advance(states))
-    t0 = time.perf_counter()
-    after = jax.block_until_ready(advance(states))  # periods 0..199: all capture
-    capture = (time.perf_counter() - t0) / (periods * n_batch)
-    assert not bool(jnp.any(jax.vmap(lambda s: s.stage)(states) == ESCORT))
-    escort_states = advance(after)  # 200..399
-    t0 = time.perf_counter()
-    jax.block_until_ready(advance(escort_states))  # 400..599: escort
-    escort = (time.perf_counter() - t0) / (periods * n_batch)
-    frac = float(jnp.mean(escort_states.stage == ESCORT))
-    return dict(batch=n_batch, capture_step_ns=capture * 1e9, escort_step_ns=escort * 1e9,
-                escort_fraction=frac)
+    def timed(s):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(advance(s))
+        return out, (time.perf_counter() - t0) / (periods * n_batch) * 1e9
+
+    after, _ = timed(states)  # compile; periods 0..99 are all capture (capture ends near 121)
+    _, capture = timed(states)
+    escort_states = advance(advance(after))  # to period 300
+    _, escort = timed(escort_states)  # 300..399: escort
+    assert bool(jnp.all(escort_states.stage == ESCORT) | ~jnp.all(escort_states.alive))
+    return dict(batch=n_batch, capture_step_ns=capture, escort_step_ns=escort)
 
 
-def early_exit_saving(config, n_batch=1024):
+def lane_periods(steps, lanes, block):
+    """Control periods the lanes of :func:`jaxherd.batch.run_batch` compute for one
+    device's episodes of these lengths (the lane queue, replayed in Python)."""
+    steps = list(steps)
+    lane_ep = list(range(min(lanes, len(steps)))) + [None] * max(0, lanes - len(steps))
+    elapsed = [0] * lanes
+    nxt, blocks = len([e for e in lane_ep if e is not None]), 0
+    while any(e is not None for e in lane_ep):
+        blocks += 1
+        for i, e in enumerate(lane_ep):
+            if e is None:
+                continue
+            elapsed[i] += block
+            if elapsed[i] >= steps[e]:
+                lane_ep[i], elapsed[i] = (nxt, 0) if nxt < len(steps) else (None, 0)
+                nxt += nxt < len(steps)
+    return blocks * block * lanes
+
+
+def early_exit_saving(config, n_batch=4096):
     """Share of the horizon's env-steps that early exit does not compute (paper scenario)."""
     out = batch.run_batch(keys_for(n_batch), config, batch.broadcast_params(make_params(), n_batch))
-    steps = np.asarray(out.steps).reshape(-1, batch.SUB_BATCH)
-    blocks = np.ceil(steps.max(axis=1) / batch.BLOCK) * batch.BLOCK
-    computed = np.minimum(blocks, config.horizon).sum() * batch.SUB_BATCH
+    steps = np.asarray(out.steps)
+    shards = np.array_split(steps, jax.device_count())
+    computed = sum(lane_periods(s, batch.SUB_BATCH, batch.BLOCK) for s in shards)
     return dict(alive_fraction=float(steps.sum() / computed),
                 horizon_saved=float(1 - computed / (steps.size * config.horizon)))
+
+
+SWEEP_SPEC = """[sweep]
+name = "bench"
+episodes_per_cell = 4096
+seed = 0
+scenario = "paper"
+
+[axes]
+alpha_hat = [0.6, 0.65]
+"""
+
+
+def sweep_command_rate():
+    """Alive env-steps/s of a whole ``jaxherd sweep`` command on a 2 x 4,096-episode spec.
+
+    Wall time of the subprocess: interpreter and JAX start-up, compile,
+    simulation and parquet writing included.
+    """
+    import pandas as pd
+
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = os.path.join(tmp, "bench.toml")
+        with open(spec, "w") as fh:
+            fh.write(SWEEP_SPEC)
+        out = os.path.join(tmp, "run")
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={ARGS.devices}")
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "jaxherd.cli", "sweep", spec, "--out", out, "--quiet",
+                        "--chunk-size", "4096"], check=True, env=env, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+        steps = int(pd.read_parquet(os.path.join(out, "episodes"), columns=["steps"])["steps"].sum())
+    return dict(episodes=2 * 4096, wall_s=wall, alive_steps_per_s=steps / wall)
 
 
 def main():
@@ -120,13 +179,14 @@ def main():
         stages.append(stage_costs(16384, Config()))
     base = numpy_baseline(Config(), ARGS.baseline_episodes)
     saving = early_exit_saving(Config())
+    sweep_row = sweep_command_rate()
     ref_row = next(r for r in rows if r["batch"] == 4096 and r["N"] == 3 and r["M"] == 8)
     result = dict(
         machine=dict(platform=platform.platform(), processor=platform.processor(),
                      cpus=os.cpu_count(), devices=[str(d) for d in jax.devices()],
                      jax=jax.__version__, numpy=np.__version__),
         rollouts=rows, stage_costs=stages, numpy_baseline_steps_per_s=base,
-        ratio_vs_numpy=ref_row["alive_steps_per_s"] / base, early_exit=saving,
+        ratio_vs_numpy=ref_row["alive_steps_per_s"] / base, early_exit=saving, sweep_command=sweep_row,
         peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     )
     with open(ARGS.json, "w") as fh:
@@ -163,6 +223,10 @@ def markdown(r):
     lines.append(f"- NumPy baseline (jaxherd.reference, one episode at a time): "
                  f"{r['numpy_baseline_steps_per_s']:.0f} env-steps/s; JAX at batch 4,096 is "
                  f"{r['ratio_vs_numpy']:.0f}x that")
+    w = r["sweep_command"]
+    lines.append(f"- whole `jaxherd sweep` command, {w['episodes']} episodes: {w['wall_s']:.1f} s wall, "
+                 f"{w['alive_steps_per_s'] / 1e6:.3f} M alive env-steps/s "
+                 "(start-up, compile, parquet included)")
     e = r["early_exit"]
     lines.append(f"- early exit: {100 * e['horizon_saved']:.0f} % of the horizon not computed; "
                  f"{100 * e['alive_fraction']:.0f} % of computed env-steps are alive")
