@@ -213,3 +213,15 @@ def test_no_obstacle_slots():
     s = sim.initial_state(jnp.zeros(2), scenarios.paper_defenders(cfg, p), empty, cfg, p)
     s = run_steps(batch.episode_key(0, 0, 0), s, cfg, p, 3, step_jit)
     assert bool(s.alive) and float(s.min_clearance) == geometry.FAR  # no obstacle anywhere
+
+
+def test_summary_rollout_memory_does_not_grow_with_the_horizon(paper_params):
+    keys = keys_for(64)
+    params = batch.broadcast_params(paper_params, 64)
+    sizes = []
+    for horizon in (200, 2000):
+        compiled = batch.run_batch.lower(keys, Config(horizon=horizon), params).compile()
+        m = compiled.memory_analysis()
+        sizes.append((m.temp_size_in_bytes, m.output_size_in_bytes))
+    assert sizes[0] == sizes[1]
+    assert sizes[0][0] < 1 << 20  # well under a MiB for 64 lanes
