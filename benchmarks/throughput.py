@@ -94,7 +94,7 @@ def stage_costs(n_batch, config, periods=100):
 
     after, _ = timed(states)  # compile; periods 0..99 are all capture (capture ends near 121)
     _, capture = timed(states)
-    escort_states = advance(advance(after))  # to period 300
+    escort_states = jax.block_until_ready(advance(advance(after)))  # to period 300
     _, escort = timed(escort_states)  # 300..399: escort
     assert bool(jnp.all(escort_states.stage == ESCORT) | ~jnp.all(escort_states.alive))
     return dict(batch=n_batch, capture_step_ns=capture, escort_step_ns=escort)
