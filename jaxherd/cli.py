@@ -93,13 +93,9 @@ def _episode(args, record: bool):
         raise UsageError(f"--scenario: must be one of {', '.join(SCENARIOS)}, got {args.scenario!r}")
     if args.seed < 0:
         raise UsageError(f"--seed: must be an integer >= 0, got {args.seed}")
-    if args.horizon < 1:
-        raise UsageError(f"--horizon: must be an integer >= 1, got {args.horizon}")
-    if not args.dt > 0:
-        raise UsageError(f"--dt: must be > 0, got {args.dt}")
     overrides = {**_parse_set(args.set), **_design_overrides(args)}
     validate.check_params(overrides)
-    config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
+    config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)  # checks both
     return config, simulate(args.scenario, args.seed, args.cell, args.episode, config, record=record,
                             **overrides)
 
