@@ -19,6 +19,8 @@ from jaxherd import cli
     (["run", "--set", "bogus=1"], "bogus"),
     (["run", "--scenario", "nowhere"], "--scenario"),
     (["run", "--set", "alpha_hat"], "--set"),
+    (["run", "--horizon", "0"], "horizon"),
+    (["run", "--dt", "-1"], "dt"),
 ])
 def test_bad_arguments_one_line_exit_2(argv, name, capsys):
     assert cli.main(argv) == 2
