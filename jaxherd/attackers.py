@@ -1,15 +1,83 @@
-"""The attacker of Section V (PAPER_NOTES): risk-averse APF evasion from any
-defender within R_e, otherwise a drive for the protected area (capture) or
-random breakthrough headings held 0.5-2 s (escort), a share of them aimed at a
-fence vertex; always at full speed, with mild obstacle avoidance."""
+"""Attacker strategies (:data:`jaxherd.types.STRATEGIES`), one compiled function
+for all of them: the strategy is a traced code drawn per episode.
+
+Every strategy shares the risk-averse part of the Section V attacker
+(PAPER_NOTES): APF evasion from any defender within its escape range R_e
+(both stages; it is what makes herding possible), and mild obstacle
+avoidance. In the capture stage every strategy drives for the protected area
+(there is no fence to break yet); in the escort they differ:
+
+- ``paper``: random breakthrough headings held ``hold_min``-``hold_max`` s, a
+  share ``vertex_prob`` of them aimed at a fence vertex.
+- ``vertex``: the fence vertex between the two adjacent defenders nearest to it.
+- ``otp``: the optimal target point (Appendix A) of the edge with the
+  smallest risk margin RM = J / (1 - a^2), a the attacker's own speed ratio:
+  the foot of that defender's Apollonius centre on the edge, clipped to it.
+- ``dash``: one fixed heading, drawn at reset.
+- ``feint``: alternates between two headings drawn at reset, switching at the
+  random segment ends of ``paper`` (counter-based draws).
+- ``goal``: keeps driving for the protected area.
+
+Each episode also draws its escape range and its speed fraction (the attacker
+always moves at exactly speed_fraction * V_A <= V_A).
+"""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import jax
 import jax.numpy as jnp
 
-from jaxherd import numerics, world
+from jaxherd import geometry, numerics, world
+from jaxherd.types import STRATEGIES, WEIGHT_PARAMS, Params
 
 AVOID_WEIGHT = 0.3  # weight of obstacle avoidance against the drive ("mild")
+
+
+class Traits(NamedTuple):
+    """One episode's attacker, drawn at reset (stored in the State)."""
+
+    strategy: jax.Array  # int32 index into STRATEGIES
+    escape_range: jax.Array  # R_e
+    speed_fraction: jax.Array  # of V_A
+    headings: jax.Array  # [2] dash heading; feint alternates between the two [rad]
+
+
+def weights(params: Params):
+    """Strategy weights ``[len(STRATEGIES)]`` in the order of STRATEGIES (not normalised)."""
+    return jnp.stack([getattr(params, w) for w in WEIGHT_PARAMS])
+
+
+def draw_strategy(u, params: Params):
+    """Strategy code at uniform quantile ``u``: the inverse CDF of the normalised
+    weights (a zero-weight strategy is never drawn)."""
+    cum = jnp.cumsum(weights(params))
+    code = jnp.sum(cum <= u * cum[-1])
+    return jnp.minimum(code, len(STRATEGIES) - 1).astype(jnp.int32)
+
+
+def sample_traits(key, params: Params) -> Traits:
+    """Draw an episode's strategy, escape range, speed fraction and headings."""
+    dtype = params.V_A.dtype
+    k_s, k_r, k_v, k_h = jax.random.split(key, 4)
+    return Traits(
+        strategy=draw_strategy(jax.random.uniform(k_s, (), dtype), params),
+        escape_range=numerics.from_range(jax.random.uniform(k_r, (), dtype), params.R_e),
+        speed_fraction=numerics.from_range(jax.random.uniform(k_v, (), dtype), params.att_speed),
+        headings=jax.random.uniform(k_h, (2,), dtype, 0.0, 2 * jnp.pi),
+    )
+
+
+def nominal_traits(params: Params) -> Traits:
+    """A deterministic attacker: the heaviest strategy, mid-range R_e and speed, headings 0."""
+    dtype = params.V_A.dtype
+    return Traits(
+        strategy=jnp.argmax(weights(params)).astype(jnp.int32),
+        escape_range=numerics.from_range(jnp.asarray(0.5, dtype), params.R_e),
+        speed_fraction=numerics.from_range(jnp.asarray(0.5, dtype), params.att_speed),
+        headings=jnp.zeros(2, dtype),
+    )
 
 
 def draw_segment(k0, k1, count, params, n: int):
@@ -25,6 +93,21 @@ def draw_segment(k0, k1, count, params, n: int):
     return hold, vertex, 2 * jnp.pi * u[2]
 
 
+def advance_segment(k0, k1, escorting, timer, count, vertex, angle, dt, params, n: int):
+    """Start a new heading segment whenever the current one has run out (escort only).
+
+    Returns:
+      ``(timer, count, vertex, angle)`` after this period; ``count`` is the
+      number of segments drawn, so the current one is number ``count - 1``.
+    """
+    new = escorting & (timer <= 0)
+    hold, v, a = draw_segment(k0, k1, count, params, n)
+    vertex = jnp.where(new, v, vertex)
+    angle = jnp.where(new, a, angle)
+    timer = jnp.where(new, hold, timer) - jnp.where(escorting, dt, 0.0)
+    return timer, count + new.astype(jnp.uint32), vertex, angle
+
+
 def evasion(x_A, x_D, R_e):
     """APF evasion force from defenders within R_e, and whether any is that close."""
     diff = x_A - x_D
@@ -35,15 +118,104 @@ def evasion(x_A, x_D, R_e):
     return jnp.sum(mag[:, None] * numerics.unit_vector(diff), axis=0), jnp.any(near)
 
 
-def paper_attacker(x_A, x_D, escorting, beacons, vertex, angle, centres, obstacles, params):
-    """Attacker velocity ``[2]``, saturated at att_speed * V_A."""
+def _pick(onehot, rows):
+    """``rows[k]`` for the one True of ``onehot [n]`` (a masked sum: cheaper than a gather under vmap)."""
+    return jnp.sum(jnp.where(onehot[:, None], rows, 0.0), axis=0)
+
+
+def guards(slot):
+    """``guards [N, N]``: ``guards[d, i]`` is True when defender d guards edge i."""
+    return slot[:, None] == jnp.arange(slot.shape[0])
+
+
+def vertex_target(x_A, x_D, slot, beacons):
+    """The fence vertex between the two adjacent defenders nearest to the attacker.
+
+    Vertex k joins edges k - 1 and k; its pair is the two defenders guarding
+    them, and the nearest pair has the smallest sum of distances to x_A.
+
+    Returns:
+      ``(vertex [2], k)``.
+    """
+    to_defender = numerics.safe_norm(x_A - x_D)
+    d = jnp.sum(jnp.where(guards(slot), to_defender[:, None], 0.0), axis=0)  # [N] per edge
+    k = jnp.argmin(d + jnp.roll(d, 1))
+    return _pick(jnp.arange(beacons.shape[0]) == k, beacons), k
+
+
+def edge_frames_of(slot, beacons):
+    """Each defender's edge: start vertex, unit direction, outward normal ``[N, 2]`` each."""
+    own = guards(slot).astype(beacons.dtype)
+    t_all, n_all = geometry.edge_frames(beacons.shape[0], beacons.dtype)
+    return own @ beacons, own @ t_all, own @ n_all
+
+
+def risk_margins(x_A, x_D, slot, beacons, alpha):
+    """Risk margin RM = J / (1 - a^2) of every defender on its own edge ``[N]`` (Appendix A)."""
+    start, direction, normal = edge_frames_of(slot, beacons)
+    ev = geometry.edge_variables(x_A, x_D, start, direction, normal)
+    J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
+    return numerics.safe_div(J, 1.0 - alpha**2)
+
+
+def otp_target(x_A, x_D, slot, beacons, alpha):
+    """Optimal target point of the edge with the smallest risk margin.
+
+    The Apollonius disc of (x_A, guard) comes closest to the edge line (or
+    crosses it deepest) at the foot of its centre; that foot, clipped to the
+    edge, is where the attacker has the largest advantage.
+
+    Returns:
+      ``(point [2], d)`` with ``d`` the defender whose edge it is on.
+    """
+    start, direction, normal = edge_frames_of(slot, beacons)
+    ev = geometry.edge_variables(x_A, x_D, start, direction, normal)
+    J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
+    d = jnp.argmin(J)  # the same edge as the smallest J / (1 - a^2)
+    chosen = jnp.arange(x_D.shape[0]) == d
+    start, direction = _pick(chosen, start), _pick(chosen, direction)
+    length = numerics.safe_norm(beacons[1] - beacons[0])  # every edge of the regular fence
+    centre, _ = geometry.apollonius(x_A, _pick(chosen, x_D), alpha)
+    s = jnp.clip(jnp.sum((centre - start) * direction), 0.0, length)
+    return start + s * direction, d
+
+
+def _heading(angle, dtype):
+    return jnp.stack([jnp.cos(angle), jnp.sin(angle)]).astype(dtype)
+
+
+def escort_drives(x_A, x_D, slot, beacons, seg_vertex, seg_angle, seg_count, traits: Traits,
+                  x_P, params: Params):
+    """Unit escort drive of every strategy ``[len(STRATEGIES), 2]``, in STRATEGIES order."""
+    dtype = x_A.dtype
+    aim = numerics.unit_vector(beacons[jnp.maximum(seg_vertex, 0)] - x_A)
+    paper = jnp.where(seg_vertex >= 0, aim, _heading(seg_angle, dtype))
+    vertex = numerics.unit_vector(vertex_target(x_A, x_D, slot, beacons)[0] - x_A)
+    alpha = traits.speed_fraction * params.V_A / params.V_D
+    otp = numerics.unit_vector(otp_target(x_A, x_D, slot, beacons, alpha)[0] - x_A)
+    dash = _heading(traits.headings[0], dtype)
+    feint = _heading(traits.headings[(seg_count + 1) % 2], dtype)
+    goal = numerics.unit_vector(x_P - x_A)
+    return jnp.stack([paper, vertex, otp, dash, feint, goal])
+
+
+def attacker_velocity(x_A, x_D, slot, escorting, beacons, seg_vertex, seg_angle, seg_count,
+                      traits: Traits, x_P, centres, obstacles, params: Params):
+    """Attacker velocity ``[2]`` of magnitude speed_fraction * V_A.
+
+    Args:
+      x_A: attacker ``[2]``; x_D: defenders ``[N, 2]``; slot: each defender's edge ``[N]``.
+      escorting: bool, the escort stage (else capture: drive for the protected area).
+      beacons: fence vertices ``[N, 2]``.
+      seg_vertex, seg_angle, seg_count: the current heading segment (``paper``, ``feint``).
+      traits: the episode's :class:`Traits`.
+      x_P: protected-area centre ``[2]``.
+      centres: obstacle centres now ``[M, 2]``; obstacles: the slots.
+    """
     p = params
-    f_ev, evading = evasion(x_A, x_D, p.R_e)
-    to_goal = numerics.unit_vector(p.x_P - x_A)
-    aim = numerics.unit_vector(beacons[jnp.maximum(vertex, 0)] - x_A)
-    free = jnp.stack([jnp.cos(angle), jnp.sin(angle)]).astype(x_A.dtype)
-    breakthrough = jnp.where(vertex >= 0, aim, free)
-    drive = jnp.where(escorting, breakthrough, to_goal)
+    f_ev, evading = evasion(x_A, x_D, traits.escape_range)
+    drives = escort_drives(x_A, x_D, slot, beacons, seg_vertex, seg_angle, seg_count, traits, x_P, p)
+    drive = jnp.where(escorting, drives[traits.strategy], numerics.unit_vector(x_P - x_A))
     f_obs, _ = world.repulsion(x_A, centres, obstacles, 1.0, p.att_avoid_range)
     wish = jnp.where(evading, numerics.unit_vector(f_ev), drive) + AVOID_WEIGHT * f_obs
-    return p.att_speed * p.V_A * numerics.unit_vector(wish)
+    return traits.speed_fraction * p.V_A * numerics.unit_vector(wish)

@@ -101,11 +101,14 @@ def game_layer(config: Config, x_A, xA_prev, x_D, B_edge, t_edge, n_edge, v_Fc, 
     return numerics.saturate(u, p.V_D), ell_D, g_t, f_t
 
 
-def plan_layer(config: Config, x_D, centres, obstacles, V_B, params):
-    """Fence velocity v_Fc = Omega_{V_B}(sum_i F_i) (joint APF of the plan layer)."""
+def plan_layer(config: Config, x_D, centres, obstacles, V_B, x_P, x_T, params):
+    """Fence velocity v_Fc = Omega_{V_B}(sum_i F_i) (joint APF of the plan layer).
+
+    ``x_P`` and ``x_T`` are the episode's protected- and safe-area centres ``[2]``.
+    """
     p = params
-    f_goal = p.K_Ta * (p.x_T - x_D)
-    diff = x_D - p.x_P
+    f_goal = p.K_Ta * (x_T - x_D)
+    diff = x_D - x_P
     d2 = jnp.maximum(jnp.sum(diff * diff, axis=-1), 1e-6)
     sign = 1.0 if config.controller == "corrected" else -1.0
     f_prot = sign * p.K_Pr * diff / (d2**2)[:, None]

@@ -97,3 +97,18 @@ def _lowbias32(x):
     x = x ^ (x >> jnp.uint32(15))
     x = x * jnp.uint32(0x846CA68B)
     return x ^ (x >> jnp.uint32(16))
+
+
+def from_range(u, value):
+    """The point at quantile ``u`` of a range parameter: ``lo + u (hi - lo)``.
+
+    Args:
+      u: uniform draws in [0, 1), any shape.
+      value: a range parameter, ``[]`` (a fixed value: returned exactly) or
+        ``[2]`` = (lo, hi).
+
+    Returns:
+      Array of the shape of ``u``.
+    """
+    lo_hi = jnp.broadcast_to(value, (2,))
+    return lo_hi[0] + u * (lo_hi[1] - lo_hi[0])

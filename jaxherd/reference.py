@@ -34,6 +34,8 @@ FLOOR = 1e-3  # escort: floor of l_a, l_d and cos(e_phi) - alpha_hat (fix 6)
 CROSSING_PENALTY = 1.0  # capture: [s] per pair of crossing paths
 AVOID_WEIGHT = 0.3  # attackers: weight of obstacle avoidance
 EXACT_MAX_N = 6  # Config.exact_assignment: exact enumeration for N <= 6 under "auto"
+PAPER, VERTEX, OTP, DASH, FEINT, GOAL = range(6)  # types.STRATEGIES
+STATIC, SINE, BOUNCE, WAYPOINT = range(4)  # types.OBSTACLE_KINDS
 
 PARAM_FIELDS = (
     "V_A", "V_D", "alpha_hat", "K_p", "eps_P", "kappa", "K_inf", "K_delta",
@@ -42,19 +44,27 @@ PARAM_FIELDS = (
     "R_e", "att_speed", "hold_min", "hold_max", "vertex_prob", "att_avoid_range",
     "x_P", "r_P", "x_T", "r_T", "beacon_speed", "beacon_speed_abs",
     "obstacle_jitter", "random_phase",
+    "w_paper", "w_vertex", "w_otp", "w_dash", "w_feint", "w_goal",
+    "arena_lo", "arena_hi", "P_dist", "P_bearing", "T_dist", "T_bearing", "A_dist", "A_bearing",
+    "D_ring", "D_jitter", "D_box_prob", "D_box",
+    "n_static", "n_sine", "n_bounce", "n_waypoint", "r_static", "r_moving", "sine_amp",
+    "v_sine", "v_bounce", "v_waypoint", "obs_gap",
 )
 """Field names of :class:`jaxherd.types.Params`, in order."""
 
-OBSTACLE_FIELDS = ("c0", "amp", "omega", "phase", "radius", "mask")
+OBSTACLE_FIELDS = ("c0", "amp", "omega", "phase", "radius", "mask",
+                   "kind", "vel", "box_lo", "box_hi", "waypoints", "arc", "speed")
 """Field names of :class:`jaxherd.types.Obstacles`, in order."""
 
 _INT32_FIELDS = frozenset(
-    {"step", "stage", "pc_events", "slot", "esc_steps", "att_vertex", "outcome", "breaches"})
+    {"step", "stage", "pc_events", "slot", "esc_steps", "att_vertex", "outcome", "breaches",
+     "strategy", "kind"})
 _UINT32_FIELDS = frozenset({"att_count"})
 _BOOL_FIELDS = frozenset({"alive", "mask"})
 
 SUMMARY_FIELDS = ("outcome", "steps", "capture_time", "escort_time", "min_J", "min_J_hat",
-                  "breaches", "pc_events", "min_clearance", "peak_speed")
+                  "breaches", "pc_events", "min_clearance", "peak_speed",
+                  "strategy", "escape_range", "speed_fraction")
 """Keys of :func:`summarize`'s dict (the fields of :class:`jaxherd.types.Summary`)."""
 
 
@@ -256,9 +266,46 @@ def beacon_speed(p: _P, V_B_theory):
 
 # --- world ------------------------------------------------------------------
 
+def periodic(x, period):
+    """``x - period * floor(x / period)``: ``x`` modulo a positive period."""
+    return x - period * np.floor(x / period)
+
+
+def fold(x, lo, hi):
+    """Reflect ``x`` into ``[lo, hi]`` (triangle wave); ``lo`` where the interval is empty."""
+    width = hi - lo
+    ok = width > TINY
+    w = np.where(ok, width, 1.0)
+    y = np.clip(periodic(x - lo, 2.0 * w), 0.0, 2.0 * w)
+    return np.where(ok, lo + w - np.abs(y - w), lo)
+
+
+def waypoint_position(waypoints, arc, speed, t):
+    """Position on the closed polygon through ``waypoints [K, 2]`` after ``speed t`` of travel.
+
+    ``arc [K + 1]``: arc length to each waypoint, the loop's length last; the
+    last leg takes every arc length beyond its start.
+    """
+    total = arc[-1]
+    safe_total = total if total > TINY else 1.0
+    s = np.clip(periodic(speed * t, safe_total), 0.0, safe_total)
+    k = len(waypoints)
+    leg = next(j for j in range(k) if s >= arc[j] and (j == k - 1 or s < arc[j + 1]))
+    frac = safe_div(s - arc[leg], arc[leg + 1] - arc[leg])
+    return waypoints[leg] + frac * (waypoints[(leg + 1) % k] - waypoints[leg])
+
+
 def obstacle_centres(obs: dict, t):
-    """Obstacle centres ``[M, 2]`` at time ``t``."""
-    return obs["c0"] + obs["amp"] * np.sin(obs["omega"] * t + obs["phase"])[:, None]
+    """Obstacle centres ``[M, 2]`` at time ``t``, each by its kind."""
+    out = np.array(obs["c0"], np.float64)
+    for j, kind in enumerate(obs["kind"]):
+        if kind == SINE:
+            out[j] = obs["c0"][j] + obs["amp"][j] * np.sin(obs["omega"][j] * t + obs["phase"][j])
+        elif kind == BOUNCE:
+            out[j] = fold(obs["c0"][j] + obs["vel"][j] * t, obs["box_lo"][j], obs["box_hi"][j])
+        elif kind == WAYPOINT:
+            out[j] = waypoint_position(obs["waypoints"][j], obs["arc"][j], obs["speed"][j], t)
+    return out
 
 
 def repulsion(points, centres, obs: dict, gain, reach, d_floor=1e-2):
@@ -443,10 +490,10 @@ def game_layer(config, x_A, xA_prev, x_D, B_edge, t_edge, n_edge, v_Fc, tau,
     return saturate(u, p.V_D), ell_D, g_t, f_t
 
 
-def plan_layer(config, x_D, centres, obs, V_B, p: _P):
+def plan_layer(config, x_D, centres, obs, V_B, x_P, x_T, p: _P):
     """Fence velocity ``[2]``: the saturated sum of the defenders' plan-layer forces."""
-    f_goal = p.K_Ta * (p.x_T - x_D)
-    diff = x_D - p.x_P
+    f_goal = p.K_Ta * (x_T - x_D)
+    diff = x_D - x_P
     d2 = np.maximum(np.sum(diff * diff, axis=-1), 1e-6)
     sign = 1.0 if config.controller == "corrected" else -1.0
     f_prot = sign * p.K_Pr * diff / (d2**2)[:, None]
@@ -473,24 +520,67 @@ def draw_segment(k0, k1, count, p: _P, n: int):
     return hold, vertex, angle
 
 
-def paper_attacker(x_A, x_D, escorting, B, vertex, angle, centres, obs, p: _P):
-    """Attacker velocity ``[2]``: evasion, else the drive; plus mild obstacle avoidance."""
+def vertex_target(x_A, x_D, slot, B):
+    """The fence vertex between the two adjacent defenders nearest to the attacker ``[2]``."""
+    guard = np.argsort(slot)
+    d = safe_norm(x_A - x_D[guard])
+    return B[int(np.argmin(d + np.roll(d, 1)))]
+
+
+def risk_margins(x_A, x_D, slot, B, alpha):
+    """RM = J / (1 - alpha^2) of every defender on its own edge ``[N]``."""
+    t_all, n_all = edge_frames(B.shape[0])
+    ev = edge_variables(x_A, x_D, B[slot], t_all[slot], n_all[slot])
+    return safe_div(judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha), 1.0 - alpha**2)
+
+
+def otp_target(x_A, x_D, slot, B, alpha):
+    """Foot of the Apollonius centre on the edge of smallest risk margin, clipped to the edge."""
+    n = B.shape[0]
+    d = int(np.argmin(risk_margins(x_A, x_D, slot, B, alpha)))
+    t_all, _ = edge_frames(n)
+    edge = int(slot[d])
+    start, direction = B[edge], t_all[edge]
+    length = safe_norm(B[1] - B[0])  # every edge of the regular fence
+    centre = (x_A - alpha**2 * x_D[d]) / (1.0 - alpha**2)
+    s = np.clip(np.sum((centre - start) * direction), 0.0, length)
+    return start + s * direction
+
+
+def attacker_velocity(x_A, x_D, slot, escorting, B, vertex, angle, count, state: dict, centres, obs,
+                      p: _P):
+    """Attacker velocity ``[2]``: evasion, else the strategy's drive; plus mild obstacle avoidance.
+
+    ``state`` supplies the episode's traits (strategy, escape range, speed
+    fraction, headings) and the protected-area centre.
+    """
+    strategy = int(state["strategy"])
+    x_P = state["x_P"]
     diff = x_A - x_D
     rho = safe_norm(diff)
-    near = rho < p.R_e
+    near = rho < state["escape_range"]
     r = np.maximum(rho, 1e-3)
-    mag = np.where(near, (1.0 / r - 1.0 / p.R_e) / r**2, 0.0)
+    mag = np.where(near, (1.0 / r - 1.0 / state["escape_range"]) / r**2, 0.0)
     f_ev = np.sum(mag[:, None] * unit_vector(diff), axis=0)
     if np.any(near):
         heading = unit_vector(f_ev)
-    elif not escorting:
-        heading = unit_vector(p.x_P - x_A)
-    elif vertex >= 0:
+    elif not escorting or strategy == GOAL:
+        heading = unit_vector(x_P - x_A)
+    elif strategy == PAPER and vertex >= 0:
         heading = unit_vector(B[vertex] - x_A)
-    else:
+    elif strategy == PAPER:
         heading = np.array([np.cos(angle), np.sin(angle)])
+    elif strategy == VERTEX:
+        heading = unit_vector(vertex_target(x_A, x_D, slot, B) - x_A)
+    elif strategy == OTP:
+        alpha = state["speed_fraction"] * p.V_A / p.V_D
+        heading = unit_vector(otp_target(x_A, x_D, slot, B, alpha) - x_A)
+    else:
+        # DASH holds heading 0; FEINT alternates, segment number count - 1.
+        h = state["headings"][0 if strategy == DASH else (int(count) + 1) % 2]
+        heading = np.array([np.cos(h), np.sin(h)])
     f_obs, _ = repulsion(x_A, centres, obs, 1.0, p.att_avoid_range)
-    return p.att_speed * p.V_A * unit_vector(heading + AVOID_WEIGHT * f_obs)
+    return state["speed_fraction"] * p.V_A * unit_vector(heading + AVOID_WEIGHT * f_obs)
 
 
 # --- step, rollout, summary -------------------------------------------------
@@ -509,7 +599,7 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
     V_B = beacon_speed(p, dsn["V_B"])
     alpha = p.V_A / p.V_D
     obs = state["obstacles"]
-    centres = obstacle_centres(obs, t)
+    centres = state["centres"]
     x_A, x_D = state["x_A"], state["x_D"]
     capturing = int(state["stage"]) == CAPTURE
 
@@ -528,7 +618,7 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
     B = beacons(c_F, dsn["eps_B"], n)
     t_all, n_all = edge_frames(n)
     B_e, t_e, n_e = B[slot], t_all[slot], n_all[slot]
-    v_Fc = plan_layer(config, x_D, centres, obs, V_B, p)
+    v_Fc = plan_layer(config, x_D, centres, obs, V_B, state["x_P"], state["x_T"], p)
     u_esc, ell_D, g_t, f_t = game_layer(
         config, x_A, state["xA_prev"], x_D, B_e, t_e, n_e, v_Fc,
         np.float64(state["esc_steps"]) * dt, state["ellD_prev"], state["g_prev"], state["f_prev"],
@@ -539,7 +629,7 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
         u_D = tracking_control(x_D, targets[slot], centres, obs, p)
         v_Fc = np.zeros(2)
 
-    # Attacker: a new breakthrough segment whenever the current one has run out.
+    # Attacker: a new heading segment whenever the current one has run out.
     att_count, att_timer = state["att_count"], state["att_timer"]
     att_vertex, att_angle = int(state["att_vertex"]), state["att_angle"]
     new_segment = escorting and bool(att_timer <= 0)
@@ -548,7 +638,8 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
         att_count = (np.asarray([att_count], np.uint32) + np.uint32(1))[0]
     if escorting:
         att_timer = att_timer - dt
-    u_A = paper_attacker(x_A, x_D, escorting, B, att_vertex, att_angle, centres, obs, p)
+    u_A = attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count, state,
+                            centres, obs, p)
 
     ev = edge_variables(x_A, x_D, B_e, t_e, n_e)
     J = judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
@@ -559,7 +650,8 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
     x_D1 = x_D + dt * u_D
     c_F1 = c_F + dt * v_Fc
     agents = np.concatenate([x_A1[None], x_D1], axis=0)
-    _, clear = repulsion(agents, obstacle_centres(obs, t + dt), obs, 0.0, 1.0)
+    centres1 = obstacle_centres(obs, np.float64(int(state["step"]) + 1) * dt)
+    _, clear = repulsion(agents, centres1, obs, 0.0, 1.0)
     clearance = np.min(clear)
     outside = escorting and bool(polygon_inner_distance(x_A1, beacons(c_F1, dsn["eps_B"], n), n_all) < 0)
     finite = bool(np.all(np.isfinite(agents)) and np.all(np.isfinite(c_F1)))
@@ -570,11 +662,11 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
         outcome = COLLISION
     elif np.min(safe_norm(x_A1 - x_D1)) < p.agent_radius:
         outcome = CONTACT
-    elif safe_norm(x_A1 - p.x_P) < p.r_P:
+    elif safe_norm(x_A1 - state["x_P"]) < state["r_P"]:
         outcome = INTRUSION
     elif outside:
         outcome = BREACH
-    elif escorting and safe_norm(x_A1 - p.x_T) < p.r_T:
+    elif escorting and safe_norm(x_A1 - state["x_T"]) < state["r_T"]:
         outcome = SUCCESS
     elif int(state["step"]) + 1 >= config.horizon:
         outcome = TIMEOUT
@@ -595,7 +687,10 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
         xA_prev=np.array(x_A, np.float64), ellD_prev=ell_D, g_prev=g_t, f_prev=f_t,
         att_count=_scalar(att_count, np.uint32), att_timer=_scalar(att_timer, np.float64),
         att_vertex=_scalar(att_vertex, np.int32), att_angle=_scalar(att_angle, np.float64),
-        obstacles=obs, alive=_scalar(outcome == RUNNING, bool), outcome=_scalar(outcome, np.int32),
+        **{k: state[k] for k in ("strategy", "escape_range", "speed_fraction", "headings",
+                                 "x_P", "r_P", "x_T", "r_T")},
+        obstacles=obs, centres=centres1,
+        alive=_scalar(outcome == RUNNING, bool), outcome=_scalar(outcome, np.int32),
         capture_time=_scalar(capture_time, np.float64),
         min_J=_scalar(min_J, np.float64), min_J_hat=_scalar(min_J_hat, np.float64),
         breaches=_scalar(int(state["breaches"]) + outside, np.int32),
@@ -651,5 +746,6 @@ def summarize(state: dict, config) -> dict:
         escort_time=np.float64(state["esc_steps"]) * config.dt,
         min_J=state["min_J"], min_J_hat=state["min_J_hat"], breaches=state["breaches"],
         pc_events=state["pc_events"], min_clearance=state["min_clearance"],
-        peak_speed=state["peak_speed"],
+        peak_speed=state["peak_speed"], strategy=state["strategy"],
+        escape_range=state["escape_range"], speed_fraction=state["speed_fraction"],
     )

@@ -1,7 +1,8 @@
 """Named scenarios. ``paper``: Table I and the Section V layout of PAPER_NOTES,
 randomised per episode (obstacle centres jittered by +- ``obstacle_jitter`` per
 axis, moving-obstacle phases drawn when ``random_phase`` is 1); with both set
-to 0 it is the paper's exact layout."""
+to 0 it is the paper's exact layout. The attacker's traits (strategy, escape
+range, speed) are drawn from the strategy weights and ranges in Params."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxherd import sim
+from jaxherd import attackers, numerics, sim, world
 from jaxherd.types import Config, Obstacles, Params, State
 
 # (centre x, centre y, radius, amp x, amp y, omega, phase)
@@ -43,11 +44,10 @@ def paper_obstacles(key, config: Config, params: Params) -> Obstacles:
     def slots(x, fill=0.0):
         return jnp.concatenate([x, jnp.full((pad,) + x.shape[1:], fill, x.dtype)])
 
-    return Obstacles(
-        c0=slots(table[:, :2] + jitter), amp=slots(table[:, 3:5]), omega=slots(table[:, 5]),
-        phase=slots(phase), radius=slots(table[:, 2], 1.0),
-        mask=jnp.concatenate([jnp.ones(k, bool), jnp.zeros(pad, bool)]),
-    )
+    return world.obstacles(
+        slots(table[:, :2] + jitter), slots(table[:, 2], 1.0),
+        jnp.concatenate([jnp.ones(k, bool), jnp.zeros(pad, bool)]),
+        amp=slots(table[:, 3:5]), omega=slots(table[:, 5]), phase=slots(phase))
 
 
 def paper_defenders(config: Config, params: Params):
@@ -64,10 +64,20 @@ def paper_defenders(config: Config, params: Params):
 
 
 def paper_state(key, config: Config, params: Params) -> State:
-    """Initial state of a (randomised) paper episode."""
-    x_A = jnp.asarray(PAPER_ATTACKER_START, params.V_A.dtype)
-    return sim.initial_state(x_A, paper_defenders(config, params),
-                             paper_obstacles(key, config, params), config, params)
+    """Initial state of a (randomised) paper episode.
+
+    The obstacles use ``key`` itself (as they always have); the attacker's
+    traits and the area radii use keys folded from it, so the defaults (the
+    paper strategy, fixed R_e and speed) leave the paper episodes unchanged.
+    """
+    dtype = params.V_A.dtype
+    x_A = jnp.asarray(PAPER_ATTACKER_START, dtype)
+    traits = attackers.sample_traits(jax.random.fold_in(key, 1), params)
+    u = jax.random.uniform(jax.random.fold_in(key, 2), (2,), dtype)
+    areas = (params.x_P, numerics.from_range(u[0], params.r_P),
+             params.x_T, numerics.from_range(u[1], params.r_T))
+    return sim.initial_state(x_A, paper_defenders(config, params), paper_obstacles(key, config, params),
+                             config, params, traits, areas)
 
 
 SCENARIOS = {"paper": paper_state}

@@ -52,10 +52,28 @@ def beacon_speed(params: Params, V_B_theory):
     return jnp.where(params.beacon_speed_abs > 0, params.beacon_speed_abs, frac)
 
 
-def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params) -> State:
-    """The state at t = 0: the first pursuit circle is centred on the attacker."""
+def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params,
+                  traits: attackers.Traits | None = None, areas=None) -> State:
+    """The state at t = 0: the first pursuit circle is centred on the attacker.
+
+    Args:
+      x_A: attacker start ``[2]``; x_D: defender starts ``[N, 2]``.
+      obstacles: the episode's :class:`Obstacles`.
+      config, params: as for :func:`step`.
+      traits: the episode's attacker (:func:`jaxherd.attackers.sample_traits`);
+        None takes :func:`jaxherd.attackers.nominal_traits`.
+      areas: ``(x_P [2], r_P, x_T [2], r_T)``; None takes ``params.x_P`` and
+        ``params.x_T`` with the middle of the ``r_P`` and ``r_T`` ranges.
+    """
     n = config.N
     dtype = x_D.dtype
+    if traits is None:
+        traits = attackers.nominal_traits(params)
+    if areas is None:
+        half = jnp.asarray(0.5, dtype)
+        areas = (params.x_P, numerics.from_range(half, params.r_P),
+                 params.x_T, numerics.from_range(half, params.r_T))
+    x_P, r_P, x_T, r_T = areas
     dsn = design.design(params.alpha_hat, params.K_p, params.eps_P, params.V_A, params.V_D, n)
     targets = geometry.formation_targets(x_A, dsn.eps_D, n)
     slot = capture.assign(config, x_D, targets, params.V_D)
@@ -69,7 +87,11 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
         f_prev=jnp.zeros(n, dtype),
         att_count=jnp.zeros((), jnp.uint32), att_timer=zero,
         att_vertex=jnp.asarray(-1, jnp.int32), att_angle=zero,
-        obstacles=obstacles, alive=jnp.asarray(True), outcome=jnp.asarray(RUNNING, jnp.int32),
+        strategy=traits.strategy, escape_range=traits.escape_range,
+        speed_fraction=traits.speed_fraction, headings=traits.headings,
+        x_P=x_P, r_P=r_P, x_T=x_T, r_T=r_T,
+        obstacles=obstacles, centres=world.obstacle_centres(obstacles, zero),
+        alive=jnp.asarray(True), outcome=jnp.asarray(RUNNING, jnp.int32),
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=jnp.zeros((), jnp.int32),
         min_clearance=inf, peak_speed=zero,
     )
@@ -92,7 +114,7 @@ def _step(key, state: State, config: Config, params: Params):
     V_B = beacon_speed(p, dsn.V_B)
     alpha = p.V_A / p.V_D
     obs = state.obstacles
-    centres = world.obstacle_centres(obs, t)
+    centres = state.centres
     x_A, x_D = state.x_A, state.x_D
     capturing = state.stage == CAPTURE
 
@@ -113,7 +135,7 @@ def _step(key, state: State, config: Config, params: Params):
     t_all, n_all = geometry.edge_frames(n, dtype)
     B_e, t_e, n_e = B[slot], t_all[slot], n_all[slot]
     have_prev = state.esc_steps > 0
-    v_Fc = escort.plan_layer(config, x_D, centres, obs, V_B, p)
+    v_Fc = escort.plan_layer(config, x_D, centres, obs, V_B, state.x_P, state.x_T, p)
     u_esc, ell_D, g_t, f_t = escort.game_layer(
         config, x_A, state.xA_prev, x_D, B_e, t_e, n_e, v_Fc,
         state.esc_steps.astype(dtype) * dt, state.ellD_prev, state.g_prev, state.f_prev,
@@ -122,14 +144,13 @@ def _step(key, state: State, config: Config, params: Params):
     u_D = jnp.where(escorting, u_esc, u_cap)
     v_Fc = jnp.where(escorting, v_Fc, 0.0)
 
-    # Attacker: a new breakthrough segment whenever the current one has run out.
-    new_segment = escorting & (state.att_timer <= 0)
-    hold, vertex, angle = attackers.draw_segment(k0, k1, state.att_count, p, n)
-    att_vertex = jnp.where(new_segment, vertex, state.att_vertex)
-    att_angle = jnp.where(new_segment, angle, state.att_angle)
-    att_timer = jnp.where(new_segment, hold, state.att_timer) - jnp.where(escorting, dt, 0.0)
-    att_count = state.att_count + new_segment.astype(jnp.uint32)
-    u_A = attackers.paper_attacker(x_A, x_D, escorting, B, att_vertex, att_angle, centres, obs, p)
+    # Attacker: a new heading segment whenever the current one has run out.
+    att_timer, att_count, att_vertex, att_angle = attackers.advance_segment(
+        k0, k1, escorting, state.att_timer, state.att_count, state.att_vertex, state.att_angle,
+        dt, p, n)
+    traits = attackers.Traits(state.strategy, state.escape_range, state.speed_fraction, state.headings)
+    u_A = attackers.attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count,
+                                      traits, state.x_P, centres, obs, p)
 
     ev = geometry.edge_variables(x_A, x_D, B_e, t_e, n_e)
     J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
@@ -139,7 +160,7 @@ def _step(key, state: State, config: Config, params: Params):
     x_A1 = x_A + dt * u_A
     x_D1 = x_D + dt * u_D
     c_F1 = c_F + dt * v_Fc
-    centres1 = world.obstacle_centres(obs, t + dt)
+    centres1 = world.obstacle_centres(obs, (state.step + 1).astype(dtype) * dt)
     agents = jnp.concatenate([x_A1[None], x_D1], axis=0)
     _, clear = world.repulsion(agents, centres1, obs, 0.0, 1.0)
     clearance = jnp.min(clear)
@@ -150,9 +171,9 @@ def _step(key, state: State, config: Config, params: Params):
         (~finite, NUMERICAL_FAULT),
         (clearance < p.agent_radius, COLLISION),
         (jnp.min(numerics.safe_norm(x_A1 - x_D1)) < p.agent_radius, CONTACT),
-        (numerics.safe_norm(x_A1 - p.x_P) < p.r_P, INTRUSION),
+        (numerics.safe_norm(x_A1 - state.x_P) < state.r_P, INTRUSION),
         (outside, BREACH),
-        (escorting & (numerics.safe_norm(x_A1 - p.x_T) < p.r_T), SUCCESS),
+        (escorting & (numerics.safe_norm(x_A1 - state.x_T) < state.r_T), SUCCESS),
         (state.step + 1 >= config.horizon, TIMEOUT),
     ]
     outcome = jnp.asarray(RUNNING, jnp.int32)
@@ -166,7 +187,10 @@ def _step(key, state: State, config: Config, params: Params):
         esc_steps=state.esc_steps + escorting.astype(jnp.int32),
         xA_prev=x_A, ellD_prev=ell_D, g_prev=g_t, f_prev=f_t,
         att_count=att_count, att_timer=att_timer, att_vertex=att_vertex, att_angle=att_angle,
-        obstacles=obs, alive=outcome == RUNNING, outcome=outcome, capture_time=capture_time,
+        strategy=state.strategy, escape_range=state.escape_range,
+        speed_fraction=state.speed_fraction, headings=state.headings,
+        x_P=state.x_P, r_P=state.r_P, x_T=state.x_T, r_T=state.r_T,
+        obstacles=obs, centres=centres1, alive=outcome == RUNNING, outcome=outcome, capture_time=capture_time,
         min_J=jnp.where(escorting, jnp.minimum(state.min_J, jnp.min(J)), state.min_J),
         min_J_hat=jnp.where(escorting, jnp.minimum(state.min_J_hat, jnp.min(J_hat)), state.min_J_hat),
         breaches=state.breaches + outside.astype(jnp.int32),
@@ -202,7 +226,8 @@ def summarize(state: State, config: Config) -> Summary:
         escort_time=state.esc_steps.astype(state.x_A.dtype) * config.dt,
         min_J=state.min_J, min_J_hat=state.min_J_hat, breaches=state.breaches,
         pc_events=state.pc_events, min_clearance=state.min_clearance,
-        peak_speed=state.peak_speed,
+        peak_speed=state.peak_speed, strategy=state.strategy, escape_range=state.escape_range,
+        speed_fraction=state.speed_fraction,
     )
 
 

@@ -43,7 +43,16 @@ from jaxherd import io, sim
 from jaxherd.batch import broadcast_params, episode_key, run_batch
 from jaxherd.design import design
 from jaxherd.spec import DEFAULT_CHUNK_SIZE, STATIC_KEYS, Spec, load_spec, parse_spec, traced_overrides
-from jaxherd.types import OUTCOMES, PARAM_DEFAULTS, SUCCESS, Config, Params, Summary, make_params
+from jaxherd.types import (
+    OUTCOMES,
+    PARAM_DEFAULTS,
+    STRATEGIES,
+    SUCCESS,
+    Config,
+    Params,
+    Summary,
+    make_params,
+)
 
 CALIBRATION_HORIZON = 200
 Z95 = 1.959964
@@ -54,7 +63,8 @@ REPLAY_STATICS = ("N", "controller", "horizon", "dt")
 
 DERIVED = ("eps_D", "eps_B", "V_B")
 CELL_ONLY = ("alpha_V", "V_beacon", "theory_guarantee")
-SUMMARY_COLUMNS = Summary._fields[1:]
+SUMMARY_COLUMNS = tuple(f for f in Summary._fields[1:] if f != "strategy")
+"""Summary fields written as they are; ``outcome`` and ``strategy`` are written as names."""
 
 
 class SweepDirError(ValueError):
@@ -106,7 +116,7 @@ class Plan:
       chunk_size: episodes per chunk (a multiple of ``num_devices``).
       num_devices: devices the batch axis is sharded over.
       cells: one row per cell: the spec values, the replay statics, the
-        derived design and the theory flags (see the README, "Parameter sweeps").
+        derived design and the theory flags (see ``docs/sweeps.md``).
       params: ``Params`` field -> ``[n_cells, ...]`` float32 values.
       notes: remarks for the user (e.g. a rounded chunk size).
     """
@@ -370,6 +380,7 @@ def _finish(plan: Plan, pending, episodes_dir: Path) -> int:
     rows["success"] = values["outcome"] == SUCCESS
     for f in SUMMARY_COLUMNS:
         rows[f] = values[f]
+    rows["strategy"] = np.asarray(STRATEGIES)[values["strategy"]]  # the strategy the episode drew
     io.write_parquet(episodes_dir / chunk_name(group.index, k), rows)
     return valid
 
@@ -491,7 +502,7 @@ def replay(row) -> dict:
         ``dt``, ...) and the traced parameters by name.
 
     Returns:
-      ``{summary field: numpy scalar}`` with ``outcome`` as its name.
+      ``{summary field: numpy scalar}`` with ``outcome`` and ``strategy`` as names.
     """
     config = Config(**{k: getattr(row[k], "item", lambda v=row[k]: v)() for k in STATIC_KEYS if k in row})
     params = make_params(**{k: row[k] for k in Params._fields if k in row})
@@ -499,6 +510,7 @@ def replay(row) -> dict:
     summary = run_batch(key[None], config, broadcast_params(params, 1), row["scenario"])
     out = {f: np.asarray(getattr(summary, f))[0] for f in Summary._fields}
     out["outcome"] = OUTCOMES[int(out["outcome"])]
+    out["strategy"] = STRATEGIES[int(out["strategy"])]
     return out
 
 

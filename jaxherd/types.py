@@ -30,6 +30,16 @@ SUCCESS, BREACH, INTRUSION, CONTACT, COLLISION, TIMEOUT, NUMERICAL_FAULT = range
 
 CAPTURE, ESCORT = 0, 1
 
+STRATEGIES = ("paper", "vertex", "otp", "dash", "feint", "goal")
+"""Attacker strategy names; a strategy code is the index into this tuple."""
+
+PAPER, VERTEX, OTP, DASH, FEINT, GOAL = range(6)
+
+OBSTACLE_KINDS = ("static", "sine", "bounce", "waypoint")
+"""Obstacle motion kinds; ``Obstacles.kind`` is the index into this tuple."""
+
+STATIC, SINE, BOUNCE, WAYPOINT = range(4)
+
 CONTROLLERS = ("corrected", "printed")
 PPC_LAWS = ("standard", "inverse")
 
@@ -95,7 +105,11 @@ class Config:
 class Params(NamedTuple):
     """Traced design and scenario parameters (every leaf an array).
 
-    Scalars unless noted; units SI. Defaults are Table I and PAPER_NOTES.
+    Scalars unless noted; units SI. Defaults are Table I and PAPER_NOTES for
+    the paper world, and a moderate random world for ``sample_world``. A field
+    marked RANGE (:data:`RANGE_PARAMS`) is a number or a pair [lo, hi]: each
+    episode draws its value uniformly from it at reset and keeps it in its
+    State, so the step never reads a range.
     """
 
     V_A: jax.Array  # attacker speed bound
@@ -119,20 +133,51 @@ class Params(NamedTuple):
     K_r_ect: jax.Array  # plan-layer obstacle repulsion gain
     Gamma_ect: jax.Array  # plan-layer obstacle-repulsion range
     agent_radius: jax.Array  # radius of every agent (contact and collision)
-    R_e: jax.Array  # attacker's escape range
-    att_speed: jax.Array  # attacker speed as a fraction of V_A
+    R_e: jax.Array  # attacker's escape range; RANGE: drawn per episode
+    att_speed: jax.Array  # attacker speed as a fraction of V_A; RANGE
     hold_min: jax.Array  # attacker breakthrough heading held for at least ...
     hold_max: jax.Array  # ... and at most this long [s]
     vertex_prob: jax.Array  # share of breakthrough headings aimed at a fence vertex
     att_avoid_range: jax.Array  # attacker's obstacle-avoidance range
-    x_P: jax.Array  # [2] protected-area centre
-    r_P: jax.Array  # protected-area radius
-    x_T: jax.Array  # [2] safe-area centre
-    r_T: jax.Array  # safe-area radius
+    x_P: jax.Array  # [2] protected-area centre (paper world)
+    r_P: jax.Array  # protected-area radius; RANGE
+    x_T: jax.Array  # [2] safe-area centre (paper world)
+    r_T: jax.Array  # safe-area radius; RANGE
     beacon_speed: jax.Array  # beacon speed as a fraction of the Theorem-3 bound
     beacon_speed_abs: jax.Array  # beacon speed in m/s; used instead when > 0
-    obstacle_jitter: jax.Array  # world: obstacle centres jittered by +- this per axis
-    random_phase: jax.Array  # world: 1.0 draws moving-obstacle phases, 0.0 keeps them
+    obstacle_jitter: jax.Array  # paper world: obstacle centres jittered by +- this per axis
+    random_phase: jax.Array  # paper world: 1.0 draws moving-obstacle phases, 0.0 keeps them
+    # Attacker strategy weights (normalised at reset; see STRATEGIES).
+    w_paper: jax.Array
+    w_vertex: jax.Array
+    w_otp: jax.Array
+    w_dash: jax.Array
+    w_feint: jax.Array
+    w_goal: jax.Array
+    # Random world (jaxherd.worlds.sample_world); bearings in radians.
+    arena_lo: jax.Array  # [2] lower-left corner of the arena
+    arena_hi: jax.Array  # [2] upper-right corner of the arena
+    P_dist: jax.Array  # RANGE: protected-area centre from the arena centre
+    P_bearing: jax.Array  # RANGE: ... at this bearing
+    T_dist: jax.Array  # RANGE: safe-area centre from the protected-area centre
+    T_bearing: jax.Array  # RANGE: ... at this bearing from the direction to the arena centre
+    A_dist: jax.Array  # RANGE: attacker start from the protected-area centre
+    A_bearing: jax.Array  # RANGE: ... at this bearing from the direction to the safe area
+    D_ring: jax.Array  # RANGE: defender ring radius around the protected-area centre
+    D_jitter: jax.Array  # defender bearings jittered by +- this on the ring
+    D_box_prob: jax.Array  # probability of defender starts uniform in a box instead of a ring
+    D_box: jax.Array  # half-width of that box, centred on the protected area
+    n_static: jax.Array  # RANGE (whole numbers): static obstacles
+    n_sine: jax.Array  # RANGE: sinusoidal back-and-forth obstacles
+    n_bounce: jax.Array  # RANGE: constant-velocity obstacles bouncing off the arena walls
+    n_waypoint: jax.Array  # RANGE: obstacles cycling through random waypoints
+    r_static: jax.Array  # RANGE: static obstacle radius
+    r_moving: jax.Array  # RANGE: moving obstacle radius
+    sine_amp: jax.Array  # RANGE: sinusoidal amplitude [m]
+    v_sine: jax.Array  # RANGE: peak speed of a sinusoidal obstacle
+    v_bounce: jax.Array  # RANGE: speed of a bouncing obstacle
+    v_waypoint: jax.Array  # RANGE: speed of a waypoint obstacle
+    obs_gap: jax.Array  # smallest gap between an obstacle and a start, an area or another obstacle
 
 
 PARAM_DEFAULTS = dict(
@@ -147,9 +192,46 @@ PARAM_DEFAULTS = dict(
     x_P=(5.0, 20.0), r_P=3.0, x_T=(20.0, 20.0), r_T=2.5,
     beacon_speed=1.0, beacon_speed_abs=0.0,
     obstacle_jitter=0.5, random_phase=1.0,
+    w_paper=1.0, w_vertex=0.0, w_otp=0.0, w_dash=0.0, w_feint=0.0, w_goal=0.0,
+    arena_lo=(-5.0, -5.0), arena_hi=(30.0, 30.0),
+    P_dist=(0.0, 5.0), P_bearing=(0.0, 6.283185307179586),
+    T_dist=(12.0, 16.0), T_bearing=(-0.7853981633974483, 0.7853981633974483),
+    A_dist=(12.0, 18.0), A_bearing=(1.5707963267948966, 4.71238898038469),
+    D_ring=(4.0, 5.5), D_jitter=0.3, D_box_prob=0.25, D_box=6.0,
+    n_static=(2.0, 4.0), n_sine=(0.0, 2.0), n_bounce=(0.0, 1.0), n_waypoint=(0.0, 1.0),
+    r_static=(0.6, 1.4), r_moving=(0.4, 0.8), sine_amp=(1.0, 3.0),
+    v_sine=(0.1, 0.4), v_bounce=(0.1, 0.4), v_waypoint=(0.1, 0.4),
+    obs_gap=0.5,
 )
 
-VECTOR_PARAMS = ("x_P", "x_T")
+VECTOR_PARAMS = ("x_P", "x_T", "arena_lo", "arena_hi")
+"""Fields that are a pair [x, y]."""
+
+RANGE_PARAMS = (
+    "R_e", "att_speed", "r_P", "r_T",
+    "P_dist", "P_bearing", "T_dist", "T_bearing", "A_dist", "A_bearing", "D_ring",
+    "n_static", "n_sine", "n_bounce", "n_waypoint",
+    "r_static", "r_moving", "sine_amp", "v_sine", "v_bounce", "v_waypoint",
+)
+"""Fields drawn per episode: a number (fixed) or a pair [lo, hi] (uniform in
+between); a leaf is ``[]`` or ``[2]``. Each episode's draw lives in its State."""
+
+COUNT_PARAMS = ("n_static", "n_sine", "n_bounce", "n_waypoint")
+"""Range fields whose values must be whole numbers."""
+
+WEIGHT_PARAMS = tuple(f"w_{name}" for name in STRATEGIES)
+"""Strategy weight fields, in the order of STRATEGIES."""
+
+
+def strategy_weights(name: str) -> dict:
+    """Weight overrides that select one strategy: ``{"w_paper": 0.0, ..., f"w_{name}": 1.0}``.
+
+    Raises:
+      ValueError: on an unknown strategy name.
+    """
+    if name not in STRATEGIES:
+        raise ValueError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {name!r}")
+    return {w: float(w == f"w_{name}") for w in WEIGHT_PARAMS}
 
 
 def make_params(dtype=jnp.float32, **overrides) -> Params:
@@ -166,9 +248,14 @@ def make_params(dtype=jnp.float32, **overrides) -> Params:
 
 
 class Obstacles(NamedTuple):
-    """M circular obstacle slots; centre(t) = c0 + amp * sin(omega t + phase).
+    """M circular obstacle slots, each of one motion ``kind`` (OBSTACLE_KINDS).
 
-    Static obstacles have ``amp = 0``; unused slots have ``mask = False``.
+    Every centre is a closed-form function of t (:func:`jaxherd.world.obstacle_centres`):
+    ``static`` c0; ``sine`` c0 + amp sin(omega t + phase); ``bounce`` c0 + vel t
+    folded back into [box_lo, box_hi] (reflection off the arena walls);
+    ``waypoint`` the closed polygon through ``waypoints`` traversed at ``speed``
+    from the first waypoint. Fields a kind does not use are zero; unused slots
+    have ``mask = False``.
     """
 
     c0: jax.Array  # [M, 2]
@@ -177,6 +264,13 @@ class Obstacles(NamedTuple):
     phase: jax.Array  # [M]
     radius: jax.Array  # [M]
     mask: jax.Array  # [M] bool
+    kind: jax.Array  # [M] int32 index into OBSTACLE_KINDS
+    vel: jax.Array  # [M, 2] bounce velocity
+    box_lo: jax.Array  # [M, 2] bounce range of the centre (the arena less the radius)
+    box_hi: jax.Array  # [M, 2]
+    waypoints: jax.Array  # [M, K, 2]
+    arc: jax.Array  # [M, K + 1] arc length to each waypoint; the loop's length last
+    speed: jax.Array  # [M] waypoint speed
 
 
 class State(NamedTuple):
@@ -199,7 +293,16 @@ class State(NamedTuple):
     att_timer: jax.Array  # time left on the current heading segment
     att_vertex: jax.Array  # int32, aimed fence vertex, or -1 for a free heading
     att_angle: jax.Array  # free heading angle
+    strategy: jax.Array  # int32 attacker strategy, index into STRATEGIES
+    escape_range: jax.Array  # the attacker's R_e this episode
+    speed_fraction: jax.Array  # the attacker's speed as a fraction of V_A this episode
+    headings: jax.Array  # [2] dash heading (0); feint alternates between 0 and 1 [rad]
+    x_P: jax.Array  # [2] protected-area centre
+    r_P: jax.Array  # protected-area radius
+    x_T: jax.Array  # [2] safe-area centre
+    r_T: jax.Array  # safe-area radius
     obstacles: Obstacles
+    centres: jax.Array  # [M, 2] obstacle centres now (carried: each period evaluates the motion once)
     alive: jax.Array  # bool
     outcome: jax.Array  # int32, RUNNING until the episode ends
     capture_time: jax.Array  # time capture completed (inf while capturing)
@@ -223,3 +326,6 @@ class Summary(NamedTuple):
     pc_events: jax.Array
     min_clearance: jax.Array
     peak_speed: jax.Array
+    strategy: jax.Array  # int32 index into STRATEGIES
+    escape_range: jax.Array  # the attacker's R_e
+    speed_fraction: jax.Array  # the attacker's speed as a fraction of V_A

@@ -8,7 +8,13 @@ from __future__ import annotations
 
 import math
 
-from jaxherd.types import PARAM_DEFAULTS, VECTOR_PARAMS
+from jaxherd.types import (
+    COUNT_PARAMS,
+    PARAM_DEFAULTS,
+    RANGE_PARAMS,
+    VECTOR_PARAMS,
+    WEIGHT_PARAMS,
+)
 
 INF = math.inf
 
@@ -47,33 +53,82 @@ RANGES = {
     "beacon_speed_abs": (0.0, INF, True, False),
     "obstacle_jitter": (0.0, INF, True, False),
     "random_phase": (0.0, 1.0, True, True),
+    **{w: (0.0, INF, True, False) for w in WEIGHT_PARAMS},
+    "P_dist": (0.0, INF, True, False),
+    "P_bearing": (-INF, INF, False, False),
+    "T_dist": (0.0, INF, False, False),
+    "T_bearing": (-INF, INF, False, False),
+    "A_dist": (0.0, INF, False, False),
+    "A_bearing": (-INF, INF, False, False),
+    "D_ring": (0.0, INF, False, False),
+    "D_jitter": (0.0, INF, True, False),
+    "D_box_prob": (0.0, 1.0, True, True),
+    "D_box": (0.0, INF, False, False),
+    **{n: (0.0, INF, True, False) for n in COUNT_PARAMS},
+    "r_static": (0.0, INF, False, False),
+    "r_moving": (0.0, INF, False, False),
+    "sine_amp": (0.0, INF, False, False),
+    "v_sine": (0.0, INF, True, False),
+    "v_bounce": (0.0, INF, True, False),
+    "v_waypoint": (0.0, INF, True, False),
+    "obs_gap": (0.0, INF, True, False),
 }
 
 
 def describe(name: str) -> str:
     """The allowed range of a scalar parameter, as interval notation."""
     lo, hi, lo_in, hi_in = RANGES[name]
-    return f"{'[' if lo_in else '('}{lo:g}, {'inf' if hi == INF else f'{hi:g}'}{']' if hi_in else ')'}"
+    return f"{'[' if lo_in else '('}{lo:g}, {hi:g}{']' if hi_in else ')'}"
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _in_range(name: str, value) -> bool:
+    lo, hi, lo_in, hi_in = RANGES[name]
+    above = value >= lo if lo_in else value > lo
+    below = value <= hi if hi_in else value < hi
+    return above and below and math.isfinite(value)
 
 
 def check_value(name: str, value) -> None:
-    """Raise ``ValueError`` unless ``value`` is allowed for parameter ``name``."""
+    """Raise ``ValueError`` unless ``value`` is allowed for parameter ``name``.
+
+    A vector parameter (:data:`jaxherd.types.VECTOR_PARAMS`) is a pair of
+    finite numbers; a range parameter (:data:`jaxherd.types.RANGE_PARAMS`) is a
+    number or a pair [lo, hi] with lo <= hi, both allowed values (whole
+    numbers for the obstacle counts); any other parameter is a number.
+    """
     if name not in PARAM_DEFAULTS:
         raise ValueError(f"unknown parameter {name!r}")
     if name in VECTOR_PARAMS:
         ok = (isinstance(value, (list, tuple)) and len(value) == 2
-              and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                      for v in value))
+              and all(_is_number(v) and math.isfinite(v) for v in value))
         if not ok:
             raise ValueError(f"{name}: must be a pair of finite numbers [x, y], got {value!r}")
         return
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name}: must be a number in {describe(name)}, got {value!r}")
-    lo, hi, lo_in, hi_in = RANGES[name]
-    above = value >= lo if lo_in else value > lo
-    below = value <= hi if hi_in else value < hi
-    if not (above and below and math.isfinite(value)):
-        raise ValueError(f"{name}: must be in {describe(name)}, got {value!r}")
+    whole = " whole" if name in COUNT_PARAMS else ""
+    if name in RANGE_PARAMS and isinstance(value, (list, tuple)):
+        ok = (len(value) == 2 and all(_is_number(v) and _in_range(name, v) for v in value)
+              and value[0] <= value[1] and (not whole or all(float(v).is_integer() for v in value)))
+        if not ok:
+            raise ValueError(f"{name}: must be a{whole} number in {describe(name)} or a range [lo, hi] "
+                             f"of them with lo <= hi, got {value!r}")
+        return
+    if not _is_number(value):
+        kind = " or a range [lo, hi]" if name in RANGE_PARAMS else ""
+        raise ValueError(f"{name}: must be a{whole} number in {describe(name)}{kind}, got {value!r}")
+    if not _in_range(name, value) or (whole and not float(value).is_integer()):
+        raise ValueError(f"{name}: must be{' a whole number' if whole else ''} in {describe(name)}, "
+                         f"got {value!r}")
+
+
+def bounds(value) -> tuple[float, float]:
+    """``(lo, hi)`` of a range parameter's value (a number is a range of one point)."""
+    if isinstance(value, (list, tuple)):
+        return float(value[0]), float(value[1])
+    return float(value), float(value)
 
 
 def check_params(values: dict) -> None:
@@ -91,6 +146,40 @@ def check_params(values: dict) -> None:
     if not merged["hold_min"] <= merged["hold_max"]:
         raise ValueError(f"hold_min: must be <= hold_max = {merged['hold_max']:g}, "
                          f"got {merged['hold_min']:g}")
+    if not sum(merged[w] for w in WEIGHT_PARAMS) > 0:
+        raise ValueError(f"{WEIGHT_PARAMS[0]}: the strategy weights {', '.join(WEIGHT_PARAMS)} "
+                         "must not all be 0")
+    lo, hi = merged["arena_lo"], merged["arena_hi"]
+    if not (hi[0] > lo[0] and hi[1] > lo[1]):
+        raise ValueError(f"arena_hi: must be above arena_lo = {list(lo)} on both axes, got {list(hi)}")
+
+
+def check_random_world(values: dict) -> None:
+    """Relations the random world needs (:func:`jaxherd.worlds.sample_world`).
+
+    On the merged set: the protected and safe areas cannot overlap
+    (T_dist lo > r_P hi + r_T hi), the attacker starts outside the protected
+    area (A_dist lo > r_P hi), and every obstacle fits in the arena (a
+    sinusoidal one with its amplitude on both sides).
+    """
+    merged = {**PARAM_DEFAULTS, **values}
+    r_P, r_T = bounds(merged["r_P"])[1], bounds(merged["r_T"])[1]
+    T_lo, A_lo = bounds(merged["T_dist"])[0], bounds(merged["A_dist"])[0]
+    if not T_lo > r_P + r_T:
+        raise ValueError(f"T_dist: its low end must exceed r_P + r_T = {r_P + r_T:g} at most "
+                         f"(the areas must not overlap), got {T_lo:g}")
+    if not A_lo > r_P:
+        raise ValueError(f"A_dist: its low end must exceed r_P = {r_P:g} at most (the attacker "
+                         f"starts outside the protected area), got {A_lo:g}")
+    lo, hi = merged["arena_lo"], merged["arena_hi"]
+    half = min(hi[0] - lo[0], hi[1] - lo[1]) / 2
+    need = {"r_static": bounds(merged["r_static"])[1],
+            "r_moving": bounds(merged["r_moving"])[1] + bounds(merged["sine_amp"])[1]}
+    for name, size in need.items():
+        if not size < half:
+            extra = " + sine_amp" if name == "r_moving" else ""
+            raise ValueError(f"{name}: its high end{extra} must be below half the arena's "
+                             f"smaller side ({half:g}), got {size:g}")
 
 
 def check_N(N) -> None:

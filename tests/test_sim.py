@@ -206,10 +206,9 @@ def test_hungarian_assignment_matches_exact_for_small_N():
 
 
 def test_no_obstacle_slots():
-    from jaxherd.types import Obstacles
+    from jaxherd import world
     cfg, p = Config(M=0), make_params()
-    z = jnp.zeros((0, 2))
-    empty = Obstacles(z, z, jnp.zeros(0), jnp.zeros(0), jnp.zeros(0), jnp.zeros(0, bool))
+    empty = world.obstacles(jnp.zeros((0, 2)), jnp.zeros(0), jnp.zeros(0, bool))
     s = sim.initial_state(jnp.zeros(2), scenarios.paper_defenders(cfg, p), empty, cfg, p)
     s = run_steps(batch.episode_key(0, 0, 0), s, cfg, p, 3, step_jit)
     assert bool(s.alive) and float(s.min_clearance) == geometry.FAR  # no obstacle anywhere
