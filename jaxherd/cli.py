@@ -226,7 +226,8 @@ def _use_every_core() -> None:
     """One XLA host device per CPU core, unless ``XLA_FLAGS`` already says.
 
     Effective only before JAX's first computation (when it reads the flags),
-    i.e. when ``main`` is the program's entry point.
+    so only the console script (:func:`entry`) calls it: ``main`` called from
+    a program that already uses JAX leaves its devices alone.
     """
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" not in flags:
@@ -235,7 +236,6 @@ def _use_every_core() -> None:
 
 
 def main(argv=None) -> int:
-    _use_every_core()
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
@@ -244,5 +244,11 @@ def main(argv=None) -> int:
         return 2
 
 
-if __name__ == "__main__":
+def entry() -> None:
+    """The console script: every core in use, then :func:`main`."""
+    _use_every_core()
     sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()
