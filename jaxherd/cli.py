@@ -84,20 +84,30 @@ def cmd_design(args) -> int:
 
 def _episode(args, record: bool):
     """Check the episode flags of ``run`` and ``figure`` and simulate: ``(config, result)``."""
-    from jaxherd.batch import simulate
-    from jaxherd.scenarios import SCENARIOS
+    from jaxherd.batch import episode_key, simulate
+    from jaxherd.scenarios import load_scenario, scenario_state
     from jaxherd.types import Config
 
     validate.check_N(args.N)
-    if args.scenario not in SCENARIOS:
-        raise UsageError(f"--scenario: must be one of {', '.join(SCENARIOS)}, got {args.scenario!r}")
+    try:
+        world, scenario_values = load_scenario(args.scenario)
+    except ValueError as err:
+        raise UsageError(f"--scenario: {err}") from None
     if args.seed < 0:
         raise UsageError(f"--seed: must be an integer >= 0, got {args.seed}")
-    overrides = {**_parse_set(args.set), **_design_overrides(args)}
+    overrides = {**scenario_values, **_parse_set(args.set), **_design_overrides(args)}
     validate.check_params(overrides)
+    if world == "random":
+        validate.check_random_world(overrides)
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)  # checks both
-    return config, simulate(args.scenario, args.seed, args.cell, args.episode, config, record=record,
-                            **overrides)
+    res = simulate(args.scenario, args.seed, args.cell, args.episode, config, record=record, **overrides)
+    if record:
+        # The figures read the areas and R_e from params: give them what this episode drew.
+        s0 = scenario_state(args.scenario, episode_key(args.seed, args.cell, args.episode), config,
+                            res.params)
+        res = res._replace(params=res.params._replace(x_P=s0.x_P, r_P=s0.r_P, x_T=s0.x_T, r_T=s0.r_T,
+                                                      R_e=s0.escape_range, att_speed=s0.speed_fraction))
+    return config, res
 
 
 def cmd_figure(args) -> int:
@@ -127,6 +137,8 @@ def cmd_heatmap(args) -> int:
 
 
 def cmd_run(args) -> int:
+    from jaxherd.types import STRATEGIES
+
     config, res = _episode(args, record=args.plot is not None)
     s = res.summary
     if args.plot:
@@ -136,11 +148,14 @@ def cmd_run(args) -> int:
     if args.json:
         out = dict(s)
         out["outcome"] = out.pop("outcome_name")
+        out["strategy"] = STRATEGIES[out["strategy"]]
         out.update(scenario=args.scenario, seed=args.seed, cell=args.cell, episode=args.episode,
                    controller=args.controller, N=args.N)
         print(json.dumps(out))
         return 0
     print(f"outcome        {s['outcome_name']}")
+    print(f"strategy       {STRATEGIES[s['strategy']]} (R_e {s['escape_range']:.2f} m, "
+          f"speed {s['speed_fraction']:.2f} V_A)")
     print(f"capture_time   {s['capture_time']:.2f} s")
     print(f"escort_time    {s['escort_time']:.2f} s")
     print(f"min_J          {s['min_J']:.4f} (alpha_V)   min_J_hat {s['min_J_hat']:.4f} (alpha_hat)")
@@ -168,7 +183,7 @@ def cmd_sweep(args) -> int:
 
 
 def _add_episode_flags(p):
-    p.add_argument("--scenario", default="paper")
+    p.add_argument("--scenario", default="paper", help="paper, random or a scenario spec file")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cell", type=int, default=0, help="sweep cell index (replays a sweep row)")
     p.add_argument("--episode", type=int, default=0, help="episode index within the cell")

@@ -1,17 +1,35 @@
-"""Named scenarios. ``paper``: Table I and the Section V layout of PAPER_NOTES,
-randomised per episode (obstacle centres jittered by +- ``obstacle_jitter`` per
-axis, moving-obstacle phases drawn when ``random_phase`` is 1); with both set
-to 0 it is the paper's exact layout. The attacker's traits (strategy, escape
-range, speed) are drawn from the strategy weights and ranges in Params."""
+"""Scenarios: a world builder plus the parameter values it runs with.
+
+A scenario is a TOML spec (the format of the sweep specs)::
+
+    [scenario]
+    world = "random"          # a builder in WORLDS: "paper" or "random"
+    description = "..."       # optional
+    [fixed]
+    R_e = [0.4, 1.6]          # Params overrides: numbers, pairs, ranges
+
+``paper`` and ``random`` ship with the package (``jaxherd/scenario_specs``);
+wherever a name works, so does a path to a spec file. The builders:
+
+- ``paper``: Table I and the Section V layout of PAPER_NOTES, randomised per
+  episode (obstacle centres jittered by +- ``obstacle_jitter`` per axis,
+  moving-obstacle phases drawn when ``random_phase`` is 1; with both 0 it is
+  the paper's exact layout); the attacker's traits are drawn from the
+  strategy weights and ranges like in any world.
+- ``random``: :func:`jaxherd.worlds.sample_world`.
+"""
 
 from __future__ import annotations
+
+import tomllib
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxherd import attackers, numerics, sim, world
-from jaxherd.types import Config, Obstacles, Params, State
+from jaxherd import attackers, numerics, sim, validate, world, worlds
+from jaxherd.types import PARAM_DEFAULTS, Config, Obstacles, Params, State, make_params
 
 # (centre x, centre y, radius, amp x, amp y, omega, phase)
 PAPER_OBSTACLES = np.array([
@@ -80,13 +98,100 @@ def paper_state(key, config: Config, params: Params) -> State:
                              config, params, traits, areas)
 
 
-SCENARIOS = {"paper": paper_state}
+WORLDS = {"paper": paper_state, "random": worlds.sample_world}
+"""World builders by name: ``fn(key, config, params) -> State``."""
+
+SPEC_DIR = Path(__file__).parent / "scenario_specs"
+SCENARIOS = {"paper": SPEC_DIR / "paper.toml", "random": SPEC_DIR / "random.toml"}
+"""The scenario specs shipped with the package, by name."""
+
+SCENARIO_KEYS = ("world", "description")
+"""Keys allowed in a spec's ``[scenario]`` table."""
 
 
-def scenario_state(name: str, key, config: Config, params: Params) -> State:
-    """Initial state of the named scenario (see ``SCENARIOS``)."""
+class ScenarioError(ValueError):
+    """A bad scenario spec; the message is one line naming the file and the key."""
+
+
+def scenario_path(name_or_path) -> Path:
+    """The spec file of a shipped scenario name, or the given path.
+
+    Raises:
+      ScenarioError: if it is neither a known name nor an existing file.
+    """
+    if isinstance(name_or_path, str) and name_or_path in SCENARIOS:
+        return SCENARIOS[name_or_path]
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ScenarioError(f"unknown scenario {str(name_or_path)!r}: neither a name "
+                            f"({', '.join(SCENARIOS)}) nor a spec file")
+    return path
+
+
+def load_scenario(name_or_path) -> tuple[str, dict]:
+    """Read and check a scenario spec.
+
+    Args:
+      name_or_path: a name in :data:`SCENARIOS` or the path of a TOML spec.
+
+    Returns:
+      ``(world, overrides)``: the builder's name in :data:`WORLDS` and the
+      ``[fixed]`` values by :class:`jaxherd.types.Params` field (floats, and
+      lists of floats for pairs), ready for ``make_params(**overrides)``.
+
+    Raises:
+      ScenarioError: one line naming the file and the key.
+    """
+    path = scenario_path(name_or_path)
+
+    def fail(msg):
+        raise ScenarioError(f"{path}: {msg}")
+
     try:
-        fn = SCENARIOS[name]
-    except KeyError:
-        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
-    return fn(key, config, params)
+        raw = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        fail(f"not a readable TOML file ({err})")
+    for section in raw:
+        if section not in ("scenario", "fixed"):
+            fail(f"unknown section [{section}]; allowed: [scenario], [fixed]")
+    head, fixed = raw.get("scenario", {}), raw.get("fixed", {})
+    if not isinstance(head, dict) or not isinstance(fixed, dict):
+        fail("[scenario] and [fixed] must be tables")
+    for key in head:
+        if key not in SCENARIO_KEYS:
+            fail(f"[scenario] {key}: unknown key; allowed: {', '.join(SCENARIO_KEYS)}")
+    name = head.get("world")
+    if name not in WORLDS:
+        fail(f"[scenario] world: must be one of {', '.join(WORLDS)}, got {name!r}")
+    if not isinstance(head.get("description", ""), str):
+        fail("[scenario] description: must be a string")
+    overrides = {}
+    for key, value in fixed.items():
+        if key not in PARAM_DEFAULTS:
+            fail(f"[fixed] {key}: unknown parameter")
+        try:
+            validate.check_value(key, value)
+        except ValueError as err:
+            fail(f"[fixed] {err}")
+        overrides[key] = [float(v) for v in value] if isinstance(value, list) else float(value)
+    try:
+        validate.check_params(overrides)
+        if name == "random":
+            validate.check_random_world(overrides)
+    except ValueError as err:
+        fail(f"[fixed] {err}")
+    return name, overrides
+
+
+def scenario_params(name_or_path, dtype=jnp.float32, **overrides) -> Params:
+    """:class:`Params` of a scenario: its ``[fixed]`` values, then ``overrides`` on top."""
+    return make_params(dtype, **{**load_scenario(name_or_path)[1], **overrides})
+
+
+def scenario_state(name_or_path, key, config: Config, params: Params) -> State:
+    """Initial state of a scenario's world, drawn with ``key``.
+
+    ``params`` must already hold the scenario's values (:func:`scenario_params`):
+    only the spec's world builder is taken from it here.
+    """
+    return WORLDS[load_scenario(name_or_path)[0]](key, config, params)
