@@ -23,8 +23,10 @@ from jaxherd import (
     scenarios,
     sim,
     types,
+    world,
+    worlds,
 )
-from jaxherd.types import CAPTURE, ESCORT, RUNNING, Config, make_params
+from jaxherd.types import CAPTURE, ESCORT, OBSTACLE_KINDS, RUNNING, STRATEGIES, Config, make_params
 
 ATOL = 1e-5
 STEPS = 100
@@ -33,6 +35,8 @@ KEY_SEED = 0
 
 _jit_step = jax.jit(sim._step, static_argnames="config")
 _jit_paper_state = jax.jit(scenarios.paper_state, static_argnames="config")
+_jit_world = jax.jit(worlds.sample_world, static_argnames="config")
+ALL_KINDS = dict(n_static=2, n_sine=2, n_bounce=2, n_waypoint=2)  # every obstacle kind, M = 8
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +108,8 @@ def test_constants_match_the_jax_modules():
     assert reference.FLOOR == escort.FLOOR
     assert reference.CROSSING_PENALTY == capture.CROSSING_PENALTY
     assert reference.AVOID_WEIGHT == attackers.AVOID_WEIGHT
+    assert [getattr(reference, name.upper()) for name in STRATEGIES] == list(range(len(STRATEGIES)))
+    assert [getattr(reference, name.upper()) for name in OBSTACLE_KINDS] == list(range(len(OBSTACLE_KINDS)))
     assert (reference.RUNNING, reference.CAPTURE, reference.ESCORT) == (RUNNING, CAPTURE, ESCORT)
     codes = [getattr(reference, name.upper()) for name in types.OUTCOMES]
     assert codes == list(range(len(types.OUTCOMES)))
@@ -213,3 +219,49 @@ def test_finished_episode_is_frozen(key, key_words, params, start_states):
     ref_dead = reference.state_from_jax(dead)
     assert_agree(_jstep(key, dead, config, params), ref_dead, "JAX step of a finished episode")
     assert_agree(dead, reference.step(key_words, ref_dead, config, params), "reference step")
+
+
+@pytest.fixture(scope="module")
+def random_params(x64):
+    return scenarios.scenario_params("random", dtype=jnp.float64, **ALL_KINDS)
+
+
+@pytest.fixture(scope="module")
+def random_before_escort(key, random_params):
+    """A random world with every obstacle kind, 10 steps before its escort starts.
+
+    The capture stage is the same for every strategy (all drive for the
+    protected area), so one state serves them all.
+    """
+    config = Config()
+    state = _jit_world(key, config, random_params)
+    obs = state.obstacles
+    assert set(np.asarray(obs.kind)[np.asarray(obs.mask)].tolist()) == set(range(len(OBSTACLE_KINDS)))
+    states = [state]
+    while int(states[-1].stage) == CAPTURE:
+        assert bool(states[-1].alive) and len(states) < 1000, "the random world never reached the escort"
+        states.append(_jstep(key, states[-1], config, random_params))
+    return states[-11]
+
+
+def test_obstacle_centres_of_every_kind(random_before_escort):
+    obs = random_before_escort.obstacles
+    ref_obs = reference.state_from_jax(random_before_escort)["obstacles"]
+    times = np.linspace(0.0, 200.0, 801)
+    got = np.asarray(jax.jit(jax.vmap(world.obstacle_centres, in_axes=(None, 0)))(obs, times))
+    want = np.stack([reference.obstacle_centres(ref_obs, t) for t in times])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    assert np.ptp(got[:, np.asarray(obs.kind) != types.STATIC], axis=0).min() > 0.5  # they all move
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_random_world_every_strategy(strategy, key, key_words, random_params, random_before_escort):
+    """100 steps across the start of the escort, where the strategies differ."""
+    config = Config()
+    state = random_before_escort._replace(strategy=jnp.asarray(STRATEGIES.index(strategy), jnp.int32))
+    ref_state = reference.state_from_jax(state)
+    for k in range(STEPS):
+        state = _jstep(key, state, config, random_params)
+        ref_state = reference.step(key_words, ref_state, config, random_params)
+        assert_agree(state, ref_state, f"{strategy}, after step {k + 1}")
+    assert int(state.stage) == ESCORT and int(state.esc_steps) > 50
