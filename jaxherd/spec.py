@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxherd import validate
+from jaxherd import scenarios, types, validate
 from jaxherd.scenarios import SCENARIOS
 from jaxherd.types import Config, Params
 
@@ -34,8 +34,8 @@ from jaxherd.types import Config, Params
 STATIC_KEYS = tuple(f.name for f in dataclasses.fields(Config) if f.name not in ("record", "M"))
 """Config fields a spec may set (each distinct value compiles its own function)."""
 
-STRATEGIES = ("paper",)
-"""Attacker strategies the ``strategy`` key may name."""
+STRATEGIES = types.STRATEGIES
+"""Attacker strategies the ``strategy`` key may name (one-hot strategy weights)."""
 
 PARAM_KEYS = (*Params._fields, *STATIC_KEYS, "strategy")
 """Every key allowed in ``[axes]`` and ``[fixed]``."""
@@ -121,9 +121,15 @@ class Spec:
         return hashlib.sha256(json.dumps(self.canonical()).encode()).hexdigest()
 
 
-def traced_overrides(values: dict) -> dict:
-    """The :class:`Params` overrides among one cell's ``values``."""
-    return {k: v for k, v in values.items() if k in Params._fields}
+def traced_overrides(values: dict, scenario: str = "paper") -> dict:
+    """The :class:`Params` overrides of one cell: the scenario spec's ``[fixed]``
+    values, then the one-hot weights of a ``strategy`` value, then the cell's
+    own parameter values."""
+    out = dict(scenarios.load_scenario(scenario)[1])
+    if "strategy" in values:
+        out.update(types.strategy_weights(values["strategy"]))
+    out.update({k: v for k, v in values.items() if k in Params._fields})
+    return out
 
 
 def load_spec(path) -> Spec:
@@ -232,9 +238,14 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
 
 
 def _scenario(value, fail) -> str:
-    """The scenario name passed to ``run_batch``."""
-    if not isinstance(value, str) or value not in SCENARIOS:
-        fail(f"[sweep] scenario: must be one of {', '.join(SCENARIOS)}, got {_show(value)}")
+    """The scenario (a name in SCENARIOS or a scenario spec path) passed to ``run_batch``."""
+    if not isinstance(value, str):
+        fail(f"[sweep] scenario: must be one of {', '.join(SCENARIOS)} or a scenario spec path, "
+             f"got {_show(value)}")
+    try:
+        scenarios.load_scenario(value)
+    except ValueError as err:
+        fail(f"[sweep] scenario: {err}")
     return value
 
 

@@ -176,7 +176,7 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE) -> Plan:
     if rounded != size:
         notes.append(f"chunk size rounded up from {size} to {rounded}, a multiple of the {devices} devices")
 
-    overrides = [traced_overrides(v) for v in cells]
+    overrides = [traced_overrides(v, spec.scenario) for v in cells]
     params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
               for f in Params._fields}
     table = _cell_table(spec, cells, groups, params)
@@ -505,7 +505,10 @@ def replay(row) -> dict:
       ``{summary field: numpy scalar}`` with ``outcome`` and ``strategy`` as names.
     """
     config = Config(**{k: getattr(row[k], "item", lambda v=row[k]: v)() for k in STATIC_KEYS if k in row})
-    params = make_params(**{k: row[k] for k in Params._fields if k in row})
+    values = {k: row[k] for k in Params._fields if k in row}
+    if not any(k.startswith("w_") for k in values):  # the drawn strategy, one-hot: the same draw
+        values["strategy"] = row["strategy"]
+    params = make_params(**traced_overrides(values, row["scenario"]))
     key = episode_key(int(row["seed"]), int(row["cell"]), int(row["episode"]))
     summary = run_batch(key[None], config, broadcast_params(params, 1), row["scenario"])
     out = {f: np.asarray(getattr(summary, f))[0] for f in Summary._fields}

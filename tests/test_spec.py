@@ -96,9 +96,16 @@ def test_shipped_paper_grid_is_the_issue_grid():
     assert spec.fixed == {"eps_P": 0.5, "beacon_speed": 1.0}
 
 
-def test_strategies_spec_is_refused_until_the_strategies_exist():
-    with pytest.raises(SpecError, match=r"\[axes\] strategy: attacker strategy 'vertex' is not available"):
-        load_spec(SWEEPS / "strategies.toml")
+def test_strategy_axis_becomes_one_hot_weights():
+    from jaxherd.spec import traced_overrides
+
+    spec = load_spec(SWEEPS / "strategies.toml")
+    cells = spec.cells()
+    assert {c["strategy"] for c in cells} == {"paper", "vertex", "otp", "dash", "feint", "goal"}
+    vertex = traced_overrides(next(c for c in cells if c["strategy"] == "vertex"))
+    assert vertex["w_vertex"] == 1.0 and vertex["w_paper"] == 0.0 and vertex["w_goal"] == 0.0
+    with pytest.raises(SpecError, match=r"\[axes\] strategy: attacker strategy 'sneak' is not available"):
+        parse_spec({"sweep": {"episodes_per_cell": 1}, "axes": {"strategy": ["paper", "sneak"]}})
 
 
 HEAD = "[sweep]\nepisodes_per_cell = 2\n"
@@ -143,8 +150,8 @@ BAD = [
      "[axes] alpha_hat: must be in (0, 1), got 1.0"),
     ("static_range", A + "N = [2, 3]\n", "[axes] N: N must be >= 3"),
     ("bad_controller", F + 'controller = "best"\n', "[fixed] controller: controller must be one of"),
-    ("bad_scenario", HEAD + 'scenario = "moon"\n', "[sweep] scenario: must be one of paper"),
-    ("bad_strategy", A + 'strategy = ["paper", "dash"]\n', "[axes] strategy: attacker strategy 'dash'"),
+    ("bad_scenario", HEAD + 'scenario = "moon"\n', "[sweep] scenario: unknown scenario 'moon'"),
+    ("bad_strategy", A + 'strategy = ["paper", "sneak"]\n', "[axes] strategy: attacker strategy 'sneak'"),
     ("axis_and_fixed", A + "K_p = [1.5]\n[fixed]\nK_p = 2.0\n", "[fixed] K_p: also an axis"),
     ("horizon_twice", HEAD + "horizon = 200\n[fixed]\nhorizon = 300\n", "[fixed] horizon: also set"),
 ]
