@@ -52,7 +52,7 @@ def keys_for(n, seed=0):
 
 def rollout_rate(n_batch, config, scenario, reps=1):
     """Alive env-steps/s of ``run_batch`` (compile excluded), compile time, horizon used."""
-    params = batch.broadcast_params(make_params(), n_batch)
+    params = batch.broadcast_params(scenarios.scenario_params(scenario), n_batch)
     keys = keys_for(n_batch)
     t0 = time.perf_counter()
     compiled = batch.run_batch.lower(keys, config, params, scenario).compile()

@@ -22,7 +22,7 @@ from matplotlib.patches import Circle, Polygon  # noqa: E402
 
 from jaxherd import design  # noqa: E402
 from jaxherd.plots import COLUMN_WIDTH, PAPER_RC, TEXT_WIDTH, defender_colour  # noqa: E402
-from jaxherd.types import ESCORT, Config, Params  # noqa: E402
+from jaxherd.types import ESCORT, STATIC, Config, Params  # noqa: E402
 
 FIGURE_FILES = ("trajectories.png", "reachable_sets.png", "velocity.png", "distances.png",
                 "risk_margin.png", "episode.gif")
@@ -121,7 +121,7 @@ def episode_track(frames, obstacles, params: Params, config: Config) -> EpisodeT
         c_F=cut(frames.c_F), r_pc=cut(frames.r_pc), stage=cut(frames.stage), J=cut(frames.J),
         slot=cut(frames.slot), centres=cut(frames.centres)[:, mask],
         radius=np.asarray(obstacles.radius)[mask],
-        moving=np.any(np.asarray(obstacles.amp)[mask] != 0, axis=-1),
+        moving=np.asarray(obstacles.kind)[mask] != STATIC,
         N=config.N, eps_P=float(params.eps_P), eps_B=float(dsn["eps_B"]),
         alpha_V=float(params.V_A) / float(params.V_D), V_D=float(params.V_D), R_e=float(params.R_e),
         x_P=np.asarray(params.x_P), r_P=float(params.r_P), x_T=np.asarray(params.x_T),
