@@ -27,18 +27,6 @@ def episode_key(seed, cell, episode):
     return jax.random.fold_in(jax.random.fold_in(key, cell), episode)
 
 
-def episode(key, config: Config, params: Params, scenario: str = "paper"):
-    """One episode from its key: ``(final_state, summary, frames)`` (not jitted)."""
-    state = scenarios.scenario_state(scenario, key, config, params)
-    return sim.rollout(key, state, config, params)
-
-
-@partial(jax.jit, static_argnames=("config", "scenario"))
-def episode_jit(key, config: Config, params: Params, scenario: str = "paper"):
-    """Jitted :func:`episode`."""
-    return episode(key, config, params, scenario)
-
-
 SUB_BATCH = 64
 """Episodes stepped together in one vmapped block: their working set stays in
 cache (a plain vmap over thousands of episodes falls out of it)."""

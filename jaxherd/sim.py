@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -246,9 +245,3 @@ def rollout(key, state: State, config: Config, params: Params):
 
     final, frames = jax.lax.scan(body, state, None, length=config.horizon)
     return final, summarize(final, config), frames
-
-
-@partial(jax.jit, static_argnames="config")
-def rollout_jit(key, state: State, config: Config, params: Params):
-    """Jitted :func:`rollout` (compiled once per config and shape)."""
-    return rollout(key, state, config, params)
