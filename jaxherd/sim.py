@@ -102,8 +102,12 @@ def _key_words(key):
     return key[0].astype(jnp.uint32), key[1].astype(jnp.uint32)
 
 
-def _step(key, state: State, config: Config, params: Params):
-    """One control period; returns the new state and the recorded frame."""
+def _step(key, state: State, config: Config, params: Params, u_A=None):
+    """One control period; returns the new state and the recorded frame.
+
+    ``u_A`` (``[2]``, optional) is the attacker's velocity this period, used
+    instead of its strategy (:mod:`jaxherd.adversary`); None is the strategy.
+    """
     p = params
     n, dt = config.N, config.dt
     dtype = state.x_D.dtype
@@ -148,8 +152,9 @@ def _step(key, state: State, config: Config, params: Params):
         k0, k1, escorting, state.att_timer, state.att_count, state.att_vertex, state.att_angle,
         dt, p, n)
     traits = attackers.Traits(state.strategy, state.escape_range, state.speed_fraction, state.headings)
-    u_A = attackers.attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count,
-                                      traits, state.x_P, centres, obs, p)
+    if u_A is None:
+        u_A = attackers.attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count,
+                                          traits, state.x_P, centres, obs, p)
 
     ev = geometry.edge_variables(x_A, x_D, B_e, t_e, n_e)
     J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
