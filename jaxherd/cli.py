@@ -174,7 +174,8 @@ def cmd_sweep(args) -> int:
     if args.chunk_size < 1:
         raise UsageError(f"--chunk-size: must be an integer >= 1, got {args.chunk_size}")
     report = run_sweep(args.spec, args.out, chunk_size=args.chunk_size, overwrite=args.overwrite,
-                       dry_run=args.dry_run, progress=not args.quiet)
+                       dry_run=args.dry_run, progress=not args.quiet, executor=args.executor,
+                       address=args.address)
     if args.dry_run or args.quiet:
         print("\n".join(report.lines()))
     else:
@@ -227,11 +228,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="run (or resume) a parameter sweep from a TOML spec")
     p.add_argument("spec", help="sweep spec (TOML), e.g. sweeps/smoke.toml")
-    p.add_argument("--out", metavar="DIR", help="output directory (rerun to resume)")
+    p.add_argument("--out", metavar="DIR",
+                   help="output directory or pyarrow URL, e.g. s3://bucket/dir (rerun to resume)")
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE,
                    help=f"episodes per compiled batch (default {DEFAULT_CHUNK_SIZE})")
     p.add_argument("--overwrite", action="store_true", help="replace a sweep directory with another spec")
-    p.add_argument("--dry-run", action="store_true", help="plan and time it; write nothing")
+    p.add_argument("--dry-run", action="store_true",
+                   help="plan it and time it (local) or count its tasks (ray); write nothing")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local (default): this process; ray: one Ray task per chunk "
+                   "(pip install 'jaxherd[ray]')")
+    p.add_argument("--address", help="Ray cluster address for --executor ray (default: RAY_ADDRESS or a new "
+                   "local cluster)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_sweep)
     return parser

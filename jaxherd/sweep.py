@@ -16,7 +16,9 @@ Output directory::
     DIR/cells.parquet             one row per cell, rebuilt from every chunk file
 
 Chunk files are written atomically, and a rerun skips those that exist: an
-interrupted sweep is finished by running the same command again.
+interrupted sweep is finished by running the same command again. ``DIR`` may be
+a URL (``s3://...``, ``file:///...``; see :mod:`jaxherd.io`), and the chunks
+may run as Ray tasks (:mod:`jaxherd.executors`): the same files, the same bits.
 """
 
 from __future__ import annotations
@@ -25,7 +27,6 @@ import dataclasses
 import datetime
 import math
 import platform
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -39,7 +40,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 import jaxherd
-from jaxherd import io, sim
+from jaxherd import executors, io, sim
 from jaxherd.batch import broadcast_params, episode_key, run_batch
 from jaxherd.design import design
 from jaxherd.spec import DEFAULT_CHUNK_SIZE, STATIC_KEYS, Spec, load_spec, parse_spec, traced_overrides
@@ -231,13 +232,14 @@ class SweepReport:
       chunks_run: chunks simulated by this call (0 for a dry run).
       devices: e.g. ``"2 x cpu"``.
       notes: remarks such as a rounded chunk size.
-      estimate_s: estimated run time (dry run only).
+      estimate_s: estimated run time (local dry run only).
+      tasks: Ray tasks the run submits (Ray dry run only).
       wall_s: time this call took (real run only).
       table: the cells table (real run only).
     """
 
     name: str
-    out_dir: Path | None
+    out_dir: Path | io.FsPath | None
     cells: int
     episodes: int
     compiles: int
@@ -248,6 +250,7 @@ class SweepReport:
     devices: str
     notes: list
     estimate_s: float | None = None
+    tasks: int | None = None
     wall_s: float | None = None
     table: pd.DataFrame | None = None
 
@@ -263,6 +266,9 @@ class SweepReport:
         if self.estimate_s is not None:
             out.append(f"estimated time: {_duration(self.estimate_s)} "
                        "(calibrated on one chunk; nothing written)")
+        if self.tasks is not None:
+            out.append(f"ray: would submit {self.tasks} tasks (one per chunk not yet written); "
+                       "nothing written")
         if self.table is not None:
             t = self.table
             out.append(f"ran {self.chunks_run} chunks in {_duration(self.wall_s)}; overall success rate "
@@ -272,19 +278,25 @@ class SweepReport:
 
 
 def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overwrite: bool = False,
-              dry_run: bool = False, progress=False) -> SweepReport:
+              dry_run: bool = False, progress=False, executor="local", address: str | None = None
+              ) -> SweepReport:
     """Run (or resume) a sweep and write its tables.
 
     Args:
       spec: a TOML path, a spec dict (see :func:`jaxherd.spec.parse_spec`) or a
         :class:`jaxherd.spec.Spec`.
-      out_dir: output directory; created if missing, resumed if it holds the
-        same spec. Optional for a dry run.
+      out_dir: output directory, a local path or a URL that pyarrow understands
+        (``s3://bucket/dir``, ``file:///dir``); created if missing, resumed if it
+        holds the same spec. Optional for a dry run.
       chunk_size: episodes per compiled batch (capped at the largest static
         group, rounded up to a multiple of the device count).
       overwrite: replace a sweep directory that holds a different spec.
       dry_run: plan and time one calibration chunk; write nothing.
       progress: False, True (stderr) or a text stream.
+      executor: ``"local"`` (this process, every local device), ``"ray"`` (one
+        Ray task per chunk) or a :class:`jaxherd.executors.RayExecutor`.
+      address: the Ray cluster for ``executor="ray"`` (default: ``RAY_ADDRESS``
+        or a new local cluster).
 
     Returns:
       A :class:`SweepReport`; after a real run its ``table`` is the cells table.
@@ -292,23 +304,29 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
     Raises:
       jaxherd.spec.SpecError: a bad spec (nothing is written).
       SweepDirError: ``out_dir`` holds something else (nothing is written).
+      jaxherd.executors.ExecutorError: an unknown executor, or Ray is not installed.
     """
     t_start = time.perf_counter()
     if isinstance(spec, (str, Path)):
         spec = load_spec(spec)
     elif isinstance(spec, dict):
         spec = parse_spec(spec)
+    runner = executors.resolve(executor, address)
     plan = plan_sweep(spec, chunk_size)
-    out = Path(out_dir) if out_dir is not None else None
+    out = io.location(out_dir) if out_dir is not None else None
     if out is None and not dry_run:
         raise ValueError("out_dir: required unless dry_run")
     done = _existing_chunks(out, plan, overwrite) if out is not None else set()
     todo = [(g, k) for g, k in plan.tasks() if chunk_name(g.index, k) not in done]
     report = SweepReport(spec.name, out, spec.num_cells, spec.num_episodes, len(plan.groups),
                          plan.chunk_size, len(plan.tasks()), len(done), 0,
-                         f"{plan.num_devices} x {jax.devices()[0].platform}", plan.notes)
+                         runner.describe() if runner else f"{plan.num_devices} x {jax.devices()[0].platform}",
+                         plan.notes)
     if dry_run:
-        report.estimate_s = _estimate(plan, todo)
+        if runner:
+            report.tasks = len(todo)
+        else:
+            report.estimate_s = _estimate(plan, todo)
         return report
 
     stream = sys.stderr if progress is True else progress or None
@@ -321,26 +339,23 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
     # The manifest comes first: a directory holding anything else is never mistaken for a sweep.
     out.mkdir(parents=True, exist_ok=True)
     io.remove_temporaries(out)
-    manifest = _manifest(out, plan, len(done))
+    manifest = _manifest(out, plan, len(done), runner.name if runner else "local")
     io.write_bytes(out / "spec.toml", spec.source)
     episodes_dir = out / "episodes"
     episodes_dir.mkdir(exist_ok=True)
     io.remove_temporaries(episodes_dir)
 
-    mesh = Mesh(np.asarray(jax.devices()), ("batch",))
-    sharding = NamedSharding(mesh, P("batch"))
-    pending = None
-    for task in [*todo, None]:
-        launched = _launch(plan, *task, sharding) if task is not None else None
-        if pending is not None:
-            n = _finish(plan, pending, episodes_dir)
-            report.chunks_run += 1
-            manifest["chunks_done"] += 1
-            manifest["runs"][-1]["chunks_run"] = report.chunks_run
-            io.write_json(out / "manifest.json", manifest)
-            if bar:
-                bar.update(n)
-        pending = launched
+    if runner:
+        chunks = runner.run(plan, todo, episodes_dir, write_chunk)
+    else:
+        chunks = _run_local(plan, todo, episodes_dir)
+    for n in chunks:
+        report.chunks_run += 1
+        manifest["chunks_done"] += 1
+        manifest["runs"][-1]["chunks_run"] = report.chunks_run
+        io.write_json(out / "manifest.json", manifest)
+        if bar:
+            bar.update(n)
     if bar:
         bar.close()
 
@@ -350,6 +365,36 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
     io.write_json(out / "manifest.json", manifest)
     report.wall_s = time.perf_counter() - t_start
     return report
+
+
+def _run_local(plan: Plan, todo: list, episodes_dir):
+    """Run ``todo`` on the local devices, the next chunk dispatched before the last one is
+    written; yields each chunk's episode count as its file lands."""
+    sharding = NamedSharding(Mesh(np.asarray(jax.devices()), ("batch",)), P("batch"))
+    pending = None
+    for task in [*todo, None]:
+        launched = _launch(plan, *task, sharding) if task is not None else None
+        if pending is not None:
+            yield _finish(plan, pending, episodes_dir)
+        pending = launched
+
+
+def write_chunk(plan: Plan, group: Group, k: int, episodes_dir, devices=None) -> int:
+    """Simulate chunk ``k`` of ``group`` and write its file (what one Ray task does).
+
+    Args:
+      plan: from :func:`plan_sweep`.
+      group, k: the chunk, one of ``plan.tasks()``.
+      episodes_dir: ``DIR/episodes``, a :class:`pathlib.Path` or a :class:`jaxherd.io.FsPath`.
+      devices: devices to shard the chunk over (default: all); their count must
+        divide ``plan.chunk_size``.
+
+    Returns:
+      The number of episodes written.
+    """
+    devices = jax.devices() if devices is None else devices
+    sharding = NamedSharding(Mesh(np.asarray(devices), ("batch",)), P("batch"))
+    return _finish(plan, _launch(plan, group, k, sharding), episodes_dir)
 
 
 _keys = jax.jit(jax.vmap(episode_key, in_axes=(None, 0, 0)))
@@ -368,7 +413,7 @@ def _launch(plan: Plan, group: Group, k: int, sharding):
     return group, k, cells[:valid], episodes[:valid], summary
 
 
-def _finish(plan: Plan, pending, episodes_dir: Path) -> int:
+def _finish(plan: Plan, pending, episodes_dir) -> int:
     """Wait for a launched chunk, write its rows; returns the number of episodes."""
     group, k, cells, episodes, summary = pending
     valid = len(cells)
@@ -394,7 +439,7 @@ def cells_table(plan: Plan, episodes_dir) -> pd.DataFrame:
       other outcome, ``median_capture_time`` (over captured episodes) and
       ``median_escort_time`` (over successful episodes).
     """
-    ep = pd.read_parquet(episodes_dir, columns=["cell", "outcome", "capture_time", "escort_time"])
+    ep = io.read_parquet(episodes_dir, columns=["cell", "outcome", "capture_time", "escort_time"])
     cells = plan.cells["cell"]
     counts = pd.crosstab(ep["cell"], ep["outcome"]).reindex(index=cells, columns=list(OUTCOMES), fill_value=0)
     n = counts.sum(axis=1).to_numpy()
@@ -418,7 +463,7 @@ def _episodes_in(plan: Plan, names) -> int:
     return sum(plan.chunk(g, k)[2] for g, k in plan.tasks() if chunk_name(g.index, k) in names)
 
 
-def _existing_chunks(out: Path, plan: Plan, overwrite: bool) -> set:
+def _existing_chunks(out, plan: Plan, overwrite: bool) -> set:
     """The chunk files ``out`` already holds for this plan; refuses a foreign directory."""
     if not out.exists():
         return set()
@@ -444,19 +489,20 @@ def _existing_chunks(out: Path, plan: Plan, overwrite: bool) -> set:
     return {p.name for p in (out / "episodes").glob("part-*.parquet")} & expected
 
 
-def _clear(out: Path) -> None:
+def _clear(out) -> None:
     """Remove what a previous sweep wrote in ``out`` (only jaxherd's own entries)."""
-    shutil.rmtree(out / "episodes", ignore_errors=True)
+    io.remove_tree(out / "episodes")
     for name in ("cells.parquet", "spec.toml", "manifest.json"):
         (out / name).unlink(missing_ok=True)
 
 
-def _manifest(out: Path, plan: Plan, chunks_done: int) -> dict:
+def _manifest(out, plan: Plan, chunks_done: int, executor: str) -> dict:
     """Start (or continue) ``manifest.json``: versions, devices, spec hash, chunks."""
     path = out / "manifest.json"
     old = io.read_json(path) if path.exists() else {}
     dev = jax.devices()[0]
-    run = dict(started=_now(), ended=None, chunks_run=0, devices=jax.device_count(), platform=dev.platform,
+    run = dict(started=_now(), ended=None, chunks_run=0, executor=executor, devices=jax.device_count(),
+               platform=dev.platform,
                device_kind=dev.device_kind, platform_version=dev.client.platform_version,
                jaxherd=jaxherd.__version__, jax=jax.__version__, python=platform.python_version())
     manifest = dict(

@@ -1,0 +1,179 @@
+"""Where a sweep's chunks run: in the sweep's own process (the default) or as Ray tasks.
+
+With :class:`RayExecutor` every chunk not yet on disk becomes one Ray task. A
+task simulates its chunk on one device of its worker and writes the chunk file
+straight into the sweep directory, which every worker must reach (a shared
+path, or a URL such as ``s3://bucket/dir``: see :mod:`jaxherd.io`). The driver
+only submits tasks, counts them as they complete and writes the manifest and
+the cells table. Per-episode keys do not depend on who runs a chunk, so the
+tables are bit-identical to a local run.
+
+A worker compiles once per static configuration it meets, and keeps the
+executable in JAX's persistent compilation cache (``cache_dir``, default
+``$JAX_COMPILATION_CACHE_DIR`` or ``~/.cache/jaxherd/jax`` on the worker's
+host), so a restarted or new worker on that host loads it instead of compiling.
+
+Ray is imported only when a Ray sweep runs (install it with ``pip install
+'jaxherd[ray]'``). The rest of jaxherd does not need it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import re
+import signal
+import warnings
+from pathlib import Path
+
+EXECUTORS = ("local", "ray")
+CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
+FAULT_ENV = "JAXHERD_FAULT_KILL_ONCE"
+"""Fault injection, for the tests only: when a worker's environment names a file
+here, the first task that starts in a process that has already run a chunk
+creates that file and SIGKILLs its own process (once per file), so Ray has to
+retry the task on a new worker."""
+
+_chunks_run_here = 0  # chunks this (worker) process has run; read by the fault-injection hook
+
+
+class ExecutorError(ValueError):
+    """An executor that cannot be used (one-line message)."""
+
+
+def default_cache_dir() -> str:
+    """The persistent compilation cache of a worker: ``$XDG_CACHE_HOME/jaxherd/jax`` or ``~/.cache/...``."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "jaxherd", "jax")
+
+
+def require_ray():
+    """Import Ray, or raise :class:`ExecutorError` saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise ExecutorError("--executor ray: Ray is not installed; pip install 'jaxherd[ray]'") from None
+    return ray
+
+
+@dataclasses.dataclass(frozen=True)
+class RayExecutor:
+    """Run every chunk as a Ray task.
+
+    Attributes:
+      address: the cluster (``"auto"``, ``"HOST:6379"``, ``"ray://HOST:10001"``);
+        None: ``RAY_ADDRESS`` if set, else a new local cluster on this machine.
+        Ignored when Ray is already initialised in this process.
+      max_retries: times Ray reruns a task whose worker died or raised.
+      cache_dir: the workers' JAX compilation cache directory (None: each
+        worker's ``$JAX_COMPILATION_CACHE_DIR`` or :func:`default_cache_dir`).
+      env: more environment variables for the workers.
+      options: more ``ray.remote`` options for every task (e.g. ``{"num_gpus": 1}``);
+        the default is one CPU per task.
+    """
+
+    address: str | None = None
+    max_retries: int = 3
+    cache_dir: str | None = None
+    env: dict | None = None
+    options: dict | None = None
+
+    name = "ray"
+
+    def describe(self) -> str:
+        """Where the chunks run, for the sweep report."""
+        return f"Ray tasks ({self.address or os.environ.get('RAY_ADDRESS') or 'local cluster'})"
+
+    def worker_env(self) -> dict:
+        """The workers' environment: one XLA host device, the compilation cache, :attr:`env`.
+
+        The driver's other ``XLA_FLAGS`` are passed on (the compiled programs, and
+        so the bits, follow them).
+        """
+        flags = re.sub(r"--xla_force_host_platform_device_count=\S+", "", os.environ.get("XLA_FLAGS", ""))
+        env = {"XLA_FLAGS": f"{flags.strip()} --xla_force_host_platform_device_count=1".strip()}
+        cache = self.cache_dir or os.environ.get(CACHE_ENV)
+        if cache:
+            env[CACHE_ENV] = os.fspath(cache)
+        return {**env, **(self.env or {})}
+
+    def run(self, plan, todo: list, episodes_dir, run_chunk):
+        """Submit one task per chunk of ``todo``; yield each chunk's episode count as it completes.
+
+        Args:
+          plan: a :class:`jaxherd.sweep.Plan` (sent to the object store once).
+          todo: ``(group, chunk index)`` pairs to run.
+          episodes_dir: where the tasks write their chunk files.
+          run_chunk: ``run_chunk(plan, group, k, episodes_dir, devices) -> episodes``,
+            run in the worker (:func:`jaxherd.sweep.write_chunk`).
+        """
+        if not todo:
+            return
+        ray = require_ray()
+        started = not ray.is_initialized()
+        if started:
+            with warnings.catch_warnings():
+                # JAX warns of every fork; Ray's fork is subprocess's fork-exec, which is safe.
+                warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+                ray.init(address=self.address, logging_level=logging.WARNING)
+        try:
+            if isinstance(episodes_dir, Path):
+                episodes_dir = episodes_dir.absolute()  # workers have their own working directory
+            task = ray.remote(_task).options(
+                num_cpus=1, max_retries=self.max_retries, retry_exceptions=True,
+                runtime_env={"env_vars": self.worker_env()}, **(self.options or {}))
+            plan_ref = ray.put(plan)
+            pending = [task.remote(run_chunk, plan_ref, group, k, episodes_dir) for group, k in todo]
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                yield from ray.get(ready)
+        finally:
+            if started:
+                ray.shutdown()
+
+
+def resolve(executor, address: str | None = None) -> RayExecutor | None:
+    """The executor a sweep uses: None for ``"local"``, a :class:`RayExecutor` for ``"ray"``.
+
+    Raises:
+      ExecutorError: an unknown name, an address without Ray, or Ray not installed.
+    """
+    if isinstance(executor, RayExecutor):
+        if address is not None:
+            raise ExecutorError("address: give it to RayExecutor(address=...), not alongside one")
+        require_ray()
+        return executor
+    if executor not in EXECUTORS:
+        raise ExecutorError(f"--executor: must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if executor == "local":
+        if address is not None:
+            raise ExecutorError("--address: only with --executor ray")
+        return None
+    require_ray()
+    return RayExecutor(address=address)
+
+
+def _task(run_chunk, plan, group, k, episodes_dir) -> int:
+    """One chunk in a Ray worker: configure JAX once per process, run, write."""
+    global _chunks_run_here
+    import jax
+
+    cache = os.environ.get(CACHE_ENV) or default_cache_dir()
+    if jax.config.jax_compilation_cache_dir != cache:
+        jax.config.update("jax_compilation_cache_dir", cache)
+    marker = os.environ.get(FAULT_ENV)
+    if marker and _chunks_run_here and _claim(marker):
+        os.kill(os.getpid(), signal.SIGKILL)
+    n = run_chunk(plan, group, k, episodes_dir, jax.local_devices()[:1])
+    _chunks_run_here += 1
+    return n
+
+
+def _claim(path: str) -> bool:
+    """Create ``path`` if it does not exist yet; True if this call created it."""
+    try:
+        os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return False
+    return True

@@ -1,0 +1,113 @@
+"""Sweeps as Ray tasks on a local two-CPU cluster: the same tables as a local run,
+through a ``file://`` URL and a plain path, after a worker is SIGKILLed mid-sweep,
+on resume; and the command line's dry run and errors.
+
+The spec is test_sweep's without its N axis: 6 cells, 18 episodes, one static
+group, run locally at chunk size 8 and on Ray at chunk size 4 (5 tasks).
+"""
+
+import json
+import sys
+
+import pytest
+import ray
+from test_sweep import SPEC, assert_same_tables, tables
+
+from jaxherd import cli, executors, sweep
+
+RAY_SPEC = SPEC.replace("N = [3, 4]\n", "")
+TASKS = 5  # 18 episodes in chunks of 4
+
+
+def ray_argv(spec, out, *extra):
+    return ["sweep", str(spec), "--out", str(out), "--chunk-size", "4", "--executor", "ray", *extra]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
+    yield
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def spec_path(tmp_path_factory):
+    path = tmp_path_factory.mktemp("spec") / "tiny_ray.toml"
+    path.write_text(RAY_SPEC)
+    return path
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    """The workers' compilation cache, shared by this module's Ray sweeps."""
+    return tmp_path_factory.mktemp("jax_cache")
+
+
+@pytest.fixture(scope="module")
+def local(spec_path, tmp_path_factory):
+    """The reference: the local executor, chunk size 8, in this process."""
+    out = tmp_path_factory.mktemp("local") / "run"
+    report = sweep.run_sweep(spec_path, out, chunk_size=8)
+    assert report.chunks_run == 3 and report.compiles == 1
+    return out
+
+
+def test_ray_tables_equal_local_ones_through_a_file_url(cluster, local, spec_path, cache_dir, tmp_path,
+                                                        monkeypatch, capsys):
+    monkeypatch.setenv(executors.CACHE_ENV, str(cache_dir))  # passed on to the workers
+    out = tmp_path / "ray"
+    assert cli.main(ray_argv(spec_path, f"file://{out}", "--quiet")) == 0
+    text = capsys.readouterr().out
+    assert f"{TASKS} chunks of 4 on Ray tasks (local cluster)" in text and f"ran {TASKS} chunks" in text
+    assert_same_tables(local, out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["chunks_done"] == manifest["chunks_total"] == TASKS
+    assert manifest["runs"][-1]["executor"] == "ray"
+    assert list(cache_dir.glob("jit_run_batch-*")), "the workers left no compiled run_batch in the cache"
+
+    # Resume: a finished directory submits nothing, and its dry run says so.
+    report = sweep.run_sweep(spec_path, f"file://{out}", chunk_size=4, executor="ray")
+    assert report.chunks_run == 0 and report.chunks_done == TASKS
+    assert_same_tables(local, out)
+    assert cli.main(ray_argv(spec_path, out, "--dry-run")) == 0
+    assert "ray: would submit 0 tasks" in capsys.readouterr().out
+
+
+def test_a_worker_killed_mid_sweep_is_retried(cluster, local, spec_path, cache_dir, tmp_path):
+    marker = tmp_path / "killed"
+    executor = executors.RayExecutor(cache_dir=str(cache_dir), env={executors.FAULT_ENV: str(marker)})
+    out = tmp_path / "ray"
+    report = sweep.run_sweep(spec_path, out, chunk_size=4, executor=executor)
+    assert marker.exists(), "no worker was killed"
+    assert report.chunks_run == TASKS
+    assert_same_tables(local, out)
+    assert sorted(p.name for p in (out / "episodes").iterdir()) == [
+        sweep.chunk_name(0, k) for k in range(TASKS)]
+
+
+def test_dry_run_counts_the_tasks_and_writes_nothing(spec_path, tmp_path, capsys):
+    assert cli.main(ray_argv(spec_path, tmp_path / "n", "--dry-run")) == 0
+    out = capsys.readouterr().out
+    assert f"{TASKS} chunks of 4 on Ray tasks (local cluster)" in out
+    assert f"ray: would submit {TASKS} tasks (one per chunk not yet written); nothing written" in out
+    assert "estimated time" not in out and not (tmp_path / "n").exists()
+
+
+def test_the_local_executor_writes_to_a_file_url(local, spec_path, tmp_path):
+    out = tmp_path / "url"
+    report = sweep.run_sweep(spec_path, f"file://{out}", chunk_size=8)
+    assert report.chunks_run == 3 and str(report.out_dir) == f"file://{out}"
+    assert_same_tables(local, out)
+    assert tables(out)[0]["cell"].nunique() == 6
+
+
+def test_ray_not_installed_or_address_without_ray_is_one_line_exit_2(spec_path, tmp_path, monkeypatch,
+                                                                     capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    assert cli.main(ray_argv(spec_path, tmp_path / "a")) == 2
+    err = capsys.readouterr().err
+    assert err == "jaxherd: error: --executor ray: Ray is not installed; pip install 'jaxherd[ray]'\n"
+    argv = ["sweep", str(spec_path), "--out", str(tmp_path / "b"), "--address", "auto"]
+    assert cli.main(argv) == 2
+    assert capsys.readouterr().err == "jaxherd: error: --address: only with --executor ray\n"
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
