@@ -230,7 +230,7 @@ class SweepReport:
       cells, episodes, compiles, chunk_size, chunks_total: the plan.
       chunks_done: chunks already on disk when the run started (resume).
       chunks_run: chunks simulated by this call (0 for a dry run).
-      devices: e.g. ``"2 x cpu"``.
+      devices: e.g. ``"2 x cpu"``, or ``"Ray tasks (local cluster)"``.
       notes: remarks such as a rounded chunk size.
       estimate_s: estimated run time (local dry run only).
       tasks: Ray tasks the run submits (Ray dry run only).
@@ -291,7 +291,7 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
       chunk_size: episodes per compiled batch (capped at the largest static
         group, rounded up to a multiple of the device count).
       overwrite: replace a sweep directory that holds a different spec.
-      dry_run: plan and time one calibration chunk; write nothing.
+      dry_run: plan and time one calibration chunk (Ray: count the tasks); write nothing.
       progress: False, True (stderr) or a text stream.
       executor: ``"local"`` (this process, every local device), ``"ray"`` (one
         Ray task per chunk) or a :class:`jaxherd.executors.RayExecutor`.
