@@ -8,6 +8,7 @@ group, run locally at chunk size 8 and on Ray at chunk size 4 (5 tasks).
 
 import json
 import sys
+import warnings
 
 import pytest
 import ray
@@ -25,7 +26,9 @@ def ray_argv(spec, out, *extra):
 
 @pytest.fixture(scope="module")
 def cluster():
-    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
+    with warnings.catch_warnings():  # JAX's fork warning: Ray forks only to exec
+        warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+        ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
     yield
     ray.shutdown()
 
