@@ -4,6 +4,9 @@ on resume; and the command line's dry run and errors.
 
 The spec is test_sweep's without its N axis: 6 cells, 18 episodes, one static
 group, run locally at chunk size 8 and on Ray at chunk size 4 (5 tasks).
+
+The tests that need Ray are skipped where it is not installed (a development
+environment without the ``ray`` extra); CI installs it (``.ci/run``), so they run there.
 """
 
 import json
@@ -11,7 +14,6 @@ import sys
 import warnings
 
 import pytest
-import ray
 from test_sweep import SPEC, assert_same_tables, tables
 
 from jaxherd import cli, executors, sweep
@@ -25,7 +27,12 @@ def ray_argv(spec, out, *extra):
 
 
 @pytest.fixture(scope="module")
-def cluster():
+def ray():
+    return pytest.importorskip("ray")
+
+
+@pytest.fixture(scope="module")
+def cluster(ray):
     with warnings.catch_warnings():  # JAX's fork warning: Ray forks only to exec
         warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
         ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
@@ -88,7 +95,7 @@ def test_a_worker_killed_mid_sweep_is_retried(cluster, local, spec_path, cache_d
         sweep.chunk_name(0, k) for k in range(TASKS)]
 
 
-def test_dry_run_counts_the_tasks_and_writes_nothing(spec_path, tmp_path, capsys):
+def test_dry_run_counts_the_tasks_and_writes_nothing(ray, spec_path, tmp_path, capsys):
     assert cli.main(ray_argv(spec_path, tmp_path / "n", "--dry-run")) == 0
     out = capsys.readouterr().out
     assert f"{TASKS} chunks of 4 on Ray tasks (local cluster)" in out
