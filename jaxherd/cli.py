@@ -115,10 +115,53 @@ def cmd_figure(args) -> int:
 
     if args.frames < 2:
         raise UsageError(f"--frames: must be an integer >= 2, got {args.frames}")
-    config, res = _episode(args, record=True)
+    if args.attack:
+        from jaxherd.adversary import load_attack
+
+        try:
+            res, config = load_attack(args.attack)
+        except (OSError, KeyError, TypeError) as err:
+            raise UsageError(f"--attack: {args.attack}: not a saved attack ({err})") from None
+    else:
+        config, res = _episode(args, record=True)
     paths = paper_figures(res, config, args.out, gif_frames=args.frames)
     print(f"outcome {res.summary['outcome_name']}; wrote {len(paths)} files:")
     print("\n".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_attack(args) -> int:
+    from jaxherd.adversary import AttackConfig, attack, save_attack
+    from jaxherd.scenarios import load_scenario
+    from jaxherd.types import Config
+
+    validate.check_N(args.N)
+    try:
+        world, scenario_values = load_scenario(args.scenario)
+    except ValueError as err:
+        raise UsageError(f"--scenario: {err}") from None
+    if args.seed < 0 or args.search_seed < 0:
+        raise UsageError("--seed and --search-seed: must be integers >= 0")
+    overrides = {**_parse_set(args.set), **_design_overrides(args)}
+    validate.check_params({**scenario_values, **overrides})
+    if world == "random":
+        validate.check_random_world({**scenario_values, **overrides})
+    config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
+    acfg = AttackConfig(method=args.method, restarts=args.restarts, steps=args.steps, segments=args.segments,
+                        horizon=args.window, objective=args.objective, evade=args.evade)
+    report = attack(args.scenario, acfg, config, args.seed, args.cell, args.search_seed, **overrides)
+    s = report.summary
+    path = save_attack(report, args.out, config, overrides) if args.out else None
+    if args.json:
+        print(json.dumps(dict(s, theta=report.theta.tolist(), saved=str(path) if path else None)))
+        return 0
+    print(f"method         {s['method']} ({s['rollouts']} rollouts of {s['horizon']} periods "
+          f"from the formation formed at period {s['escort_start_step']})")
+    print(f"worst margin   {s['worst_margin']:.4f} m ({s['objective']})   min_J {s['worst_min_J']:.4f}")
+    print(f"outcome        {s['outcome']} (replayed)   breach found: {'yes' if s['breach_found'] else 'no'} "
+          f"({s['breach_rollouts']} breaching rollouts)")
+    if path:
+        print(f"saved          {path} (jaxherd figure --attack {path} --out DIR)")
     return 0
 
 
@@ -214,7 +257,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_episode_flags(p)
     p.add_argument("--out", metavar="DIR", default="figures", help="output directory (default figures/)")
     p.add_argument("--frames", type=int, default=150, help="frames of the GIF (default 150)")
+    p.add_argument("--attack", metavar="FILE", help="replay a saved worst-case attack (attack.json) instead")
     p.set_defaults(func=cmd_figure)
+
+    p = sub.add_parser("attack", help="search the worst-case attacker of a design (escort stage)")
+    _add_episode_flags(p)
+    p.add_argument("--method", choices=("adam", "cem", "random"), default="adam")
+    p.add_argument("--restarts", type=int, default=64, help="restarts / population (default 64)")
+    p.add_argument("--steps", type=int, default=200, help="optimiser steps / generations (default 200)")
+    p.add_argument("--segments", type=int, default=8, help="heading segments K (default 8)")
+    p.add_argument("--window", type=int, default=400, help="escort periods searched (default 400)")
+    p.add_argument("--objective", choices=("fence", "J"), default="fence")
+    p.add_argument("--evade", action="store_true", help="the attacker evades defenders within R_e")
+    p.add_argument("--search-seed", type=int, default=0)
+    p.add_argument("--out", metavar="DIR", help="save the worst attack as DIR/attack.json")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_attack)
 
     p = sub.add_parser("heatmap", help="a metric of a sweep over two fields, with the theory drawn on")
     p.add_argument("dir", help="sweep directory (cells.parquet, spec.toml)")
