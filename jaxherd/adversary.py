@@ -83,7 +83,7 @@ class AttackConfig:
       steps: optimiser steps, CEM generations or random rounds; every method
         runs ``restarts * steps`` rollouts.
       segments: K, the heading segments of the attack.
-      horizon: escort control periods searched from the formed formation.
+      window: escort control periods searched from the formed formation.
       objective: ``"fence"`` or ``"J"``.
       temperature: soft-min temperature tau [m].
       learning_rate: Adam's peak learning rate [rad per step].
@@ -99,7 +99,7 @@ class AttackConfig:
     restarts: int = 64
     steps: int = 200
     segments: int = 8
-    horizon: int = 400
+    window: int = 400
     objective: str = "fence"
     temperature: float = 0.05
     learning_rate: float = 0.2
@@ -112,7 +112,7 @@ class AttackConfig:
             raise ValueError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective: must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
-        for name in ("restarts", "steps", "segments", "horizon"):
+        for name in ("restarts", "steps", "segments", "window"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
@@ -144,9 +144,9 @@ class Rollout(NamedTuple):
     outcome: jax.Array  # int32 outcome code at the end of the window (RUNNING: held)
 
 
-def segment_of(k, segments: int, horizon: int):
+def segment_of(k, segments: int, window: int):
     """Heading segment of escort period ``k``: K equal spans of the window."""
-    return jnp.minimum((k * segments) // horizon, segments - 1)
+    return jnp.minimum((k * segments) // window, segments - 1)
 
 
 def soft_min(m, tau, axis=None):
@@ -160,7 +160,7 @@ def attack_velocity(theta, k, state: State, acfg: AttackConfig, params: Params):
     Heading segment ``segment_of(k)`` at exactly V_A; with ``acfg.evade`` the
     evasion direction instead whenever a defender is within R_e.
     """
-    angle = theta[segment_of(k, acfg.segments, acfg.horizon)]
+    angle = theta[segment_of(k, acfg.segments, acfg.window)]
     drive = jnp.stack([jnp.cos(angle), jnp.sin(angle)])
     if acfg.evade:
         f_ev, evading = attackers.evasion(state.x_A, state.x_D, state.escape_range)
@@ -190,14 +190,14 @@ def margins(state: State, config: Config, params: Params, tau):
 
 def attack_rollout(theta, key, start: State, config: Config, params: Params, acfg: AttackConfig,
                    record: bool = False):
-    """Run an attack ``theta [K]`` for ``acfg.horizon`` periods from ``start``.
+    """Run an attack ``theta [K]`` for ``acfg.window`` periods from ``start``.
 
     Args:
       theta: heading angles [rad].
       key: the episode key (the step's other random draws; none in the escort).
       start: a state in the escort stage (:func:`escort_start`).
       config, params: as for :func:`jaxherd.sim.step`; ``config.horizon``
-        must exceed ``start.step + acfg.horizon`` for the window to end in
+        must exceed ``start.step + acfg.window`` for the window to end in
         RUNNING rather than TIMEOUT.
       acfg: the attack settings.
       record: also return the frames.
@@ -218,7 +218,7 @@ def attack_rollout(theta, key, start: State, config: Config, params: Params, acf
         return s1, ((m, s.alive & (s1.alive | (s1.outcome == BREACH))), frame if record else None)
 
     final, (((fence, soft_fence, J, soft_J, gap), live), frames) = jax.lax.scan(
-        body, start, jnp.arange(acfg.horizon))
+        body, start, jnp.arange(acfg.window))
     exact, soft = (fence, soft_fence) if acfg.objective == "fence" else (J, soft_J)
     barrier = config.dt * jnp.sum(jnp.where(live, jax.nn.relu(acfg.clearance - gap), 0.0))
     surrogate = soft_min(jnp.where(live, soft, MASKED), tau) + acfg.contact_weight * barrier
@@ -380,11 +380,6 @@ def attack(scenario: str = "paper", acfg: AttackConfig | None = None, config: Co
            seed: int = 0, cell: int = 0, search_seed: int = 0, **overrides) -> AttackReport:
     """Search the worst attack on one design, the way ``jaxherd attack`` does.
 
-    The formed formation is that of the scenario's episode ``(seed, cell, 0)``
-    (:func:`escort_start`); the search runs :func:`search`, and the worst
-    attack found is replayed once more through the real step
-    (:func:`replay_attack`): ``breach_found`` is that replay's outcome.
-
     Args:
       scenario: scenario name or spec path.
       acfg: the search (default ``AttackConfig()``).
@@ -394,31 +389,60 @@ def attack(scenario: str = "paper", acfg: AttackConfig | None = None, config: Co
       **overrides: :class:`jaxherd.types.Params` values on top of the scenario's.
 
     Returns:
-      An :class:`AttackReport`. Its summary holds ``worst_margin`` (the exact
-      min of the objective's margin over the worst attack), ``worst_min_J``,
-      ``outcome`` (the replayed outcome; ``running``: the fence held through
-      the window), ``breach_found``, ``breach_rollouts`` (rollouts of the
-      search that breached) and ``rollouts``.
+      An :class:`AttackReport` (see :func:`attack_design`).
 
     Raises:
-      ValueError: the episode never reached the escort stage.
+      ValueError: the episode never reached the escort stage, or the window
+        does not fit in the episode horizon.
+    """
+    params = scenarios.scenario_params(scenario, **overrides)
+    report = attack_design(scenario, params, acfg, config, seed, cell, jax.random.key(search_seed))
+    report.summary["search_seed"] = search_seed
+    return report
+
+
+def attack_design(scenario: str, params: Params, acfg: AttackConfig | None = None,
+                  config: Config | None = None, seed: int = 0, cell: int = 0,
+                  search_key=None) -> AttackReport:
+    """Search the worst attack on the design ``params`` (what a sweep cell runs).
+
+    The formed formation is that of the scenario's episode ``(seed, cell, 0)``
+    (:func:`escort_start`); the search runs :func:`search`, and the worst
+    attack found is replayed once more through the real step
+    (:func:`replay_attack`): ``breach_found`` is that replay's outcome.
+
+    Args:
+      scenario: scenario name or spec path (its world builds the episode).
+      params: the design, with the scenario's values already in it.
+      acfg, config: as for :func:`attack`.
+      seed, cell: the episode whose capture stage forms the formation.
+      search_key: PRNG key of the restarts and samples (None: the episode key).
+
+    Returns:
+      An :class:`AttackReport`. Its summary holds ``worst_margin`` (the exact
+      min of the objective's margin under the worst attack), ``worst_min_J``,
+      ``outcome`` (the replayed outcome; ``running``: the fence held through
+      the window), ``breach_found``, ``breach_rollouts`` (rollouts of the
+      search that breached), ``rollouts`` and the settings.
+
+    Raises:
+      ValueError: as for :func:`attack`.
     """
     acfg = AttackConfig() if acfg is None else acfg
     config = Config() if config is None else config
-    params = scenarios.scenario_params(scenario, **overrides)
     key = episode_key(seed, cell, 0)
     start = _escort_start(scenario, key, config, params)
     if not (bool(start.alive) and int(start.stage) == ESCORT):
         raise ValueError(f"the episode (seed {seed}, cell {cell}) ended in {OUTCOMES[int(start.outcome)]} "
                          "before its escort started: nothing to attack")
-    if int(start.step) + acfg.horizon >= config.horizon:
+    if int(start.step) + acfg.window >= config.horizon:
         raise ValueError(f"horizon: capture took {int(start.step)} periods; the attack window of "
-                         f"{acfg.horizon} must end before the episode horizon {config.horizon}")
-    found = search(key, start, config, params, acfg, jax.random.key(search_seed))
+                         f"{acfg.window} must end before the episode horizon {config.horizon}")
+    found = search(key, start, config, params, acfg, search_key)
     replayed = replay_attack(found.theta, key, start, config, params, acfg)[0]
     summary = summary_of(replayed, found, acfg)
-    summary.update(scenario=scenario, seed=seed, cell=cell, search_seed=search_seed,
-                   escort_start_step=int(start.step), **dataclasses.asdict(acfg))
+    summary.update(scenario=scenario, seed=seed, cell=cell, escort_start_step=int(start.step),
+                   **dataclasses.asdict(acfg))
     return AttackReport(summary, np.asarray(found.theta), np.asarray(found.history))
 
 

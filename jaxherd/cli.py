@@ -148,14 +148,14 @@ def cmd_attack(args) -> int:
         validate.check_random_world({**scenario_values, **overrides})
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
     acfg = AttackConfig(method=args.method, restarts=args.restarts, steps=args.steps, segments=args.segments,
-                        horizon=args.window, objective=args.objective, evade=args.evade)
+                        window=args.window, objective=args.objective, evade=args.evade)
     report = attack(args.scenario, acfg, config, args.seed, args.cell, args.search_seed, **overrides)
     s = report.summary
     path = save_attack(report, args.out, config, overrides) if args.out else None
     if args.json:
         print(json.dumps(dict(s, theta=report.theta.tolist(), saved=str(path) if path else None)))
         return 0
-    print(f"method         {s['method']} ({s['rollouts']} rollouts of {s['horizon']} periods "
+    print(f"method         {s['method']} ({s['rollouts']} rollouts of {s['window']} periods "
           f"from the formation formed at period {s['escort_start_step']})")
     print(f"worst margin   {s['worst_margin']:.4f} m ({s['objective']})   min_J {s['worst_min_J']:.4f}")
     print(f"outcome        {s['outcome']} (replayed)   breach found: {'yes' if s['breach_found'] else 'no'} "

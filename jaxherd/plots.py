@@ -43,7 +43,11 @@ DEFENDER_COLOURS = ("#0072B2", "#E69F00", "#CC79A7", "#56B4E9", "#882255", "#117
 
 RATE_METRICS = tuple(f"{name}_rate" for name in OUTCOMES)
 TIME_METRICS = ("capture_time", "escort_time")
-METRICS = RATE_METRICS + TIME_METRICS
+SHARE_METRICS = ("worst_case_held", "breach_found")
+"""Worst-case search columns (a spec with ``adversary``) drawn on the 0-1 scale, pooled as means."""
+MARGIN_METRICS = ("worst_min_J", "worst_margin")
+"""Worst-case margins [m], drawn on a diverging scale centred at 0, pooled as minima."""
+METRICS = RATE_METRICS + TIME_METRICS + SHARE_METRICS + MARGIN_METRICS
 """Metrics :func:`heatmap` can draw (``rate_<outcome>`` and ``median_<x>_time`` are accepted too)."""
 CI_HALF_WIDTH = 0.05
 """Cells whose 95 % interval is wider than +- this are marked."""
@@ -52,6 +56,7 @@ RESULT_COLUMNS = frozenset({"cell", "n", "successes", "ci_low", "ci_high", "theo
                             "eps_D", "eps_B", "V_B", "alpha_V", "V_beacon", *METRICS})
 """Columns of a cells table that are results or derived values, never axes."""
 CMAP = "cividis"
+MARGIN_CMAP = "RdBu"
 ALPHA_LINE = dict(color="#D55E00", lw=1.6, ls="-")
 BEACON_LINE = dict(color="#CC79A7", lw=1.6, ls="--")
 ALPHA_LABEL = r"$\hat\alpha_V = \alpha_V$: no guarantee below"
@@ -63,6 +68,8 @@ LABELS = {
     "V_D": r"defender speed $\bar V_D$ [m/s]", "N": "defenders N", "R_e": r"escape range $R_e$ [m]",
     "success_rate": "success rate", "capture_time": "median capture time [s]",
     "escort_time": "median escort time of successes [s]",
+    "worst_case_held": "worst case held (no breach found)", "breach_found": "breach found by the search",
+    "worst_min_J": r"worst-case min $J$ [m]", "worst_margin": "worst-case fence margin [m]",
 }
 
 
@@ -133,8 +140,10 @@ def aggregate_cells(df: pd.DataFrame, keys, episodes: pd.DataFrame | None = None
       One row per distinct ``keys`` value, in order of first appearance:
       the keys, ``cells`` (cells pooled), ``n``, ``successes``,
       ``success_rate``, ``ci_low``, ``ci_high``, the ``<outcome>_rate`` and
-      time columns present in ``df``, and ``theory_guarantee`` (all pooled
-      cells guaranteed) when present.
+      time columns present in ``df``, ``theory_guarantee`` (all pooled
+      cells guaranteed) when present, and the worst-case columns present
+      (:data:`SHARE_METRICS` as the mean over the pooled cells,
+      :data:`MARGIN_METRICS` as their minimum).
     """
     df = canonical_columns(df)
     keys = list(keys)
@@ -153,6 +162,11 @@ def aggregate_cells(df: pd.DataFrame, keys, episodes: pd.DataFrame | None = None
     if "theory_guarantee" in df.columns:
         guaranteed = df.groupby(keys, sort=False, dropna=False)["theory_guarantee"].all()
         out["theory_guarantee"] = guaranteed.to_numpy()
+    for m in SHARE_METRICS + MARGIN_METRICS:  # per cell, not per episode: a mean or a minimum over cells
+        if m in df.columns:
+            how = "mean" if m in SHARE_METRICS else "min"
+            out[m] = df[m].astype(np.float64).groupby([df[k] for k in keys], sort=False, dropna=False
+                                                      ).agg(how).to_numpy()
     times = [m for m in TIME_METRICS if m in df.columns]
     pooled = bool(times) and bool((out["cells"] > 1).any())
     out.attrs["pooled_medians"] = None
@@ -327,7 +341,8 @@ def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | No
     Args:
       cells: a sweep directory or a cells DataFrame.
       x, y: fields for the horizontal and vertical axes.
-      metric: ``success_rate``, ``<outcome>_rate``, ``capture_time`` or ``escort_time``.
+      metric: ``success_rate``, ``<outcome>_rate``, ``capture_time``, ``escort_time``
+        or a worst-case column (:data:`SHARE_METRICS`, :data:`MARGIN_METRICS`).
       facet: a field with one panel per value (optional).
       out: file to save (``.png``, ``.pdf``, ``.svg``), optional.
 
@@ -355,8 +370,11 @@ def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | No
         episodes = pd.read_parquet(episodes_dir, columns=[*keys, "outcome", *TIME_METRICS])
     agg = aggregate_cells(df, keys, episodes)
     rate = metric in RATE_METRICS
-    if rate:
+    if rate or metric in SHARE_METRICS:
         vmin, vmax = 0.0, 1.0
+    elif metric in MARGIN_METRICS:
+        vmax = float(np.nanmax(np.abs(agg[metric]))) or 1.0
+        vmin = -vmax
     else:
         vmin, vmax = float(np.nanmin(agg[metric])), float(np.nanmax(agg[metric]))
     facets = _levels(df[facet]) if facet else [None]
@@ -395,6 +413,8 @@ def _title(metric: str, pooled: list, medians) -> str:
         return f"{what}\none sweep cell per square"
     how = "median over episodes" if medians == "exact" else medians
     how = "n-weighted" if metric in RATE_METRICS else how
+    if metric in SHARE_METRICS + MARGIN_METRICS:
+        how = "mean of cells" if metric in SHARE_METRICS else "min of cells"
     return f"{what}\npooled over {', '.join(pooled)} ({how})"
 
 
@@ -419,7 +439,7 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
         j, i = iy[r[y]], ix[r[x]]
         Z[j, i], n[j, i] = r[metric], r["n"]
     ax.set_facecolor("0.85")
-    cmap = plt.get_cmap(CMAP)
+    cmap = plt.get_cmap(MARGIN_CMAP if metric in MARGIN_METRICS else CMAP)
     mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), cmap=cmap, vmin=vmin, vmax=vmax, shading="flat")
     rate = metric in RATE_METRICS
     if rate:
@@ -430,7 +450,8 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
                 continue
             shade = cmap((Z[j, i] - vmin) / (vmax - vmin) if vmax > vmin else 0.5)
             luminance = 0.2126 * shade[0] + 0.7152 * shade[1] + 0.0722 * shade[2]
-            text = f"{Z[j, i]:.2f}" if rate else f"{Z[j, i]:.0f}"
+            digits = 3 if metric in MARGIN_METRICS else (2 if rate or metric in SHARE_METRICS else 0)
+            text = f"{Z[j, i]:.{digits}f}"
             ax.text(xc[i], yc[j], f"{text}\n{n[j, i]}", ha="center", va="center", fontsize=7,
                     linespacing=1.0, color="k" if luminance > 0.45 else "w")
             if rate and (hi[j, i] - lo[j, i]) / 2 > CI_HALF_WIDTH:
@@ -438,7 +459,7 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
                                        hatch="////", ec="0.35", lw=0))
                 handles["ci"] = Patch(fc="none", ec="0.35", hatch="////", lw=0,
                                       label=f"95% CI wider than ±{CI_HALF_WIDTH:.0%}")
-    if rate and len(xs) > 1 and len(ys) > 1:
+    if (rate or metric in SHARE_METRICS) and len(xs) > 1 and len(ys) > 1:
         levels = [v for v in CONTOUR_LEVELS if np.nanmin(Z) < v < np.nanmax(Z)]
         styles = {0.5: "--", 0.95: "-"}
         if levels:

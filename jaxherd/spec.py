@@ -2,7 +2,7 @@
 
 A spec has three tables::
 
-    [sweep]                       # name, episodes_per_cell, seed, scenario, horizon, dt
+    [sweep]                       # name, episodes_per_cell, seed, scenario, horizon, dt, adversary
     [axes]                        # name = [values...] or {start, stop, num}
     [fixed]                       # name = value
 
@@ -10,6 +10,10 @@ Any :class:`jaxherd.types.Params` field, any static :class:`jaxherd.types.Config
 field but ``record`` and ``M``, and ``strategy`` may be an axis or fixed. Every
 check raises :class:`SpecError`: one line naming the file, the key and what is
 allowed. Parsing touches no file but the spec itself.
+
+``[sweep] adversary = {method = "adam", restarts = 64, steps = 200}`` (any
+field of :class:`jaxherd.adversary.AttackConfig`) also searches every cell's
+worst-case attacker (``worst_min_J``, ``breach_found`` columns).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxherd import scenarios, types, validate
+from jaxherd.adversary import ATTACK_KEYS, AttackConfig
 from jaxherd.scenarios import SCENARIOS
 from jaxherd.types import Config, Params
 
@@ -40,7 +45,7 @@ STRATEGIES = types.STRATEGIES
 PARAM_KEYS = (*Params._fields, *STATIC_KEYS, "strategy")
 """Every key allowed in ``[axes]`` and ``[fixed]``."""
 
-SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt")
+SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "adversary")
 """Keys allowed in ``[sweep]``."""
 
 DEFAULT_CHUNK_SIZE = 512
@@ -73,6 +78,7 @@ class Spec:
       fixed: ``name -> value`` overrides shared by every cell.
       source: the spec as bytes (the file itself, or TOML written from a dict).
       origin: where the spec came from (a path, or ``"<dict>"``), for messages.
+      adversary: the worst-case search run in every cell, or None.
     """
 
     name: str
@@ -85,6 +91,7 @@ class Spec:
     fixed: dict
     source: bytes
     origin: str
+    adversary: AttackConfig | None = None
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -113,7 +120,8 @@ class Spec:
         """Everything that decides the results, as plain JSON-able data."""
         return dict(name=self.name, episodes_per_cell=self.episodes_per_cell, seed=self.seed,
                     scenario=self.scenario, horizon=self.horizon, dt=self.dt,
-                    axes=[[n, list(v)] for n, v in self.axes], fixed=dict(sorted(self.fixed.items())))
+                    axes=[[n, list(v)] for n, v in self.axes], fixed=dict(sorted(self.fixed.items())),
+                    **({} if self.adversary is None else {"adversary": dataclasses.asdict(self.adversary)}))
 
     @property
     def hash(self) -> str:
@@ -197,6 +205,7 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
     if not isinstance(name, str) or not name:
         fail(f"[sweep] name: must be a non-empty string, got {_show(name)}")
     scenario = _scenario(sweep.get("scenario", "paper"), fail)
+    adversary = _adversary(sweep["adversary"], fail) if "adversary" in sweep else None
 
     for section, table in (("axes", axes_raw), ("fixed", fixed_raw)):
         for key in table:
@@ -224,7 +233,8 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
 
     spec = Spec(name=name, episodes_per_cell=episodes, seed=seed, scenario=scenario,
                 horizon=statics.get("horizon"), dt=statics.get("dt"), axes=tuple(axes), fixed=fixed,
-                source=source if source is not None else to_toml(raw).encode(), origin=origin)
+                source=source if source is not None else to_toml(raw).encode(), origin=origin,
+                adversary=adversary)
     sections = {**{k: "[fixed]" for k in fixed}, **{k: "[axes]" for k in axes_raw}}
     for index, values in enumerate(spec.cells()):
         try:
@@ -247,6 +257,21 @@ def _scenario(value, fail) -> str:
     except ValueError as err:
         fail(f"[sweep] scenario: {err}")
     return value
+
+
+def _adversary(value, fail) -> AttackConfig:
+    """The ``[sweep] adversary`` table as an :class:`AttackConfig`."""
+    if not isinstance(value, dict):
+        fail(f"[sweep] adversary: must be a table such as {{method = \"adam\", restarts = 64, steps = 200}}, "
+             f"got {_show(value)}")
+    for key in value:
+        if key not in ATTACK_KEYS:
+            fail(f"[sweep] adversary.{key}: unknown key{_suggest(key, ATTACK_KEYS)}; allowed: "
+                 f"{', '.join(ATTACK_KEYS)}")
+    try:
+        return AttackConfig(**value)
+    except ValueError as err:
+        fail(f"[sweep] adversary.{err}")
 
 
 def _axis_values(key, value, fail) -> list:

@@ -14,6 +14,7 @@ Output directory::
     DIR/spec.toml                 the spec, byte for byte
     DIR/episodes/part-GGGG-CCCCCC.parquet   one file per (static group, chunk)
     DIR/cells.parquet             one row per cell, rebuilt from every chunk file
+    DIR/adversary/cell-CCCCCC.json   the worst-case search of each cell (spec ``adversary`` only)
 
 Chunk files are written atomically, and a rerun skips those that exist: an
 interrupted sweep is finished by running the same command again. ``DIR`` may be
@@ -40,7 +41,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 import jaxherd
-from jaxherd import executors, io, sim
+from jaxherd import adversary, executors, io, sim
 from jaxherd.batch import broadcast_params, episode_key, run_batch
 from jaxherd.design import design
 from jaxherd.spec import DEFAULT_CHUNK_SIZE, STATIC_KEYS, Spec, load_spec, parse_spec, traced_overrides
@@ -360,6 +361,8 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
         bar.close()
 
     report.table = cells_table(plan, episodes_dir)
+    if spec.adversary is not None:
+        report.table = adversary_columns(plan, report.table, out / "adversary", bar)
     io.write_parquet(out / "cells.parquet", report.table)
     manifest["ended"] = manifest["runs"][-1]["ended"] = _now()
     io.write_json(out / "manifest.json", manifest)
@@ -459,6 +462,56 @@ def cells_table(plan: Plan, episodes_dir) -> pd.DataFrame:
     return table
 
 
+ADVERSARY_COLUMNS = ("worst_min_J", "worst_margin", "breach_found", "worst_case_held", "attack_outcome")
+"""Cells-table columns of a spec with an ``adversary``."""
+
+
+def adversary_columns(plan: Plan, table: pd.DataFrame, attack_dir: Path, bar=None) -> pd.DataFrame:
+    """Search every cell's worst-case attacker and add its columns to ``table``.
+
+    Each cell runs :func:`jaxherd.adversary.attack_design` from the formation of
+    its episode ``(seed, cell, 0)``, the search keyed by that episode's key; the
+    result is written to ``attack_dir/cell-CCCCCC.json`` and a rerun reads it
+    back (resumable like the chunks). A cell whose episode never reached the
+    escort gets NaN margins, ``breach_found`` False and its capture outcome.
+
+    Returns:
+      ``table`` with :data:`ADVERSARY_COLUMNS`: ``worst_min_J`` and
+      ``worst_margin`` (the worst attack's minimum J and objective margin),
+      ``breach_found``, ``worst_case_held`` (the escort started and no breach
+      was found: 1 - breach_found where defined) and ``attack_outcome``.
+    """
+    attack_dir.mkdir(exist_ok=True)
+    io.remove_temporaries(attack_dir)
+    rows = []
+    for g in plan.groups:
+        for c in g.cells:
+            path = attack_dir / f"cell-{c:06d}.json"
+            if not path.exists():
+                params = Params(**{f: jnp.asarray(v[c]) for f, v in plan.params.items()})
+                try:
+                    s = adversary.attack_design(plan.spec.scenario, params, plan.spec.adversary, g.config,
+                                                plan.spec.seed, int(c)).summary
+                    row = dict(worst_min_J=s["worst_min_J"], worst_margin=s["worst_margin"],
+                               breach_found=s["breach_found"], attack_outcome=s["outcome"])
+                except ValueError as err:
+                    row = dict(worst_min_J=math.nan, worst_margin=math.nan, breach_found=False,
+                               attack_outcome=f"no escort: {err}")
+                io.write_json(path, row)
+                if bar:
+                    bar.message(f"cell {c}: worst-case attack {row['attack_outcome']}")
+            rows.append((int(c), io.read_json(path)))
+    found = pd.DataFrame([r for _, r in rows], index=[c for c, _ in rows]).reindex(table["cell"])
+    out = table.copy()
+    out["worst_min_J"] = found["worst_min_J"].to_numpy(np.float64)
+    out["worst_margin"] = found["worst_margin"].to_numpy(np.float64)
+    out["breach_found"] = found["breach_found"].to_numpy(bool)
+    escorted = np.isfinite(out["worst_margin"].to_numpy())
+    out["worst_case_held"] = np.where(escorted, (~out["breach_found"]).astype(np.float64), np.nan)
+    out["attack_outcome"] = found["attack_outcome"].to_numpy()
+    return out
+
+
 def _episodes_in(plan: Plan, names) -> int:
     return sum(plan.chunk(g, k)[2] for g, k in plan.tasks() if chunk_name(g.index, k) in names)
 
@@ -492,6 +545,7 @@ def _existing_chunks(out, plan: Plan, overwrite: bool) -> set:
 def _clear(out) -> None:
     """Remove what a previous sweep wrote in ``out`` (only jaxherd's own entries)."""
     io.remove_tree(out / "episodes")
+    io.remove_tree(out / "adversary")
     for name in ("cells.parquet", "spec.toml", "manifest.json"):
         (out / name).unlink(missing_ok=True)
 
