@@ -293,12 +293,15 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
     if acfg.method == "adam":
         schedule = optax.cosine_decay_schedule(acfg.learning_rate, acfg.steps, alpha=0.05)
         opt = optax.adam(schedule)
-        grad = jax.vmap(jax.value_and_grad(lambda th: evaluate(th).surrogate, has_aux=False))
+        def loss(theta):
+            r = evaluate(theta)
+            return r.surrogate, r
+
+        grad = jax.vmap(jax.grad(loss, has_aux=True))
 
         def adam_step(carry, _):
             theta, opt_state, best_t, best_r, count = carry
-            r = veval(theta)
-            _, g = grad(theta)
+            g, r = grad(theta)
             updates, opt_state = opt.update(g, opt_state, theta)
             t_i, r_i = _best(theta, r)
             keep = _better(r_i, best_r)
@@ -438,7 +441,7 @@ def attack_design(scenario: str, params: Params, acfg: AttackConfig | None = Non
     if int(start.step) + acfg.window >= config.horizon:
         raise ValueError(f"horizon: capture took {int(start.step)} periods; the attack window of "
                          f"{acfg.window} must end before the episode horizon {config.horizon}")
-    found = search(key, start, config, params, acfg, search_key)
+    found = search(key, start, config, params, acfg, key if search_key is None else search_key)
     replayed = replay_attack(found.theta, key, start, config, params, acfg)[0]
     summary = summary_of(replayed, found, acfg)
     summary.update(scenario=scenario, seed=seed, cell=cell, escort_start_step=int(start.step),

@@ -1,0 +1,162 @@
+"""The worst-case attacker search: gradients, counterexamples, agreement of the methods."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+from jaxherd import adversary, plots, scenarios, sweep
+from jaxherd.batch import episode_key
+from jaxherd.cli import main
+from jaxherd.spec import SpecError, parse_spec
+from jaxherd.types import BREACH, ESCORT, RUNNING, Config, make_params
+
+CONFIG = Config()
+KEY = episode_key(0, 0, 0)
+# A design made weak on purpose: the beacons at twice the Theorem-3 bound.
+WEAK = dict(beacon_speed=2.0)
+# One budget for the search and its random twin: 64 x 50 rollouts of 10 s.
+SEARCH = dict(restarts=64, steps=50, segments=16, window=200)
+SEARCH_FLAGS = ["--restarts", "64", "--steps", "50", "--segments", "16", "--window", "200"]
+
+
+@pytest.fixture(scope="module")
+def starts():
+    """The formed formation of episode (0, 0, 0), paper design and weak design (one compile)."""
+    out = {}
+    for name, over in (("paper", {}), ("weak", WEAK)):
+        params = scenarios.scenario_params("paper", **over)
+        out[name] = params, adversary._escort_start("paper", KEY, CONFIG, params)
+    return out
+
+
+@pytest.fixture(scope="module")
+def searches(starts):
+    """CEM on both designs and random headings on the weak one, all with the same budget."""
+    out = {}
+    for method, design in (("cem", "weak"), ("cem", "paper"), ("random", "weak")):
+        params, start = starts[design]
+        acfg = adversary.AttackConfig(method=method, **SEARCH)
+        found = adversary.search(KEY, start, CONFIG, params, acfg, jax.random.key(0))
+        replayed = adversary.replay_attack(found.theta, KEY, start, CONFIG, params, acfg)[0]
+        out[method, design] = found, replayed
+    return out
+
+
+def test_escort_start_is_the_formed_formation(starts):
+    for _, start in starts.values():
+        assert int(start.stage) == ESCORT and bool(start.alive)
+        assert 50 < int(start.step) < 400 and int(start.esc_steps) == 1
+
+
+def _float64(tree):
+    return jax.tree.map(lambda x: x.astype(jnp.float64) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
+
+
+def test_surrogate_gradient_matches_finite_differences(starts):
+    acfg = adversary.AttackConfig(segments=3, window=30)
+    with jax.enable_x64(True):
+        params = make_params(dtype=jnp.float64)
+        start = _float64(starts["paper"][1])
+        assert start.x_A.dtype == jnp.float64, "float64 is not enabled"
+
+        def surrogate(theta):
+            r = adversary.attack_rollout(theta, KEY, start, CONFIG, params, acfg)[0]
+            return r.surrogate, r
+
+        f = jax.jit(jax.value_and_grad(surrogate, has_aux=True))  # one compile for values and gradient
+        theta = jnp.asarray([0.3, 2.0, 4.0])
+        (value, r), grad = f(theta)
+        assert int(r.outcome) == RUNNING  # no event inside the window: the surrogate is smooth here
+        assert np.all(np.isfinite(grad)) and np.abs(grad).max() > 1e-3
+        h = 1e-6
+        fd = [(f(theta.at[i].add(h))[0][0] - f(theta.at[i].add(-h))[0][0]) / (2 * h) for i in range(3)]
+        np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-7)
+        # the soft-min lies below the exact minimum, by at most tau log(count)
+        assert value <= r.margin + 1e-12
+        assert r.margin - value <= acfg.temperature * np.log(acfg.window * 3) + 1e-9
+
+
+def test_search_finds_a_breach_on_the_weak_design_that_random_headings_rarely_do(searches):
+    found, replayed = searches["cem", "weak"]
+    assert int(replayed.outcome) == BREACH  # the counterexample replays in the real step
+    assert float(replayed.margin) < 0
+    rand, _ = searches["random", "weak"]
+    assert int(found.breaches) >= 5 * max(int(rand.breaches), 1), (int(found.breaches), int(rand.breaches))
+
+
+def test_search_finds_no_breach_on_the_paper_design(searches):
+    found, replayed = searches["cem", "paper"]
+    assert int(found.breaches) == 0 and int(replayed.outcome) != BREACH
+    assert float(replayed.margin) > 0
+    np.testing.assert_allclose(float(found.rollout.margin), float(replayed.margin), rtol=1e-5)
+    history = np.asarray(found.history)
+    assert np.all(np.diff(history) <= 0) and history[-1] == pytest.approx(float(found.rollout.margin))
+
+
+def test_adam_and_cem_agree_on_a_single_heading(starts):
+    # One heading for half a second: a smooth one-dimensional problem.
+    params, start = starts["paper"]
+    out = {}
+    for method, restarts, steps in (("adam", 8, 30), ("cem", 16, 15)):
+        acfg = adversary.AttackConfig(method=method, restarts=restarts, steps=steps, segments=1, window=10)
+        out[method] = adversary.search(KEY, start, CONFIG, params, acfg, jax.random.key(1)).rollout
+    assert int(out["adam"].outcome) == int(out["cem"].outcome) == RUNNING
+    assert float(out["adam"].margin) == pytest.approx(float(out["cem"].margin), abs=1e-3)
+    assert float(out["adam"].margin) > 0
+
+
+def test_attack_config_checks():
+    for bad in (dict(method="sgd"), dict(restarts=0), dict(objective="x"), dict(temperature=0.0),
+                dict(method="cem", restarts=1), dict(evade=1)):
+        with pytest.raises(ValueError):
+            adversary.AttackConfig(**bad)
+
+
+def test_cli_attack_saves_a_replayable_attack(tmp_path, capsys, searches):
+    args = ["attack", "--method", "cem", *SEARCH_FLAGS, "--set", "beacon_speed=2.0", "--out", str(tmp_path)]
+    assert main([*args, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    found, replayed = searches["cem", "weak"]  # the same search: the same compiled program and numbers
+    assert out["breach_found"] and out["outcome"] == "breach"
+    assert out["worst_margin"] == pytest.approx(float(replayed.margin), rel=1e-6)
+    res, config = adversary.load_attack(tmp_path / "attack.json")
+    assert res.summary["outcome_name"] == "breach"
+    assert res.summary["worst_margin"] == pytest.approx(out["worst_margin"], rel=1e-5)
+    alive = np.asarray(res.frames.alive)
+    assert alive[:20].all() and not alive[-1]  # capture, then the attack up to its breach
+    assert main(["attack", "--method", "bfgs"]) == 2
+
+
+def test_sweep_adversary_columns(tmp_path, searches):
+    raw = {"sweep": {"episodes_per_cell": 1, "adversary": {"method": "cem", **SEARCH}},
+           "axes": {"beacon_speed": [2.0]}}
+    spec = parse_spec(raw)
+    assert spec.adversary == adversary.AttackConfig(method="cem", **SEARCH)
+    assert spec.hash != parse_spec({"sweep": {"episodes_per_cell": 1}, "axes": raw["axes"]}).hash
+    plan = sweep.plan_sweep(spec)
+    table = sweep.adversary_columns(plan, plan.cells, tmp_path)
+    assert bool(table["breach_found"][0]) and table["worst_case_held"][0] == 0.0
+    assert table["worst_margin"][0] < 0 and table["attack_outcome"][0] == "breach"
+    again = sweep.adversary_columns(plan, plan.cells, tmp_path)  # resumed from the cell files
+    pd.testing.assert_frame_equal(table, again)
+    for bad in ({"method": "sgd"}, {"restart": 3}, 5):
+        with pytest.raises(SpecError, match="adversary"):
+            parse_spec({"sweep": {"episodes_per_cell": 1, "adversary": bad}})
+
+
+def test_heatmap_of_worst_case_columns(tmp_path):
+    cells = pd.DataFrame({"alpha_hat": [0.55, 0.55, 0.8, 0.8], "beacon_speed": [1.0, 3.0, 1.0, 3.0],
+                          "n": 10, "successes": 10, "breach_found": [False, True, False, True],
+                          "worst_min_J": [0.01, -0.2, 0.02, -0.1], "worst_margin": [0.02, -0.1, 0.01, -0.3]})
+    cells["worst_case_held"] = 1.0 - cells["breach_found"]
+    for metric in ("worst_case_held", "worst_margin"):
+        fig = plots.heatmap(cells, "alpha_hat", "beacon_speed", metric=metric, out=tmp_path / f"{metric}.png")
+        assert (tmp_path / f"{metric}.png").stat().st_size > 0
+        fig.clf()
+    pooled = plots.aggregate_cells(cells, ["beacon_speed"])
+    np.testing.assert_allclose(pooled["worst_case_held"], [1.0, 0.0])
+    np.testing.assert_allclose(pooled["worst_margin"], [0.01, -0.3])
