@@ -10,7 +10,6 @@ Prints a markdown table of flops and transcendental operations per env-step
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 
 from jaxherd import batch, capture, design, escort, geometry, scenarios, sim, world
 from jaxherd.types import Config, make_params
@@ -27,21 +26,24 @@ def main():
     s = scenarios.paper_state(key, cfg, p)
     dsn = design.design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, cfg.N)
     targets = geometry.formation_targets(s.r_pc, dsn.eps_D, cfg.N)
-    agents = jnp.concatenate([s.x_A[None], s.x_D])
+    geom = world.agent_geometry(s.x_A, s.x_D, s.centres, s.obstacles)
     rows = [
-        ("whole step", cost(lambda k, s: sim.step(k, s, cfg, p), key, s), "both stages' work, every period"),
+        ("whole step", cost(lambda k, s: sim.step(k, s, cfg, p), key, s),
+         "capture stage: both stages' work"),
+        ("escort-only step", cost(lambda k, s: sim._step(k, s, cfg, p, escort_only=True)[0], key, s),
+         "escort stage, as run_batch steps it"),
         ("assignment (N! = 6 permutations)",
          cost(lambda x, t: capture.assign(cfg, x, t, p.V_D), s.x_D, targets),
          "capture only; needed at pursuit-circle events"),
-        ("capture tracking (APF)", cost(lambda x, t, o: capture.tracking_control(
-            x, t, world.obstacle_centres(o, 1.0), o, p), s.x_D, targets, s.obstacles), "capture only"),
+        ("capture tracking (APF)", cost(lambda x, t, d, u: capture.tracking_control(x, t, d, u, p),
+                                        s.x_D, targets, geom[0][1:], geom[1][1:]), "capture only"),
         ("capture-complete test", cost(lambda a, x, sl, r: capture.capture_complete(
             a, x, sl, r, dsn.eps_D, dsn.eps_B, p, cfg.N), s.x_A, s.x_D, s.slot, s.r_pc), "capture only"),
-        ("plan layer (fence velocity)", cost(lambda x, o: escort.plan_layer(
-            cfg, x, world.obstacle_centres(o, 1.0), o, dsn.V_B, p), s.x_D, s.obstacles), "escort"),
-        ("obstacle distances, 4 agents x 8 slots", cost(lambda a, o: world.repulsion(
-            a, world.obstacle_centres(o, 1.0), o, 1.0, 1.0), agents, s.obstacles),
-         "one of several such evaluations per step"),
+        ("plan layer (fence velocity)", cost(lambda x, d, u: escort.plan_layer(
+            cfg, x, d, u, dsn.V_B, s.x_P, s.x_T, p), s.x_D, geom[0][1:], geom[1][1:]), "escort"),
+        ("obstacle geometry, 4 agents x 8 slots", cost(lambda a, x, c, o: world.agent_geometry(a, x, c, o),
+                                                       s.x_A, s.x_D, s.centres, s.obstacles),
+         "once per step, carried to the next"),
         ("design (Theorems 2, 3)",
          cost(lambda q: design.design(q.alpha_hat, q.K_p, q.eps_P, q.V_A, q.V_D, cfg.N), p),
          "loop-invariant"),

@@ -81,21 +81,22 @@ def stage_costs(n_batch, config, periods=100):
     keys = keys_for(n_batch).reshape(-1, lanes)
     states = jax.vmap(jax.vmap(lambda k: scenarios.paper_state(k, config, p)))(keys)
 
-    @jax.jit
-    def advance(s):
-        vstep = jax.vmap(lambda k, s: sim.step(k, s, config, p))
-        return jax.lax.map(lambda ks: jax.lax.fori_loop(0, periods, lambda _, s: vstep(ks[0], s), ks[1]),
-                           (keys, s))
+    def advancer(escort_only):
+        vstep = jax.vmap(lambda k, s: sim._step(k, s, config, p, escort_only=escort_only)[0])
+        return jax.jit(lambda s: jax.lax.map(
+            lambda ks: jax.lax.fori_loop(0, periods, lambda _, s: vstep(ks[0], s), ks[1]), (keys, s)))
 
-    def timed(s):
+    def timed(advance, s):
         t0 = time.perf_counter()
         out = jax.block_until_ready(advance(s))
         return out, (time.perf_counter() - t0) / (periods * n_batch) * 1e9
 
-    after, _ = timed(states)  # compile; periods 0..99 are all capture (capture ends near 121)
-    _, capture = timed(states)
-    escort_states = jax.block_until_ready(advance(advance(after)))  # to period 300
-    _, escort = timed(escort_states)  # 300..399: escort
+    full, escort_only = advancer(False), advancer(True)
+    after, _ = timed(full, states)  # compile; periods 0..99 are all capture (capture ends near 121)
+    _, capture = timed(full, states)
+    escort_states = jax.block_until_ready(full(full(after)))  # to period 300
+    timed(escort_only, escort_states)  # compile
+    _, escort = timed(escort_only, escort_states)  # 300..399: escort, as run_batch steps it
     assert bool(jnp.all(escort_states.stage == ESCORT) | ~jnp.all(escort_states.alive))
     return dict(batch=n_batch, capture_step_ns=capture, escort_step_ns=escort)
 
@@ -120,11 +121,17 @@ def lane_periods(steps, lanes, block):
 
 
 def early_exit_saving(config, n_batch=4096):
-    """Share of the horizon's env-steps that early exit does not compute (paper scenario)."""
+    """Share of the horizon's env-steps that early exit does not compute (paper scenario).
+
+    ``run_batch`` runs each device's episodes through two lane queues, the
+    capture stage's periods and then the escort stage's.
+    """
     out = batch.run_batch(keys_for(n_batch), config, batch.broadcast_params(make_params(), n_batch))
     steps = np.asarray(out.steps)
-    shards = np.array_split(steps, jax.device_count())
-    computed = sum(lane_periods(s, batch.SUB_BATCH, batch.BLOCK) for s in shards)
+    escort = np.rint(np.asarray(out.escort_time) / config.dt).astype(int)
+    computed = sum(lane_periods(part, batch.SUB_BATCH, batch.BLOCK)
+                   for shard in np.array_split(np.stack([steps - escort, escort], axis=1), jax.device_count())
+                   for part in shard.T)
     return dict(alive_fraction=float(steps.sum() / computed),
                 horizon_saved=float(1 - computed / (steps.size * config.horizon)))
 

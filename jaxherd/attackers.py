@@ -200,7 +200,7 @@ def escort_drives(x_A, x_D, slot, beacons, seg_vertex, seg_angle, seg_count, tra
 
 
 def attacker_velocity(x_A, x_D, slot, escorting, beacons, seg_vertex, seg_angle, seg_count,
-                      traits: Traits, x_P, centres, obstacles, params: Params):
+                      traits: Traits, x_P, obs_dist, obs_unit, params: Params):
     """Attacker velocity ``[2]`` of magnitude speed_fraction * V_A.
 
     Args:
@@ -210,12 +210,13 @@ def attacker_velocity(x_A, x_D, slot, escorting, beacons, seg_vertex, seg_angle,
       seg_vertex, seg_angle, seg_count: the current heading segment (``paper``, ``feint``).
       traits: the episode's :class:`Traits`.
       x_P: protected-area centre ``[2]``.
-      centres: obstacle centres now ``[M, 2]``; obstacles: the slots.
+      obs_dist, obs_unit: the attacker's obstacle geometry ``[M]``, ``[M, 2]``
+        (row 0 of :func:`jaxherd.world.agent_geometry`).
     """
     p = params
     f_ev, evading = evasion(x_A, x_D, traits.escape_range)
     drives = escort_drives(x_A, x_D, slot, beacons, seg_vertex, seg_angle, seg_count, traits, x_P, p)
     drive = jnp.where(escorting, drives[traits.strategy], numerics.unit_vector(x_P - x_A))
-    f_obs, _ = world.repulsion(x_A, centres, obstacles, 1.0, p.att_avoid_range)
+    f_obs = world.repulsion(obs_dist, obs_unit, 1.0, p.att_avoid_range)
     wish = jnp.where(evading, numerics.unit_vector(f_ev), drive) + AVOID_WEIGHT * f_obs
     return traits.speed_fraction * p.V_A * numerics.unit_vector(wish)

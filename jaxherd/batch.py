@@ -14,7 +14,7 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from jaxherd import scenarios, sim
-from jaxherd.types import OUTCOMES, Config, Obstacles, Params, Summary, make_params
+from jaxherd.types import CAPTURE, ESCORT, OUTCOMES, Config, Obstacles, Params, Summary, make_params
 
 
 def episode_key(seed, cell, episode):
@@ -35,18 +35,66 @@ BLOCK = 25
 """Control periods between two checks for ended episodes."""
 
 
-def _run_local(keys, params: Params, config: Config, scenario: str, sub_batch: int) -> Summary:
-    """Run a batch on one device through ``sub_batch`` lanes fed from a queue.
+def _drain(start, advance, finished, store, total: int, lanes: int):
+    """Run ``total`` episodes through ``lanes`` lanes fed from a queue.
 
-    Each lane steps one episode at a time, in blocks of :data:`BLOCK` control
-    periods; after every block the lanes whose episode has ended write its
-    summary and take the next episode of the batch, so a lane idles only
-    when the queue is empty. An ended episode is frozen by the step, so the
-    rest of its block changes nothing: every summary equals that of a
-    full-horizon scan. Lanes always have the same shape: XLA's vectorised
-    code differs in the last bits between shapes and a chaotic episode
-    amplifies that, so a fixed shape makes each result independent of the
-    batch it came in.
+    A lane holds one episode at a time; after every :data:`BLOCK` control
+    periods (``advance``) the lanes whose episode is ``finished`` write
+    ``store`` of it and take the next episode of the queue (``start``), so a
+    lane idles only when the queue is empty.
+
+    Args:
+      start: episode indices ``[lanes]`` -> lane carry (key, params, state).
+      advance: lane carry -> lane carry after ``BLOCK`` periods.
+      finished: lane carry -> ``[lanes]`` bool.
+      store: lane carry -> the pytree kept of each finished episode.
+
+    Returns:
+      ``store``'s pytree for every episode, ``[total, ...]``.
+    """
+    lane_ep = jnp.arange(lanes)
+    c0 = start(lane_ep)
+    empty = jax.eval_shape(store, c0)
+    out = jax.tree.map(lambda x: jnp.zeros((total,) + x.shape[1:], x.dtype), empty)
+
+    def cond(c):
+        return jnp.any(c[0] < total)
+
+    def body(c):
+        lane_ep, next_ep, lane, out = c
+        lane = advance(lane)
+        done = finished(lane) & (lane_ep < total)
+        slot = jnp.where(done, lane_ep, total)  # out of range: dropped
+        out = jax.tree.map(lambda o, v: o.at[slot].set(v, mode="drop"), out, store(lane))
+        new_ep = next_ep + jnp.cumsum(done) - 1
+        lane_ep = jnp.where(done, jnp.where(new_ep < total, new_ep, total), lane_ep)
+        next_ep = next_ep + jnp.sum(done)
+
+        def refill(lane):
+            pick = lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+            return jax.tree.map(pick, start(jnp.minimum(lane_ep, total - 1)), lane)
+
+        lane = jax.lax.cond(jnp.any(done), refill, lambda lane: lane, lane)
+        return lane_ep, next_ep, lane, out
+
+    carry = (lane_ep, jnp.asarray(lanes, lane_ep.dtype), c0, out)
+    return jax.lax.while_loop(cond, body, carry)[-1]
+
+
+def _run_local(keys, params: Params, config: Config, scenario: str, sub_batch: int) -> Summary:
+    """Run a batch on one device, in two queues of ``sub_batch`` lanes.
+
+    The first steps every episode with the whole step until its capture stage
+    is over (or it has ended), holding it at the period that ended it; the
+    second takes it from there with the escort-only step
+    (:func:`jaxherd.sim._step`'s ``escort_only``: the same controller without
+    the capture stage's work). Where the step changes is thus a property of
+    the episode, not of the block it happened in. An ended episode is frozen by the
+    step, so the rest of its block changes nothing: every summary equals that
+    of a full-horizon scan. Lanes always have the same shape: XLA's
+    vectorised code differs in the last bits between shapes and a chaotic
+    episode amplifies that, so a fixed shape makes each result independent
+    of the batch it came in.
     """
     n = keys.shape[0]
     lanes = sub_batch
@@ -56,42 +104,36 @@ def _run_local(keys, params: Params, config: Config, scenario: str, sub_batch: i
         params = jax.tree.map(lambda x: jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])]),
                               params)
     total = n + pad
+    vstate = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))
 
-    def start(ep):
-        k, p = keys[ep], jax.tree.map(lambda x: x[ep], params)
-        return k, p, jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(k, p)
+    def capture_step(k, s, p):  # an episode past its capture stage waits for the second queue
+        s1 = sim._step(k, s, config, p)[0]
+        return jax.tree.map(lambda a, b: jnp.where(s.stage == CAPTURE, a, b), s1, s)
 
-    vstep = jax.vmap(lambda k, s, p: sim.step(k, s, config, p))
-    lane_ep = jnp.arange(lanes)
-    k0, p0, s0 = start(lane_ep)
-    empty = jax.eval_shape(lambda s: jax.vmap(lambda x: sim.summarize(x, config))(s), s0)
-    out = jax.tree.map(lambda x: jnp.zeros((total,) + x.shape[1:], x.dtype), empty)
+    def escort_step(k, s, p):
+        return sim._step(k, s, config, p, escort_only=True)[0]
 
-    def cond(c):
-        return jnp.any(c[0] < total)
+    def blocks(step):
+        vstep = jax.vmap(step)
 
-    def body(c):
-        lane_ep, next_ep, k, p, s, out = c
-        s = jax.lax.fori_loop(0, BLOCK, lambda _, s: vstep(k, s, p), s)
-        done = (~s.alive) & (lane_ep < total)
-        summary = jax.vmap(lambda x: sim.summarize(x, config))(s)
-        slot = jnp.where(done, lane_ep, total)  # out of range: dropped
-        out = jax.tree.map(lambda o, v: o.at[slot].set(v, mode="drop"), out, summary)
-        new_ep = next_ep + jnp.cumsum(done) - 1
-        lane_ep = jnp.where(done, jnp.where(new_ep < total, new_ep, total), lane_ep)
-        next_ep = next_ep + jnp.sum(done)
+        def advance(lane):
+            k, p, s = lane
+            return k, p, jax.lax.fori_loop(0, BLOCK, lambda _, s: vstep(k, s, p), s)
+        return advance
 
-        def refill(args):
-            k, p, s = args
-            k1, p1, s1 = start(jnp.minimum(lane_ep, total - 1))
-            pick = lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-            return (jnp.where(done, k1, k), jax.tree.map(pick, p1, p), jax.tree.map(pick, s1, s))
+    def inputs(ep):
+        return keys[ep], jax.tree.map(lambda x: x[ep], params)
 
-        k, p, s = jax.lax.cond(jnp.any(done), refill, lambda args: args, (k, p, s))
-        return lane_ep, next_ep, k, p, s, out
+    def start_capture(ep):
+        k, p = inputs(ep)
+        return k, p, vstate(k, p)
 
-    carry = (lane_ep, jnp.asarray(lanes, lane_ep.dtype), k0, p0, s0, out)
-    out = jax.lax.while_loop(cond, body, carry)[-1]
+    escort_start = _drain(start_capture, blocks(capture_step),
+                          lambda lane: ~lane[2].alive | (lane[2].stage == ESCORT),
+                          lambda lane: lane[2], total, lanes)
+    out = _drain(lambda ep: inputs(ep) + (jax.tree.map(lambda x: x[ep], escort_start),),
+                 blocks(escort_step), lambda lane: ~lane[2].alive,
+                 lambda lane: jax.vmap(lambda s: sim.summarize(s, config))(lane[2]), total, lanes)
     return jax.tree.map(lambda x: x[:n], out)
 
 
@@ -151,10 +193,11 @@ def record_episode(key, config: Config, params: Params, scenario: str = "paper",
     keys = jnp.repeat(key[None], sub_batch, axis=0)
     lane_params = broadcast_params(params, sub_batch)
     states = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(keys, lane_params)
-    vstep = jax.vmap(lambda k, s, p: sim._step(k, s, config, p))
+    capture_step = jax.vmap(lambda k, s, p: sim._step(k, s, config, p))
+    escort_step = jax.vmap(lambda k, s, p: sim._step(k, s, config, p, escort_only=True))
 
-    def body(s, _):
-        s1, frame = vstep(keys, s, lane_params)
+    def body(s, _):  # the step run_batch takes: the escort-only one once the capture is over
+        s1, frame = jax.lax.cond(s.stage[0] == CAPTURE, capture_step, escort_step, keys, s, lane_params)
         return s1, jax.tree.map(lambda x: x[0], frame)
 
     final, frames = jax.lax.scan(body, states, None, length=config.horizon)

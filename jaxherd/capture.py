@@ -19,21 +19,22 @@ def assign(config: Config, x_D, targets, V_D):
     return assignment.assign_hungarian(x_D, targets, V_D)
 
 
-def tracking_control(x_D, targets_of_defender, centres, obstacles, params):
+def tracking_control(x_D, targets_of_defender, obs_dist, obs_unit, params):
     """APF tracking (eq. F_cap): attraction, obstacle and inter-defender repulsion,
     saturated at V_D.
 
     Args:
       x_D: defenders ``[N, 2]``.
       targets_of_defender: each defender's own target ``[N, 2]``.
-      centres: obstacle centres now ``[M, 2]``.
+      obs_dist, obs_unit: the defenders' obstacle geometry ``[N, M]``, ``[N, M, 2]``
+        (:func:`jaxherd.world.agent_geometry`).
 
     Returns:
       ``u [N, 2]``.
     """
     p = params
     f_att = p.K_a * (targets_of_defender - x_D)
-    f_obs, _ = world.repulsion(x_D, centres, obstacles, p.K_r, p.Gamma_cap)
+    f_obs = world.repulsion(obs_dist, obs_unit, p.K_r, p.Gamma_cap)
     diff = x_D[:, None, :] - x_D[None, :, :]
     n = x_D.shape[0]
     off_diag = ~jnp.eye(n, dtype=bool)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from jaxherd import geometry, numerics, world
+from jaxherd import numerics, world
 from jaxherd.types import Config
 
 R_MAX = 0.999  # funnel-ratio clip (fix 6)
@@ -48,14 +48,15 @@ def ppc_rate(e, s, s_dot, gain, law: str):
     return r * s_dot - gain * eps * s * weight
 
 
-def game_layer(config: Config, x_A, xA_prev, x_D, B_edge, t_edge, n_edge, v_Fc, tau,
+def game_layer(config: Config, ev, x_A, xA_prev, t_edge, n_edge, v_Fc, tau,
                ellD_prev, g_prev, f_prev, have_prev, params):
     """Every defender's escort control ``u [N, 2]`` and the current l_D, g-tilde, f-tilde.
 
     Args:
+      ev: :func:`jaxherd.geometry.edge_variables` of every defender on its edge
+        (shared with the judgment function J).
       x_A, xA_prev: attacker now and one period ago ``[2]``.
-      x_D: defenders ``[N, 2]``; B_edge, t_edge, n_edge: each defender's edge
-        start vertex, direction and outward normal ``[N, 2]``.
+      t_edge, n_edge: each defender's edge direction and outward normal ``[N, 2]``.
       v_Fc: fence velocity this period ``[2]``.
       tau: time since the escort started.
       ellD_prev, g_prev, f_prev: previous l_D, g-tilde, f-tilde ``[N]``.
@@ -64,7 +65,6 @@ def game_layer(config: Config, x_A, xA_prev, x_D, B_edge, t_edge, n_edge, v_Fc, 
     p = params
     dt = config.dt
     corrected = config.controller == "corrected"
-    ev = geometry.edge_variables(x_A, x_D, B_edge, t_edge, n_edge)
     if corrected:
         l_a, l_d = ev["l_a"], ev["l_d"]
         e_h = ev["e_h"]
@@ -101,10 +101,12 @@ def game_layer(config: Config, x_A, xA_prev, x_D, B_edge, t_edge, n_edge, v_Fc, 
     return numerics.saturate(u, p.V_D), ell_D, g_t, f_t
 
 
-def plan_layer(config: Config, x_D, centres, obstacles, V_B, x_P, x_T, params):
+def plan_layer(config: Config, x_D, obs_dist, obs_unit, V_B, x_P, x_T, params):
     """Fence velocity v_Fc = Omega_{V_B}(sum_i F_i) (joint APF of the plan layer).
 
-    ``x_P`` and ``x_T`` are the episode's protected- and safe-area centres ``[2]``.
+    ``obs_dist [N, M]`` and ``obs_unit [N, M, 2]`` are the defenders' obstacle
+    geometry (:func:`jaxherd.world.agent_geometry`); ``x_P`` and ``x_T`` the
+    episode's protected- and safe-area centres ``[2]``.
     """
     p = params
     f_goal = p.K_Ta * (x_T - x_D)
@@ -112,5 +114,5 @@ def plan_layer(config: Config, x_D, centres, obstacles, V_B, x_P, x_T, params):
     d2 = jnp.maximum(jnp.sum(diff * diff, axis=-1), 1e-6)
     sign = 1.0 if config.controller == "corrected" else -1.0
     f_prot = sign * p.K_Pr * diff / (d2**2)[:, None]
-    f_obs, _ = world.repulsion(x_D, centres, obstacles, p.K_r_ect, p.Gamma_ect)
+    f_obs = world.repulsion(obs_dist, obs_unit, p.K_r_ect, p.Gamma_ect)
     return numerics.saturate(jnp.sum(f_goal + f_prot + f_obs, axis=0), V_B)

@@ -308,12 +308,17 @@ def obstacle_centres(obs: dict, t):
     return out
 
 
-def repulsion(points, centres, obs: dict, gain, reach, d_floor=1e-2):
-    """Obstacle repulsion on ``points [..., 2]`` and their clearances ``[...]``."""
+def obstacle_distance(points, centres, obs: dict):
+    """Distance of ``points [..., 2]`` to every obstacle boundary ``[..., M]`` and
+    the unit vectors from the centres ``[..., M, 2]``."""
     diff = points[..., None, :] - centres
     norm = safe_norm(diff)
-    dist = np.where(obs["mask"], norm - obs["radius"], FAR)
-    unit = diff * safe_div(1.0, norm)[..., None]
+    return np.where(obs["mask"], norm - obs["radius"], FAR), diff * safe_div(1.0, norm)[..., None]
+
+
+def repulsion(points, centres, obs: dict, gain, reach, d_floor=1e-2):
+    """Obstacle repulsion on ``points [..., 2]`` and their clearances ``[...]``."""
+    dist, unit = obstacle_distance(points, centres, obs)
     inv_d = 1.0 / np.maximum(dist, d_floor)
     active = dist < reach
     mag = np.where(active, gain * (inv_d - 1.0 / reach) * inv_d * inv_d, 0.0)
@@ -651,8 +656,8 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
     c_F1 = c_F + dt * v_Fc
     agents = np.concatenate([x_A1[None], x_D1], axis=0)
     centres1 = obstacle_centres(obs, np.float64(int(state["step"]) + 1) * dt)
-    _, clear = repulsion(agents, centres1, obs, 0.0, 1.0)
-    clearance = np.min(clear)
+    obs_dist, obs_unit = obstacle_distance(agents, centres1, obs)
+    clearance = np.min(obs_dist, initial=FAR)
     outside = escorting and bool(polygon_inner_distance(x_A1, beacons(c_F1, dsn["eps_B"], n), n_all) < 0)
     finite = bool(np.all(np.isfinite(agents)) and np.all(np.isfinite(c_F1)))
     # Outcome priority: the first condition that holds.
@@ -689,7 +694,7 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
         att_vertex=_scalar(att_vertex, np.int32), att_angle=_scalar(att_angle, np.float64),
         **{k: state[k] for k in ("strategy", "escape_range", "speed_fraction", "headings",
                                  "x_P", "r_P", "x_T", "r_T")},
-        obstacles=obs, centres=centres1,
+        obstacles=obs, centres=centres1, obs_dist=obs_dist, obs_unit=obs_unit,
         alive=_scalar(outcome == RUNNING, bool), outcome=_scalar(outcome, np.int32),
         capture_time=_scalar(capture_time, np.float64),
         min_J=_scalar(min_J, np.float64), min_J_hat=_scalar(min_J_hat, np.float64),

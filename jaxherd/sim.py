@@ -78,6 +78,8 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
     slot = capture.assign(config, x_D, targets, params.V_D)
     zero = jnp.zeros((), dtype)
     inf = jnp.asarray(jnp.inf, dtype)
+    centres = world.obstacle_centres(obstacles, zero)
+    obs_dist, obs_unit = world.agent_geometry(x_A, x_D, centres, obstacles)
     return State(
         step=jnp.zeros((), jnp.int32), x_A=x_A, x_D=x_D,
         stage=jnp.asarray(CAPTURE, jnp.int32), r_pc=x_A, pc_events=jnp.zeros((), jnp.int32),
@@ -89,7 +91,7 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
         strategy=traits.strategy, escape_range=traits.escape_range,
         speed_fraction=traits.speed_fraction, headings=traits.headings,
         x_P=x_P, r_P=r_P, x_T=x_T, r_T=r_T,
-        obstacles=obstacles, centres=world.obstacle_centres(obstacles, zero),
+        obstacles=obstacles, centres=centres, obs_dist=obs_dist, obs_unit=obs_unit,
         alive=jnp.asarray(True), outcome=jnp.asarray(RUNNING, jnp.int32),
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=jnp.zeros((), jnp.int32),
         min_clearance=inf, peak_speed=zero,
@@ -102,11 +104,18 @@ def _key_words(key):
     return key[0].astype(jnp.uint32), key[1].astype(jnp.uint32)
 
 
-def _step(key, state: State, config: Config, params: Params, u_A=None):
+def _step(key, state: State, config: Config, params: Params, u_A=None, escort_only: bool = False):
     """One control period; returns the new state and the recorded frame.
 
     ``u_A`` (``[2]``, optional) is the attacker's velocity this period, used
     instead of its strategy (:mod:`jaxherd.adversary`); None is the strategy.
+
+    ``escort_only`` (static) leaves out the capture stage's work (event test,
+    assignment, capture-complete test, tracking), for a state in the escort
+    stage (or ended): the same controller at about half the cost, equal to
+    the whole step up to rounding in the last bits (XLA fuses the two
+    programs differently). :func:`jaxherd.batch.run_batch` steps an episode
+    so from the period after its capture stage ended.
     """
     p = params
     n, dt = config.N, config.dt
@@ -117,35 +126,41 @@ def _step(key, state: State, config: Config, params: Params, u_A=None):
     V_B = beacon_speed(p, dsn.V_B)
     alpha = p.V_A / p.V_D
     obs = state.obstacles
-    centres = state.centres
     x_A, x_D = state.x_A, state.x_D
-    capturing = state.stage == CAPTURE
+    dist_D, unit_D = state.obs_dist[1:], state.obs_unit[1:]
 
-    # Capture stage: pursuit-circle event, then reassignment to the new targets.
-    event = capturing & capture.pursuit_event(x_A, state.r_pc, p.eps_P)
-    r_pc = jnp.where(event, x_A, state.r_pc)
-    targets = geometry.formation_targets(r_pc, dsn.eps_D, n)
-    slot = jnp.where(event, capture.assign(config, x_D, targets, p.V_D), state.slot)
-    done_capture = capturing & capture.capture_complete(
-        x_A, x_D, slot, r_pc, dsn.eps_D, dsn.eps_B, p, n)
-    escorting = ~capturing | done_capture
+    if escort_only:
+        event = jnp.asarray(False)
+        r_pc, slot, c_F, capture_time = state.r_pc, state.slot, state.c_F, state.capture_time
+        escorting = jnp.asarray(True)
+    else:
+        # Capture stage: pursuit-circle event, then reassignment to the new targets.
+        capturing = state.stage == CAPTURE
+        event = capturing & capture.pursuit_event(x_A, state.r_pc, p.eps_P)
+        r_pc = jnp.where(event, x_A, state.r_pc)
+        targets = geometry.formation_targets(r_pc, dsn.eps_D, n)
+        slot = jnp.where(event, capture.assign(config, x_D, targets, p.V_D), state.slot)
+        done_capture = capturing & capture.capture_complete(
+            x_A, x_D, slot, r_pc, dsn.eps_D, dsn.eps_B, p, n)
+        escorting = ~capturing | done_capture
+        c_F = jnp.where(done_capture, r_pc, state.c_F)
+        capture_time = jnp.where(done_capture, t, state.capture_time)
     stage = jnp.where(escorting, ESCORT, CAPTURE).astype(jnp.int32)
-    c_F = jnp.where(done_capture, r_pc, state.c_F)
-    capture_time = jnp.where(done_capture, t, state.capture_time)
 
     # Escort stage: fence geometry shared by the game layer, the attacker and J.
     B = geometry.beacons(c_F, dsn.eps_B, n)
     t_all, n_all = geometry.edge_frames(n, dtype)
     B_e, t_e, n_e = B[slot], t_all[slot], n_all[slot]
-    have_prev = state.esc_steps > 0
-    v_Fc = escort.plan_layer(config, x_D, centres, obs, V_B, state.x_P, state.x_T, p)
-    u_esc, ell_D, g_t, f_t = escort.game_layer(
-        config, x_A, state.xA_prev, x_D, B_e, t_e, n_e, v_Fc,
+    ev = geometry.edge_variables(x_A, x_D, B_e, t_e, n_e)
+    v_Fc = escort.plan_layer(config, x_D, dist_D, unit_D, V_B, state.x_P, state.x_T, p)
+    u_D, ell_D, g_t, f_t = escort.game_layer(
+        config, ev, x_A, state.xA_prev, t_e, n_e, v_Fc,
         state.esc_steps.astype(dtype) * dt, state.ellD_prev, state.g_prev, state.f_prev,
-        have_prev, p)
-    u_cap = capture.tracking_control(x_D, targets[slot], centres, obs, p)
-    u_D = jnp.where(escorting, u_esc, u_cap)
-    v_Fc = jnp.where(escorting, v_Fc, 0.0)
+        state.esc_steps > 0, p)
+    if not escort_only:
+        u_cap = capture.tracking_control(x_D, targets[slot], dist_D, unit_D, p)
+        u_D = jnp.where(escorting, u_D, u_cap)
+        v_Fc = jnp.where(escorting, v_Fc, 0.0)
 
     # Attacker: a new heading segment whenever the current one has run out.
     att_timer, att_count, att_vertex, att_angle = attackers.advance_segment(
@@ -154,9 +169,8 @@ def _step(key, state: State, config: Config, params: Params, u_A=None):
     traits = attackers.Traits(state.strategy, state.escape_range, state.speed_fraction, state.headings)
     if u_A is None:
         u_A = attackers.attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count,
-                                          traits, state.x_P, centres, obs, p)
+                                          traits, state.x_P, state.obs_dist[0], state.obs_unit[0], p)
 
-    ev = geometry.edge_variables(x_A, x_D, B_e, t_e, n_e)
     J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
     J_hat = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], p.alpha_hat)
 
@@ -165,12 +179,11 @@ def _step(key, state: State, config: Config, params: Params, u_A=None):
     x_D1 = x_D + dt * u_D
     c_F1 = c_F + dt * v_Fc
     centres1 = world.obstacle_centres(obs, (state.step + 1).astype(dtype) * dt)
-    agents = jnp.concatenate([x_A1[None], x_D1], axis=0)
-    _, clear = world.repulsion(agents, centres1, obs, 0.0, 1.0)
-    clearance = jnp.min(clear)
+    obs_dist, obs_unit = world.agent_geometry(x_A1, x_D1, centres1, obs)
+    clearance = jnp.min(obs_dist, initial=geometry.FAR)
     B1 = geometry.beacons(c_F1, dsn.eps_B, n)
     outside = escorting & (geometry.polygon_inner_distance(x_A1, B1, n_all) < 0)
-    finite = jnp.all(jnp.isfinite(agents)) & jnp.all(jnp.isfinite(c_F1))
+    finite = jnp.all(jnp.isfinite(x_A1)) & jnp.all(jnp.isfinite(x_D1)) & jnp.all(jnp.isfinite(c_F1))
     checks = [
         (~finite, NUMERICAL_FAULT),
         (clearance < p.agent_radius, COLLISION),
@@ -194,7 +207,8 @@ def _step(key, state: State, config: Config, params: Params, u_A=None):
         strategy=state.strategy, escape_range=state.escape_range,
         speed_fraction=state.speed_fraction, headings=state.headings,
         x_P=state.x_P, r_P=state.r_P, x_T=state.x_T, r_T=state.r_T,
-        obstacles=obs, centres=centres1, alive=outcome == RUNNING, outcome=outcome, capture_time=capture_time,
+        obstacles=obs, centres=centres1, obs_dist=obs_dist, obs_unit=obs_unit,
+        alive=outcome == RUNNING, outcome=outcome, capture_time=capture_time,
         min_J=jnp.where(escorting, jnp.minimum(state.min_J, jnp.min(J)), state.min_J),
         min_J_hat=jnp.where(escorting, jnp.minimum(state.min_J_hat, jnp.min(J_hat)), state.min_J_hat),
         breaches=state.breaches + outside.astype(jnp.int32),
@@ -203,7 +217,7 @@ def _step(key, state: State, config: Config, params: Params, u_A=None):
     )
     # A finished episode is frozen: every leaf keeps its final value.
     new = jax.tree.map(lambda a, b: jnp.where(state.alive, a, b), new, state)
-    frame = Frame(t, x_A, x_D, u_D, c_F, r_pc, stage, J, slot, centres, state.alive)
+    frame = Frame(t, x_A, x_D, u_D, c_F, r_pc, stage, J, slot, state.centres, state.alive)
     return new, frame
 
 

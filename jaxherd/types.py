@@ -303,6 +303,8 @@ class State(NamedTuple):
     r_T: jax.Array  # safe-area radius
     obstacles: Obstacles
     centres: jax.Array  # [M, 2] obstacle centres now (carried: each period evaluates the motion once)
+    obs_dist: jax.Array  # [N + 1, M] attacker (row 0) and defenders to each obstacle boundary now
+    obs_unit: jax.Array  # [N + 1, M, 2] unit vectors from each obstacle centre to each agent now
     alive: jax.Array  # bool
     outcome: jax.Array  # int32, RUNNING until the episode ends
     capture_time: jax.Array  # time capture completed (inf while capturing)

@@ -103,19 +103,33 @@ def obstacle_centres(obs: Obstacles, t):
     return centres
 
 
-def repulsion(p, centres, obs: Obstacles, gain, reach, d_floor=1e-2):
-    """Sum of obstacle repulsions on points ``p [..., 2]`` (the paper's F_r).
+def agent_geometry(x_A, x_D, centres, obs: Obstacles):
+    """Every agent's distance to every obstacle boundary, and the unit vectors.
+
+    Rows are the attacker (0) and the defenders (1..N); computed once a
+    period, at the end of the step for the new positions, and carried in the
+    :class:`jaxherd.types.State` so that the next period's capture tracking,
+    plan layer and attacker share it with this period's collision test.
+
+    Returns:
+      ``(dist [N + 1, M], unit [N + 1, M, 2])`` as :func:`jaxherd.geometry.obstacle_distance`.
+    """
+    agents = jnp.concatenate([x_A[None], x_D], axis=0)
+    return geometry.obstacle_distance(agents, centres, obs.radius, obs.mask)
+
+
+def repulsion(dist, unit, gain, reach, d_floor=1e-2):
+    """Sum of obstacle repulsions (the paper's F_r) from the obstacle geometry of
+    some points (``dist [..., M]``, ``unit [..., M, 2]``, :func:`agent_geometry`).
 
     F = gain (1/d - 1/reach) u / d^2 for each obstacle whose boundary is closer
     than ``reach``; d is floored at ``d_floor`` (an agent that far in has
     collided, and that outcome ends the episode).
 
     Returns:
-      ``(force [..., 2], clearance [...])`` with the clearance the smallest
-      distance to any obstacle boundary.
+      ``force [..., 2]``.
     """
-    dist, unit = geometry.obstacle_distance(p, centres, obs.radius, obs.mask)
     inv_d = 1.0 / jnp.maximum(dist, d_floor)
     active = dist < reach
     mag = jnp.where(active, gain * (inv_d - 1.0 / reach) * inv_d * inv_d, 0.0)
-    return jnp.sum(mag[..., None] * unit, axis=-2), jnp.min(dist, axis=-1, initial=geometry.FAR)
+    return jnp.sum(mag[..., None] * unit, axis=-2)

@@ -60,8 +60,9 @@ def escort_cases():
 
 def _one_velocity(x_A, x_D, slot, vertex, angle, count, speed, heads, B, strategy, escorting, x_P, R_e):
     traits = attackers.Traits(strategy, R_e, speed, heads)
+    dist, unit = geometry.obstacle_distance(x_A, NO_OBSTACLES.c0, NO_OBSTACLES.radius, NO_OBSTACLES.mask)
     return attackers.attacker_velocity(x_A, x_D, slot, escorting, B, vertex, angle, count, traits, x_P,
-                                       NO_OBSTACLES.c0, NO_OBSTACLES, PARAMS)
+                                       dist, unit, PARAMS)
 
 
 _velocities = jax.jit(jax.vmap(_one_velocity, in_axes=(0,) * 8 + (None,) * 5))
@@ -176,8 +177,10 @@ def test_goal_closes_distance_to_the_protected_area_when_unopposed():
     @jax.jit
     def run(x_A):
         def body(x, _):
+            dist, unit = geometry.obstacle_distance(x, NO_OBSTACLES.c0, NO_OBSTACLES.radius,
+                                                    NO_OBSTACLES.mask)
             u = attackers.attacker_velocity(x, x_D, jnp.arange(N), True, B, jnp.int32(0), 0.0, jnp.uint32(1),
-                                            traits, x_P, NO_OBSTACLES.c0, NO_OBSTACLES, PARAMS)
+                                            traits, x_P, dist, unit, PARAMS)
             x1 = x + 0.05 * u
             return x1, jnp.linalg.norm(x1 - x_P)
         return jax.lax.scan(body, x_A, None, length=600)[1]

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxherd import batch, geometry, scenarios, sim
+from jaxherd import batch, geometry, scenarios, sim, world
 from jaxherd.types import (
     BREACH,
     COLLISION,
@@ -81,7 +81,9 @@ def test_speed_bounds_along_a_recorded_episode(paper_config):
     stage = np.asarray(f.stage)[alive]
     assert stage[0] == 0 and stage[-1] == ESCORT and np.all(np.diff(stage) >= 0)
     J = np.asarray(f.J)[alive][stage == ESCORT]
-    np.testing.assert_allclose(J.min(), res.summary["min_J"], rtol=1e-5)
+    # The frames come from record_episode, the summary from run_batch: the same
+    # steps compiled apart, equal up to rounding that the episode amplifies.
+    np.testing.assert_allclose(J.min(), res.summary["min_J"], rtol=1e-3)
 
 
 def test_outcome_codes(paper_config):
@@ -224,3 +226,26 @@ def test_summary_rollout_memory_does_not_grow_with_the_horizon(paper_params):
         sizes.append((m.temp_size_in_bytes, m.output_size_in_bytes))
     assert sizes[0] == sizes[1]
     assert sizes[0][0] < 1 << 20  # well under a MiB for 64 lanes
+
+
+def test_escort_only_step_is_the_whole_step_in_the_escort_stage(paper_config, paper_params):
+    # run_batch steps escorting episodes without the capture stage's work: from
+    # any escort-stage state the two steps must agree (to rounding), discrete
+    # leaves exactly, the next period's obstacle geometry included.
+    keys = keys_for(16, seed=5)
+    vfull = jax.jit(jax.vmap(lambda k, s: sim._step(k, s, paper_config, paper_params)[0]))
+    vesc = jax.jit(jax.vmap(lambda k, s: sim._step(k, s, paper_config, paper_params, escort_only=True)[0]))
+    s = jax.vmap(lambda k: scenarios.paper_state(k, paper_config, paper_params))(keys)
+    for _ in range(200):
+        s = vfull(keys, s)
+    assert bool(jnp.all(s.stage == ESCORT))
+    for _ in range(20):
+        a, b = vfull(keys, s), vesc(keys, s)
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+            if jnp.issubdtype(x.dtype, jnp.floating):
+                np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
+            else:
+                np.testing.assert_array_equal(x, y)
+        s = a
+    geom = jax.vmap(lambda s: world.agent_geometry(s.x_A, s.x_D, s.centres, s.obstacles))(s)
+    np.testing.assert_allclose(s.obs_dist, geom[0], rtol=1e-6, atol=1e-6)
