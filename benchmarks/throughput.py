@@ -151,7 +151,9 @@ def sweep_command_rate():
     """Alive env-steps/s of a whole ``jaxherd sweep`` command on a 2 x 4,096-episode spec.
 
     Wall time of the subprocess: interpreter and JAX start-up, compile,
-    simulation and parquet writing included.
+    simulation and parquet writing included. Run twice on a fresh persistent
+    compilation cache: cold (compiles and fills it), then warm (loads the
+    executable, as any later sweep of the same shapes does).
     """
     import pandas as pd
 
@@ -159,14 +161,18 @@ def sweep_command_rate():
         spec = os.path.join(tmp, "bench.toml")
         with open(spec, "w") as fh:
             fh.write(SWEEP_SPEC)
-        out = os.path.join(tmp, "run")
-        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={ARGS.devices}")
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "jaxherd.cli", "sweep", spec, "--out", out, "--quiet",
-                        "--chunk-size", "4096"], check=True, env=env, stdout=subprocess.DEVNULL)
-        wall = time.perf_counter() - t0
-        steps = int(pd.read_parquet(os.path.join(out, "episodes"), columns=["steps"])["steps"].sum())
-    return dict(episodes=2 * 4096, wall_s=wall, alive_steps_per_s=steps / wall)
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={ARGS.devices}",
+                   JAX_COMPILATION_CACHE_DIR=os.path.join(tmp, "cache"))
+        result = dict(episodes=2 * 4096)
+        for run in ("cold", "warm"):
+            out = os.path.join(tmp, run)
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "jaxherd.cli", "sweep", spec, "--out", out, "--quiet",
+                            "--chunk-size", "4096"], check=True, env=env, stdout=subprocess.DEVNULL)
+            wall = time.perf_counter() - t0
+            steps = int(pd.read_parquet(os.path.join(out, "episodes"), columns=["steps"])["steps"].sum())
+            result[run] = dict(wall_s=wall, alive_steps_per_s=steps / wall)
+    return result
 
 
 def main():
@@ -231,9 +237,10 @@ def markdown(r):
                  f"{r['numpy_baseline_steps_per_s']:.0f} env-steps/s; JAX at batch 4,096 is "
                  f"{r['ratio_vs_numpy']:.0f}x that")
     w = r["sweep_command"]
-    lines.append(f"- whole `jaxherd sweep` command, {w['episodes']} episodes: {w['wall_s']:.1f} s wall, "
-                 f"{w['alive_steps_per_s'] / 1e6:.3f} M alive env-steps/s "
-                 "(start-up, compile, parquet included)")
+    for run in ("cold", "warm"):
+        lines.append(f"- whole `jaxherd sweep` command, {w['episodes']} episodes, {run} compilation cache: "
+                     f"{w[run]['wall_s']:.1f} s wall, {w[run]['alive_steps_per_s'] / 1e6:.3f} M alive "
+                     "env-steps/s (start-up, compile or cache load, parquet included)")
     e = r["early_exit"]
     lines.append(f"- early exit: {100 * e['horizon_saved']:.0f} % of the horizon not computed; "
                  f"{100 * e['alive_fraction']:.0f} % of computed env-steps are alive")

@@ -326,8 +326,12 @@ def main(argv=None) -> int:
 
 
 def entry() -> None:
-    """The console script: every core in use, then :func:`main`."""
+    """The console script: every core in use, the persistent compilation cache
+    (:func:`jaxherd.executors.use_compilation_cache`), then :func:`main`."""
+    from jaxherd import executors
+
     _use_every_core()
+    executors.use_compilation_cache()
     sys.exit(main())
 
 

@@ -48,6 +48,22 @@ def default_cache_dir() -> str:
     return os.path.join(base, "jaxherd", "jax")
 
 
+def use_compilation_cache(cache_dir=None) -> str:
+    """Point JAX's persistent compilation cache at ``cache_dir``.
+
+    None takes ``$JAX_COMPILATION_CACHE_DIR`` or :func:`default_cache_dir`. A
+    sweep's executables then outlive the process: a rerun, a resume or a
+    sweep of other traced values with the same shapes loads them instead of
+    compiling. Returns the directory.
+    """
+    import jax
+
+    cache = os.fspath(cache_dir or os.environ.get(CACHE_ENV) or default_cache_dir())
+    if jax.config.jax_compilation_cache_dir != cache:
+        jax.config.update("jax_compilation_cache_dir", cache)
+    return cache
+
+
 def require_ray():
     """Import Ray, or raise :class:`ExecutorError` saying how to install it."""
     try:
@@ -159,9 +175,7 @@ def _task(run_chunk, plan, group, k, episodes_dir) -> int:
     global _chunks_run_here
     import jax
 
-    cache = os.environ.get(CACHE_ENV) or default_cache_dir()
-    if jax.config.jax_compilation_cache_dir != cache:
-        jax.config.update("jax_compilation_cache_dir", cache)
+    use_compilation_cache()
     marker = os.environ.get(FAULT_ENV)
     if marker and _chunks_run_here and _claim(marker):
         os.kill(os.getpid(), signal.SIGKILL)
