@@ -279,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--x", required=True, help="field on the horizontal axis, e.g. alpha_hat")
     p.add_argument("--y", required=True, help="field on the vertical axis, e.g. K_p")
     p.add_argument("--metric", default="success_rate",
-                   help="success_rate (default), <outcome>_rate, capture_time or escort_time")
+                   help="success_rate (default), <outcome>_rate, capture_time, escort_time, or with a "
+                        "[sweep] adversary: worst_case_held, breach_found, worst_min_J, worst_margin")
     p.add_argument("--facet", help="one panel per value of this field, e.g. strategy")
     p.add_argument("--out", metavar="FILE", help="output .png, .pdf or .svg (default DIR/heatmap_...png)")
     p.set_defaults(func=cmd_heatmap)

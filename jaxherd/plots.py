@@ -459,7 +459,7 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
                                        hatch="////", ec="0.35", lw=0))
                 handles["ci"] = Patch(fc="none", ec="0.35", hatch="////", lw=0,
                                       label=f"95% CI wider than ±{CI_HALF_WIDTH:.0%}")
-    if (rate or metric in SHARE_METRICS) and len(xs) > 1 and len(ys) > 1:
+    if rate and len(xs) > 1 and len(ys) > 1:
         levels = [v for v in CONTOUR_LEVELS if np.nanmin(Z) < v < np.nanmax(Z)]
         styles = {0.5: "--", 0.95: "-"}
         if levels:

@@ -35,11 +35,12 @@ def starts():
 
 @pytest.fixture(scope="module")
 def searches(starts):
-    """CEM on both designs and random headings on the weak one, all with the same budget."""
+    """CEM and random headings on the weak design, CEM with the evading attacker on the paper
+    design, all with the same budget."""
     out = {}
-    for method, design in (("cem", "weak"), ("cem", "paper"), ("random", "weak")):
+    for method, design, evade in (("cem", "weak", False), ("random", "weak", False), ("cem", "paper", True)):
         params, start = starts[design]
-        acfg = adversary.AttackConfig(method=method, **SEARCH)
+        acfg = adversary.AttackConfig(method=method, evade=evade, **SEARCH)
         found = adversary.search(KEY, start, CONFIG, params, acfg, jax.random.key(0))
         replayed = adversary.replay_attack(found.theta, KEY, start, CONFIG, params, acfg)[0]
         out[method, design] = found, replayed
@@ -89,6 +90,9 @@ def test_search_finds_a_breach_on_the_weak_design_that_random_headings_rarely_do
 
 
 def test_search_finds_no_breach_on_the_paper_design(searches):
+    # The risk-averse attacker of Section V (evasion within R_e) with searched headings. Without
+    # evasion, large searches do find rare breaches of the paper design at dt = 0.05 that vanish
+    # at dt = 0.025 (README, "Worst-case attackers"): this test is about the evading attacker.
     found, replayed = searches["cem", "paper"]
     assert int(found.breaches) == 0 and int(replayed.outcome) != BREACH
     assert float(replayed.margin) > 0
