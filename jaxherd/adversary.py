@@ -8,8 +8,8 @@ over the searched window, each driven at exactly the speed bound V_A (an
 admissible attacker can be slower, but never faster), optionally overridden
 by the evasion of :func:`jaxherd.attackers.evasion` within the episode's R_e.
 The parameters are a ``[K]`` array of angles, so the escort rollout through
-the real step (:func:`jaxherd.sim._step` with its ``u_A`` input) is a
-differentiable function of them.
+the real step (:func:`jaxherd.sim._step` with its ``u_A`` input, in its
+escort-only form) is a differentiable function of them.
 
 The search starts from the formed formation: the scenario's episode
 ``(seed, cell, 0)`` runs its capture stage, with its own attacker, until the
@@ -211,7 +211,7 @@ def attack_rollout(theta, key, start: State, config: Config, params: Params, acf
 
     def body(s, k):
         u = attack_velocity(theta, k, s, acfg, params)
-        s1, frame = sim._step(key, s, config, params, u_A=u)
+        s1, frame = sim._step(key, s, config, params, u_A=u, escort_only=True)
         m = margins(s1, config, params, tau)
         # A period counts if the episode goes on or breaches in it: the attacker
         # meeting a defender on the fence line (contact) is no breach margin.
