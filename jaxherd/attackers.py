@@ -83,8 +83,8 @@ def nominal_traits(params: Params) -> Traits:
 def draw_segment(k0, k1, count, params, n: int):
     """Heading segment number ``count``: hold time, aimed vertex (-1: none), angle.
 
-    Three counter-based draws from the episode key words, made only when a new
-    segment starts (see :func:`jaxherd.numerics.hash_uniform`).
+    Three counter-based draws from the episode key words and ``count`` (see
+    :func:`jaxherd.numerics.hash_uniform`), used only when a new segment starts.
     """
     u = numerics.hash_uniform(k0, k1, count * jnp.uint32(3) + jnp.arange(3, dtype=jnp.uint32))
     hold = params.hold_min + u[0] * (params.hold_max - params.hold_min)
