@@ -10,8 +10,9 @@ Prints a markdown table of flops and transcendental operations per env-step
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 
-from jaxherd import batch, capture, design, escort, geometry, scenarios, sim, world
+from jaxherd import attackers, batch, capture, design, escort, geometry, scenarios, sim, world
 from jaxherd.types import Config, make_params
 
 
@@ -27,6 +28,9 @@ def main():
     dsn = design.design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, cfg.N)
     targets = geometry.formation_targets(s.r_pc, dsn.eps_D, cfg.N)
     geom = world.agent_geometry(s.x_A, s.x_D, s.centres, s.obstacles)
+    B = geometry.beacons(s.r_pc, dsn.eps_B, cfg.N)
+    t_all, n_all = geometry.edge_frames(cfg.N, s.x_A.dtype)
+    traits = attackers.Traits(s.strategy, s.escape_range, s.speed_fraction, s.headings)
     rows = [
         ("whole step", cost(lambda k, s: sim.step(k, s, cfg, p), key, s),
          "capture stage: both stages' work"),
@@ -41,6 +45,15 @@ def main():
             a, x, sl, r, dsn.eps_D, dsn.eps_B, p, cfg.N), s.x_A, s.x_D, s.slot, s.r_pc), "capture only"),
         ("plan layer (fence velocity)", cost(lambda x, d, u: escort.plan_layer(
             cfg, x, d, u, dsn.V_B, s.x_P, s.x_T, p), s.x_D, geom[0][1:], geom[1][1:]), "escort"),
+        ("game layer (PPC, every defender)", cost(lambda s: escort.game_layer(
+            cfg, geometry.edge_variables(s.x_A, s.x_D, B[s.slot], t_all[s.slot], n_all[s.slot]), s.x_A,
+            s.xA_prev, t_all[s.slot], n_all[s.slot], jnp.zeros(2), s.step * cfg.dt, s.ellD_prev, s.g_prev,
+            s.f_prev, s.esc_steps > 0, p), s), "escort; edge variables included"),
+        ("attacker drives (all six strategies)", cost(lambda s: attackers.escort_drives(
+            s.x_A, s.x_D, s.slot, B, s.att_vertex, s.att_angle, s.att_count, traits, s.x_P, p), s),
+         "every lane evaluates all six, picks its own"),
+        ("obstacle motion, 8 slots", cost(lambda o, t: world.obstacle_centres(o, t), s.obstacles, 1.0),
+         "every kind's closed form, selected by kind"),
         ("obstacle geometry, 4 agents x 8 slots", cost(lambda a, x, c, o: world.agent_geometry(a, x, c, o),
                                                        s.x_A, s.x_D, s.centres, s.obstacles),
          "once per step, carried to the next"),
