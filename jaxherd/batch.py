@@ -35,13 +35,21 @@ BLOCK = 25
 """Control periods between two checks for ended episodes."""
 
 
+def _placeholder(x):
+    """A value of the shape and dtype of ``x`` (a ``ShapeDtypeStruct``), PRNG keys included."""
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+        return jnp.broadcast_to(jax.random.key(0), x.shape)
+    return jnp.zeros(x.shape, x.dtype)
+
+
 def _drain(start, advance, finished, store, total: int, lanes: int):
     """Run ``total`` episodes through ``lanes`` lanes fed from a queue.
 
     A lane holds one episode at a time; after every :data:`BLOCK` control
     periods (``advance``) the lanes whose episode is ``finished`` write
-    ``store`` of it and take the next episode of the queue (``start``), so a
-    lane idles only when the queue is empty.
+    ``store`` of it and take the next episode of the queue (``start``, before
+    the next block; the lanes start empty), so a lane idles only when the
+    queue is empty.
 
     Args:
       start: episode indices ``[lanes]`` -> lane carry (key, params, state).
@@ -53,15 +61,21 @@ def _drain(start, advance, finished, store, total: int, lanes: int):
       ``store``'s pytree for every episode, ``[total, ...]``.
     """
     lane_ep = jnp.arange(lanes)
-    c0 = start(lane_ep)
-    empty = jax.eval_shape(store, c0)
+    lane0 = jax.tree.map(_placeholder, jax.eval_shape(start, lane_ep))
+    empty = jax.eval_shape(store, lane0)
     out = jax.tree.map(lambda x: jnp.zeros((total,) + x.shape[1:], x.dtype), empty)
 
     def cond(c):
         return jnp.any(c[0] < total)
 
     def body(c):
-        lane_ep, next_ep, lane, out = c
+        lane_ep, next_ep, fresh, lane, out = c
+
+        def refill(lane):  # the only call of start: a reset is compiled once
+            pick = lambda a, b: jnp.where(fresh.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+            return jax.tree.map(pick, start(jnp.minimum(lane_ep, total - 1)), lane)
+
+        lane = jax.lax.cond(jnp.any(fresh), refill, lambda lane: lane, lane)
         lane = advance(lane)
         done = finished(lane) & (lane_ep < total)
         slot = jnp.where(done, lane_ep, total)  # out of range: dropped
@@ -69,15 +83,9 @@ def _drain(start, advance, finished, store, total: int, lanes: int):
         new_ep = next_ep + jnp.cumsum(done) - 1
         lane_ep = jnp.where(done, jnp.where(new_ep < total, new_ep, total), lane_ep)
         next_ep = next_ep + jnp.sum(done)
+        return lane_ep, next_ep, done, lane, out
 
-        def refill(lane):
-            pick = lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-            return jax.tree.map(pick, start(jnp.minimum(lane_ep, total - 1)), lane)
-
-        lane = jax.lax.cond(jnp.any(done), refill, lambda lane: lane, lane)
-        return lane_ep, next_ep, lane, out
-
-    carry = (lane_ep, jnp.asarray(lanes, lane_ep.dtype), c0, out)
+    carry = (lane_ep, jnp.asarray(lanes, lane_ep.dtype), jnp.ones(lanes, bool), lane0, out)
     return jax.lax.while_loop(cond, body, carry)[-1]
 
 
