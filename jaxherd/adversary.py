@@ -257,11 +257,23 @@ def _better(a: Rollout, b: Rollout):
     return (a_breach & ~b_breach) | ((a_breach == b_breach) & (a.margin < b.margin))
 
 
+def _score(r: Rollout):
+    """Rank of rollouts, worst case for the defenders lowest: breaches first, then the margin."""
+    return jnp.where(r.outcome == BREACH, -MASKED, 0.0) + r.margin
+
+
 def _best(theta, r: Rollout):
     """The worst case for the defenders of a population ``theta [R, K]``."""
-    key = jnp.where(r.outcome == BREACH, -MASKED, 0.0) + r.margin
-    i = jnp.argmin(key)
+    i = jnp.argmin(_score(r))
     return theta[i], jax.tree.map(lambda x: x[i], r)
+
+
+def _track(theta, r: Rollout, best_t, best_r: Rollout, count):
+    """Fold a population's rollouts into the worst case so far and the count of breaching rollouts."""
+    t_i, r_i = _best(theta, r)
+    keep = _better(r_i, best_r)
+    best_r = jax.tree.map(lambda a, b: jnp.where(keep, a, b), r_i, best_r)
+    return jnp.where(keep, t_i, best_t), best_r, count + jnp.sum(r.outcome == BREACH)
 
 
 @partial(jax.jit, static_argnames=("config", "acfg"))
@@ -303,11 +315,7 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
             theta, opt_state, best_t, best_r, count = carry
             g, r = grad(theta)
             updates, opt_state = opt.update(g, opt_state, theta)
-            t_i, r_i = _best(theta, r)
-            keep = _better(r_i, best_r)
-            best_t = jnp.where(keep, t_i, best_t)
-            best_r = jax.tree.map(lambda a, b: jnp.where(keep, a, b), r_i, best_r)
-            count = count + jnp.sum(r.outcome == BREACH)
+            best_t, best_r, count = _track(theta, r, best_t, best_r, count)
             return (optax.apply_updates(theta, updates), opt_state, best_t, best_r, count), best_r.margin
 
         init = _initial(theta0, veval)
@@ -324,13 +332,8 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
             theta = mean + std * eps
             theta = theta.at[0].set(mean)  # the mean itself is always evaluated
             r = veval(theta)
-            score = jnp.where(r.outcome == BREACH, -MASKED, 0.0) + r.margin
-            elite = theta[jnp.argsort(score)[:n_elite]]
-            t_i, r_i = _best(theta, r)
-            keep = _better(r_i, best_r)
-            best_t = jnp.where(keep, t_i, best_t)
-            best_r = jax.tree.map(lambda a, b: jnp.where(keep, a, b), r_i, best_r)
-            count = count + jnp.sum(r.outcome == BREACH)
+            elite = theta[jnp.argsort(_score(r))[:n_elite]]
+            best_t, best_r, count = _track(theta, r, best_t, best_r, count)
             new_std = jnp.maximum(jnp.std(elite, axis=0), CEM_MIN_STD)
             return (jnp.mean(elite, axis=0), new_std, best_t, best_r, count), best_r.margin
 
@@ -343,12 +346,8 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
     def random_step(carry, k):
         best_t, best_r, count = carry
         theta = jax.random.uniform(jax.random.fold_in(k_loop, k), (R, K), dtype, 0.0, 2 * jnp.pi)
-        r = veval(theta)
-        t_i, r_i = _best(theta, r)
-        keep = _better(r_i, best_r)
-        best_t = jnp.where(keep, t_i, best_t)
-        best_r = jax.tree.map(lambda a, b: jnp.where(keep, a, b), r_i, best_r)
-        return (best_t, best_r, count + jnp.sum(r.outcome == BREACH)), best_r.margin
+        best_t, best_r, count = _track(theta, veval(theta), best_t, best_r, count)
+        return (best_t, best_r, count), best_r.margin
 
     worst = Rollout(jnp.asarray(MASKED, dtype), jnp.asarray(jnp.inf, dtype), jnp.asarray(jnp.inf, dtype),
                     jnp.asarray(RUNNING, jnp.int32))
