@@ -27,6 +27,7 @@ import numpy as np
 RUNNING = -1  # types
 SUCCESS, BREACH, INTRUSION, CONTACT, COLLISION, TIMEOUT, NUMERICAL_FAULT = range(7)
 CAPTURE, ESCORT = 0, 1
+EVENT_ORDER = (COLLISION, CONTACT, INTRUSION, BREACH, SUCCESS)  # sim.EVENT_PRIORITY
 TINY = 1e-12  # numerics
 FAR = 1e6  # geometry: distance reported for an empty obstacle slot
 R_MAX = 0.999  # escort: funnel-ratio clip (fix 6)
@@ -63,7 +64,7 @@ _UINT32_FIELDS = frozenset({"att_count"})
 _BOOL_FIELDS = frozenset({"alive", "mask"})
 
 SUMMARY_FIELDS = ("outcome", "steps", "capture_time", "escort_time", "min_J", "min_J_hat",
-                  "breaches", "pc_events", "min_clearance", "peak_speed",
+                  "breaches", "pc_events", "event_time", "min_clearance", "min_gap", "peak_speed",
                   "strategy", "escape_range", "speed_fraction")
 """Keys of :func:`summarize`'s dict (the fields of :class:`jaxherd.types.Summary`)."""
 
@@ -588,6 +589,97 @@ def attacker_velocity(x_A, x_D, slot, escorting, B, vertex, angle, count, state:
     return state["speed_fraction"] * p.V_A * unit_vector(heading + AVOID_WEIGHT * f_obs)
 
 
+# --- continuous-time events --------------------------------------------------
+# Written apart from jaxherd.events: the textbook quadratic formula with
+# Python branches where the JAX code selects branch-free.
+
+def entry_time(p0, p1, centre0, centre1, radius):
+    """First fraction s in [0, 1] with |p(s) - centre(s)| < radius (both linear in s), or None."""
+    d0 = np.asarray(p0, np.float64) - centre0
+    d1 = np.asarray(p1, np.float64) - centre1
+    if d0 @ d0 < radius**2:
+        return 0.0
+    w = d1 - d0
+    a, b, c = w @ w, 2.0 * (d0 @ w), d0 @ d0 - radius**2
+    if d1 @ d1 < radius**2:  # inside at the end: the entry is the smaller root, in [0, 1]
+        return float(min(max((-b - np.sqrt(max(b * b - 4 * a * c, 0.0))) / (2 * a), 0.0), 1.0))
+    if a == 0.0 or b * b - 4 * a * c <= 0.0:
+        return None
+    s = (-b - np.sqrt(b * b - 4 * a * c)) / (2 * a)
+    return float(s) if 0.0 <= s <= 1.0 else None
+
+
+def closest_distance(p0, p1, centre0, centre1, s_end):
+    """Smallest |p(s) - centre(s)| for s in [0, s_end]."""
+    d0 = np.asarray(p0, np.float64) - centre0
+    w = (np.asarray(p1, np.float64) - centre1) - d0
+    s = 0.0 if w @ w == 0.0 else float(np.clip(-(d0 @ w) / (w @ w), 0.0, s_end))
+    return float(np.linalg.norm(d0 + s * w))
+
+
+def exit_time(x_A, x_A1, B, B1, n_out):
+    """First fraction at which the attacker leaves the translating convex fence, or None."""
+    first = None
+    for i in range(len(n_out)):
+        l0 = -float((x_A - B[i]) @ n_out[i])
+        l1 = -float((x_A1 - B1[i]) @ n_out[i])
+        if l0 < 0:
+            return 0.0
+        if l1 < 0:
+            s = min(max(l0 / (l0 - l1), 0.0), 1.0)
+            first = s if first is None else min(first, s)
+    return first
+
+
+def judge_period(state, p: _P, n, start, end, centres1, escorting, eps_B, n_out) -> dict:
+    """The earliest event of one period (ties in the priority collision, contact,
+    intrusion, breach, success).
+
+    Returns:
+      ``{"event": code or None, "s": its fraction, "breach": the exit fraction or
+      None, "lead": how far the next event of another kind follows, or None}``.
+    """
+    (x_A, x_D, c_F), (x_A1, x_D1, c_F1) = start, end
+    obs, centres0 = state["obstacles"], state["centres"]
+    found = []
+    agents0 = [x_A, *x_D]
+    agents1 = [x_A1, *x_D1]
+    for j in range(len(obs["radius"])):
+        if not obs["mask"][j]:
+            continue
+        for a0, a1 in zip(agents0, agents1, strict=True):
+            found.append((entry_time(a0, a1, centres0[j], centres1[j], obs["radius"][j] + p.agent_radius),
+                          COLLISION))
+    for i in range(n):
+        found.append((entry_time(x_A, x_A1, x_D[i], x_D1[i], p.agent_radius), CONTACT))
+    found.append((entry_time(x_A, x_A1, state["x_P"], state["x_P"], state["r_P"]), INTRUSION))
+    breach = None
+    if escorting:
+        breach = exit_time(x_A, x_A1, beacons(c_F, eps_B, n), beacons(c_F1, eps_B, n), n_out)
+        found.append((breach, BREACH))
+        found.append((entry_time(x_A, x_A1, state["x_T"], state["x_T"], state["r_T"]), SUCCESS))
+    happened = sorted((s, EVENT_ORDER.index(code), code) for s, code in found if s is not None)
+    if not happened:
+        return dict(event=None, s=1.0, breach=breach, lead=None)
+    s, _, code = happened[0]
+    others = [t for t, _, c in happened if c != code]
+    return dict(event=code, s=s, breach=breach, lead=others[0] - s if others else None)
+
+
+def swept_minima(state, start, end, centres1, s_end):
+    """Smallest agent-to-obstacle boundary distance and attacker-defender distance over [0, s_end]."""
+    (x_A, x_D), (x_A1, x_D1) = start, end
+    obs, centres0 = state["obstacles"], state["centres"]
+    clearance = FAR
+    for j in range(len(obs["radius"])):
+        if obs["mask"][j]:
+            for a0, a1 in zip([x_A, *x_D], [x_A1, *x_D1], strict=True):
+                clearance = min(clearance, closest_distance(a0, a1, centres0[j], centres1[j], s_end)
+                                - float(obs["radius"][j]))
+    gap = min(closest_distance(x_A, x_A1, x_D[i], x_D1[i], s_end) for i in range(len(x_D)))
+    return clearance, gap
+
+
 # --- step, rollout, summary -------------------------------------------------
 
 def _scalar(value, dtype):
@@ -657,32 +749,27 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
     agents = np.concatenate([x_A1[None], x_D1], axis=0)
     centres1 = obstacle_centres(obs, np.float64(int(state["step"]) + 1) * dt)
     obs_dist, obs_unit = obstacle_distance(agents, centres1, obs)
-    clearance = np.min(obs_dist, initial=FAR)
-    outside = escorting and bool(polygon_inner_distance(x_A1, beacons(c_F1, dsn["eps_B"], n), n_all) < 0)
     finite = bool(np.all(np.isfinite(agents)) and np.all(np.isfinite(c_F1)))
-    # Outcome priority: the first condition that holds.
+    judged = judge_period(state, p, n, (x_A, x_D, c_F), (x_A1, x_D1, c_F1), centres1, escorting,
+                          dsn["eps_B"], n_all)
     if not finite:
-        outcome = NUMERICAL_FAULT
-    elif clearance < p.agent_radius:
-        outcome = COLLISION
-    elif np.min(safe_norm(x_A1 - x_D1)) < p.agent_radius:
-        outcome = CONTACT
-    elif safe_norm(x_A1 - state["x_P"]) < state["r_P"]:
-        outcome = INTRUSION
-    elif outside:
-        outcome = BREACH
-    elif escorting and safe_norm(x_A1 - state["x_T"]) < state["r_T"]:
-        outcome = SUCCESS
+        outcome, s_end = NUMERICAL_FAULT, 1.0
+    elif judged["event"] is not None:
+        outcome, s_end = judged["event"], judged["s"]
     elif int(state["step"]) + 1 >= config.horizon:
-        outcome = TIMEOUT
+        outcome, s_end = TIMEOUT, 1.0
     else:
-        outcome = RUNNING
+        outcome, s_end = RUNNING, 1.0
+    clearance, gap = swept_minima(state, (x_A, x_D), (x_A1, x_D1), centres1, s_end)
+    breached = finite and judged["breach"] is not None and judged["breach"] <= s_end
+    event_time = state["event_time"] if outcome == RUNNING else t + s_end * dt
 
     min_J, min_J_hat = state["min_J"], state["min_J_hat"]
     if escorting:
         min_J = np.minimum(min_J, np.min(J))
         min_J_hat = np.minimum(min_J_hat, np.min(J_hat))
     min_clearance = np.minimum(state["min_clearance"], clearance) if finite else state["min_clearance"]
+    min_gap = np.minimum(state["min_gap"], gap) if finite else state["min_gap"]
     return dict(
         step=_scalar(int(state["step"]) + 1, np.int32), x_A=x_A1, x_D=x_D1,
         stage=_scalar(ESCORT if escorting else CAPTURE, np.int32), r_pc=np.array(r_pc, np.float64),
@@ -696,10 +783,10 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
                                  "x_P", "r_P", "x_T", "r_T")},
         obstacles=obs, centres=centres1, obs_dist=obs_dist, obs_unit=obs_unit,
         alive=_scalar(outcome == RUNNING, bool), outcome=_scalar(outcome, np.int32),
-        capture_time=_scalar(capture_time, np.float64),
+        capture_time=_scalar(capture_time, np.float64), event_time=_scalar(event_time, np.float64),
         min_J=_scalar(min_J, np.float64), min_J_hat=_scalar(min_J_hat, np.float64),
-        breaches=_scalar(int(state["breaches"]) + outside, np.int32),
-        min_clearance=_scalar(min_clearance, np.float64),
+        breaches=_scalar(int(state["breaches"]) + breached, np.int32),
+        min_clearance=_scalar(min_clearance, np.float64), min_gap=_scalar(min_gap, np.float64),
         peak_speed=_scalar(np.maximum(state["peak_speed"], np.max(safe_norm(u_D))), np.float64),
     )
 
@@ -750,7 +837,8 @@ def summarize(state: dict, config) -> dict:
         outcome=state["outcome"], steps=state["step"], capture_time=state["capture_time"],
         escort_time=np.float64(state["esc_steps"]) * config.dt,
         min_J=state["min_J"], min_J_hat=state["min_J_hat"], breaches=state["breaches"],
-        pc_events=state["pc_events"], min_clearance=state["min_clearance"],
+        pc_events=state["pc_events"], event_time=state["event_time"],
+        min_clearance=state["min_clearance"], min_gap=state["min_gap"],
         peak_speed=state["peak_speed"], strategy=state["strategy"],
         escape_range=state["escape_range"], speed_fraction=state["speed_fraction"],
     )

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxherd import attackers, capture, design, escort, geometry, numerics, world
+from jaxherd import attackers, capture, design, escort, events, geometry, numerics, world
 from jaxherd.types import (
     BREACH,
     CAPTURE,
@@ -94,7 +94,7 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
         obstacles=obstacles, centres=centres, obs_dist=obs_dist, obs_unit=obs_unit,
         alive=jnp.asarray(True), outcome=jnp.asarray(RUNNING, jnp.int32),
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=jnp.zeros((), jnp.int32),
-        min_clearance=inf, peak_speed=zero,
+        event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
     )
 
 
@@ -102,6 +102,75 @@ def _key_words(key):
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         key = jax.random.key_data(key)
     return key[0].astype(jnp.uint32), key[1].astype(jnp.uint32)
+
+
+class Judged(NamedTuple):
+    """What :func:`_judge` finds of one period besides its outcome."""
+
+    finite: jax.Array  # bool: every new position is finite
+    breached: jax.Array  # bool: the attacker left the fence before any earlier event
+    clearance: jax.Array  # smallest agent-to-obstacle boundary distance until the period's end
+    gap: jax.Array  # smallest attacker-defender distance until the period's end
+
+
+EVENT_PRIORITY = (COLLISION, CONTACT, INTRUSION, BREACH, SUCCESS)
+"""Events of a period, in the order that resolves an exact tie in time."""
+
+
+def _judge(state: State, config: Config, p: Params, start, end, centres1, escorting, eps_B, n_out):
+    """The outcome of one period, judged in continuous time (:mod:`jaxherd.events`).
+
+    Args:
+      start, end: ``(x_A [2], x_D [N, 2], c_F [2])`` at the start and the end of the period.
+      centres1: obstacle centres at the end ``[M, 2]`` (those at the start are ``state.centres``).
+      escorting: bool, the period is in the escort stage (breach and arrival count).
+      eps_B, n_out: the fence's circumradius and outward edge normals ``[N, 2]``.
+
+    Returns:
+      ``(outcome, s_end, judged)``: the outcome code (RUNNING if nothing
+      happened), the fraction of the period at which the episode ended (1 for
+      a timeout or a numerical fault) and a :class:`Judged`. The episode ends
+      with the earliest event; an exact tie goes to the first of
+      :data:`EVENT_PRIORITY`. A non-finite position is a numerical fault,
+      whatever else happened.
+    """
+    (x_A, x_D, c_F), (x_A1, x_D1, c_F1) = start, end
+    n = config.N
+    obs = state.obstacles
+    finite = jnp.all(jnp.isfinite(x_A1)) & jnp.all(jnp.isfinite(x_D1)) & jnp.all(jnp.isfinite(c_F1))
+
+    agents0 = jnp.concatenate([x_A[None], x_D], axis=0)
+    agents1 = jnp.concatenate([x_A1[None], x_D1], axis=0)
+    rel0 = agents0[:, None, :] - state.centres  # [N + 1, M, 2]
+    rel1 = agents1[:, None, :] - centres1
+    s_obs = jnp.where(obs.mask, events.disc_entry(rel0, rel1, obs.radius + p.agent_radius), events.NEVER)
+    gap0, gap1 = x_A - x_D, x_A1 - x_D1  # [N, 2]
+    s_contact = events.disc_entry(gap0, gap1, p.agent_radius)
+    s_intrusion = events.disc_entry(x_A - state.x_P, x_A1 - state.x_P, state.r_P)
+    inside0 = -jnp.sum((x_A - geometry.beacons(c_F, eps_B, n)) * n_out, axis=-1)
+    inside1 = -jnp.sum((x_A1 - geometry.beacons(c_F1, eps_B, n)) * n_out, axis=-1)
+    s_breach = jnp.where(escorting, events.polygon_exit(inside0, inside1), events.NEVER)
+    s_success = jnp.where(escorting, events.disc_entry(x_A - state.x_T, x_A1 - state.x_T, state.r_T),
+                          events.NEVER)
+
+    times = jnp.stack([jnp.min(s_obs, initial=events.NEVER), jnp.min(s_contact), s_intrusion,
+                       s_breach, s_success])
+    first = jnp.min(times)
+    happened = first <= 1.0
+    event_code = jnp.asarray(EVENT_PRIORITY, jnp.int32)[jnp.argmin(times)]  # argmin: first of a tie
+    timeout = state.step + 1 >= config.horizon
+    outcome = jnp.where(happened, event_code, jnp.where(timeout, TIMEOUT, RUNNING))
+    outcome = jnp.where(finite, outcome, NUMERICAL_FAULT).astype(jnp.int32)
+    s_end = jnp.where(finite & happened, first, 1.0)
+
+    clearance = jnp.where(obs.mask, events.min_distance(rel0, rel1, s_end) - obs.radius, geometry.FAR)
+    judged = Judged(
+        finite=finite,
+        breached=finite & (s_breach <= s_end),
+        clearance=jnp.min(clearance, initial=geometry.FAR),
+        gap=jnp.min(events.min_distance(gap0, gap1, s_end)),
+    )
+    return outcome, s_end, judged
 
 
 def _step(key, state: State, config: Config, params: Params, u_A=None, escort_only: bool = False):
@@ -174,29 +243,16 @@ def _step(key, state: State, config: Config, params: Params, u_A=None, escort_on
     J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
     J_hat = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], p.alpha_hat)
 
-    # Integrate (single integrators), then judge the new positions.
+    # Integrate (single integrators), then judge the period in continuous time.
     x_A1 = x_A + dt * u_A
     x_D1 = x_D + dt * u_D
     c_F1 = c_F + dt * v_Fc
     centres1 = world.obstacle_centres(obs, (state.step + 1).astype(dtype) * dt)
     obs_dist, obs_unit = world.agent_geometry(x_A1, x_D1, centres1, obs)
-    clearance = jnp.min(obs_dist, initial=geometry.FAR)
-    B1 = geometry.beacons(c_F1, dsn.eps_B, n)
-    outside = escorting & (geometry.polygon_inner_distance(x_A1, B1, n_all) < 0)
-    finite = jnp.all(jnp.isfinite(x_A1)) & jnp.all(jnp.isfinite(x_D1)) & jnp.all(jnp.isfinite(c_F1))
-    checks = [
-        (~finite, NUMERICAL_FAULT),
-        (clearance < p.agent_radius, COLLISION),
-        (jnp.min(numerics.safe_norm(x_A1 - x_D1)) < p.agent_radius, CONTACT),
-        (numerics.safe_norm(x_A1 - state.x_P) < state.r_P, INTRUSION),
-        (outside, BREACH),
-        (escorting & (numerics.safe_norm(x_A1 - state.x_T) < state.r_T), SUCCESS),
-        (state.step + 1 >= config.horizon, TIMEOUT),
-    ]
-    outcome = jnp.asarray(RUNNING, jnp.int32)
-    for cond, code in reversed(checks):
-        outcome = jnp.where(cond, code, outcome)
+    outcome, s_end, judged = _judge(state, config, p, (x_A, x_D, c_F), (x_A1, x_D1, c_F1), centres1,
+                                    escorting, dsn.eps_B, n_all)
 
+    speeds = numerics.safe_norm(u_D)
     speeds = numerics.safe_norm(u_D)
     new = State(
         step=state.step + 1, x_A=x_A1, x_D=x_D1, stage=stage, r_pc=r_pc,
@@ -209,10 +265,13 @@ def _step(key, state: State, config: Config, params: Params, u_A=None, escort_on
         x_P=state.x_P, r_P=state.r_P, x_T=state.x_T, r_T=state.r_T,
         obstacles=obs, centres=centres1, obs_dist=obs_dist, obs_unit=obs_unit,
         alive=outcome == RUNNING, outcome=outcome, capture_time=capture_time,
+        event_time=jnp.where(outcome == RUNNING, state.event_time, t + s_end * dt),
         min_J=jnp.where(escorting, jnp.minimum(state.min_J, jnp.min(J)), state.min_J),
         min_J_hat=jnp.where(escorting, jnp.minimum(state.min_J_hat, jnp.min(J_hat)), state.min_J_hat),
-        breaches=state.breaches + outside.astype(jnp.int32),
-        min_clearance=jnp.where(finite, jnp.minimum(state.min_clearance, clearance), state.min_clearance),
+        breaches=state.breaches + judged.breached.astype(jnp.int32),
+        min_clearance=jnp.where(judged.finite, jnp.minimum(state.min_clearance, judged.clearance),
+                                state.min_clearance),
+        min_gap=jnp.where(judged.finite, jnp.minimum(state.min_gap, judged.gap), state.min_gap),
         peak_speed=jnp.maximum(state.peak_speed, jnp.max(speeds)),
     )
     # A finished episode is frozen: every leaf keeps its final value.
@@ -243,7 +302,8 @@ def summarize(state: State, config: Config) -> Summary:
         outcome=state.outcome, steps=state.step, capture_time=state.capture_time,
         escort_time=state.esc_steps.astype(state.x_A.dtype) * config.dt,
         min_J=state.min_J, min_J_hat=state.min_J_hat, breaches=state.breaches,
-        pc_events=state.pc_events, min_clearance=state.min_clearance,
+        pc_events=state.pc_events, event_time=state.event_time,
+        min_clearance=state.min_clearance, min_gap=state.min_gap,
         peak_speed=state.peak_speed, strategy=state.strategy, escape_range=state.escape_range,
         speed_fraction=state.speed_fraction,
     )

@@ -308,10 +308,12 @@ class State(NamedTuple):
     alive: jax.Array  # bool
     outcome: jax.Array  # int32, RUNNING until the episode ends
     capture_time: jax.Array  # time capture completed (inf while capturing)
+    event_time: jax.Array  # time the episode ended, within its last period (inf while running)
     min_J: jax.Array  # min over escort steps and defenders of J with alpha_V
     min_J_hat: jax.Array  # ... and with alpha_hat
     breaches: jax.Array  # int32, escort steps with the attacker outside the fence
-    min_clearance: jax.Array  # min agent-to-obstacle boundary distance
+    min_clearance: jax.Array  # min agent-to-obstacle boundary distance, swept over each period
+    min_gap: jax.Array  # min attacker-defender centre distance, swept over each period
     peak_speed: jax.Array  # max defender speed
 
 
@@ -326,7 +328,9 @@ class Summary(NamedTuple):
     min_J_hat: jax.Array
     breaches: jax.Array
     pc_events: jax.Array
-    min_clearance: jax.Array
+    event_time: jax.Array  # [s] when the episode ended, within its last period
+    min_clearance: jax.Array  # [m] swept: the minimum over continuous time
+    min_gap: jax.Array  # [m] smallest attacker-defender distance, swept
     peak_speed: jax.Array
     strategy: jax.Array  # int32 index into STRATEGIES
     escape_range: jax.Array  # the attacker's R_e

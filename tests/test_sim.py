@@ -68,6 +68,15 @@ def test_summary_invariants(batch256, paper_params):
     steps = np.asarray(s.steps)[ok]
     total = np.asarray(s.capture_time)[ok] + np.asarray(s.escort_time)[ok]
     np.testing.assert_allclose(total, steps * 0.05, atol=0.051)
+    # The episode ended within its last period, and the swept minima stop where it ended.
+    every_steps = np.asarray(s.steps) * 0.05
+    event_time = np.asarray(s.event_time)
+    assert np.all((event_time > every_steps - 0.05 - 1e-4) & (event_time <= every_steps + 1e-4))
+    radius = float(paper_params.agent_radius)
+    oc = np.asarray(s.outcome)
+    assert np.all(np.asarray(s.min_gap)[oc != CONTACT] >= radius)
+    np.testing.assert_allclose(np.asarray(s.min_gap)[oc == CONTACT], radius, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(s.min_clearance)[oc == COLLISION], radius, atol=1e-4)
 
 
 def test_speed_bounds_along_a_recorded_episode(paper_config):
@@ -103,6 +112,9 @@ def test_outcome_codes(paper_config):
     assert np.asarray(s.steps)[4] == paper_config.horizon
     assert np.asarray(s.outcome)[2] == INTRUSION and np.asarray(s.capture_time)[2] == np.inf
     assert COLLISION in np.asarray(s.outcome) and CONTACT in np.asarray(s.outcome)
+    # Judged in continuous time: the swept minimum distance is the contact radius at the event.
+    np.testing.assert_allclose(float(s.min_gap[1]), 0.1, atol=1e-4)
+    np.testing.assert_allclose(float(s.min_clearance[3]), 0.1, atol=1e-4)
     assert TIMEOUT in np.asarray(s.outcome)
 
 
