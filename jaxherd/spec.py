@@ -2,7 +2,8 @@
 
 A spec has three tables::
 
-    [sweep]                       # name, episodes_per_cell, seed, scenario, horizon, dt, adversary
+    [sweep]                       # name, episodes_per_cell, seed, scenario, horizon, dt, duration,
+                                  # adversary
     [axes]                        # name = [values...] or {start, stop, num}
     [fixed]                       # name = value
 
@@ -45,7 +46,7 @@ STRATEGIES = types.STRATEGIES
 PARAM_KEYS = (*Params._fields, *STATIC_KEYS, "strategy")
 """Every key allowed in ``[axes]`` and ``[fixed]``."""
 
-SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "adversary")
+SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "duration", "adversary")
 """Keys allowed in ``[sweep]``."""
 
 DEFAULT_CHUNK_SIZE = 512
@@ -73,6 +74,8 @@ class Spec:
       scenario: name in :data:`jaxherd.scenarios.SCENARIOS`.
       horizon, dt: the ``[sweep]`` overrides of ``Config.horizon`` / ``Config.dt``
         (None keeps the Config default).
+      duration: simulated time [s] instead of a horizon: every cell's horizon
+        is ``round(duration / dt)`` of its own dt (None: not given).
       axes: ``(name, values)`` pairs in spec order; the cells are their
         Cartesian product, the last axis varying fastest.
       fixed: ``name -> value`` overrides shared by every cell.
@@ -92,6 +95,7 @@ class Spec:
     source: bytes
     origin: str
     adversary: AttackConfig | None = None
+    duration: float | None = None
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -114,14 +118,18 @@ class Spec:
     def config(self, values: dict) -> Config:
         """The static :class:`Config` of one cell's ``values``."""
         base = {k: v for k, v in (("horizon", self.horizon), ("dt", self.dt)) if v is not None}
-        return Config(**base, **{k: v for k, v in values.items() if k in STATIC_KEYS})
+        statics = {**base, **{k: v for k, v in values.items() if k in STATIC_KEYS}}
+        if self.duration is not None:
+            statics["horizon"] = max(1, round(self.duration / statics.get("dt", Config.dt)))
+        return Config(**statics)
 
     def canonical(self) -> dict:
         """Everything that decides the results, as plain JSON-able data."""
         return dict(name=self.name, episodes_per_cell=self.episodes_per_cell, seed=self.seed,
                     scenario=self.scenario, horizon=self.horizon, dt=self.dt,
                     axes=[[n, list(v)] for n, v in self.axes], fixed=dict(sorted(self.fixed.items())),
-                    **({} if self.adversary is None else {"adversary": dataclasses.asdict(self.adversary)}))
+                    **({} if self.adversary is None else {"adversary": dataclasses.asdict(self.adversary)}),
+                    **({} if self.duration is None else {"duration": self.duration}))
 
     @property
     def hash(self) -> str:
@@ -216,11 +224,21 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
                 fail(f"[fixed] {key}: also an axis; give it in [axes] or [fixed], not both")
             if key in ("horizon", "dt") and key in sweep:
                 fail(f"[{section}] {key}: also set in [sweep]; give it once")
+            if key == "horizon" and "duration" in sweep:
+                fail(f"[{section}] horizon: [sweep] duration sets every cell's horizon; give one of them")
 
     statics = {}
     for key in ("horizon", "dt"):
         if key in sweep:
             statics[key] = _check_key("[sweep]", key, sweep[key], fail)
+    duration = sweep.get("duration")
+    if duration is not None:
+        if "horizon" in sweep:
+            fail("[sweep] duration: sets every cell's horizon; give duration or horizon, not both")
+        if _is_int(duration) or isinstance(duration, float):
+            duration = float(duration)
+        if not isinstance(duration, float) or not math.isfinite(duration) or not duration > 0:
+            fail(f"[sweep] duration: must be a number of seconds > 0, got {_show(sweep['duration'])}")
 
     axes = []
     for key, spec_value in axes_raw.items():
@@ -234,7 +252,7 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
     spec = Spec(name=name, episodes_per_cell=episodes, seed=seed, scenario=scenario,
                 horizon=statics.get("horizon"), dt=statics.get("dt"), axes=tuple(axes), fixed=fixed,
                 source=source if source is not None else to_toml(raw).encode(), origin=origin,
-                adversary=adversary)
+                adversary=adversary, duration=duration)
     sections = {**{k: "[fixed]" for k in fixed}, **{k: "[axes]" for k in axes_raw}}
     for index, values in enumerate(spec.cells()):
         try:
