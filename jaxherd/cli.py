@@ -50,7 +50,7 @@ def _design_overrides(args) -> dict:
 
 
 def _add_design_flags(p):
-    p.add_argument("--N", type=int, default=3, help="number of defenders (>= 3)")
+    p.add_argument("--N", type=int, default=3, help="number of defenders (3 to 8)")
     for flag, name in DESIGN_FLAGS:
         p.add_argument(flag, dest=name, type=float, default=None)
 
@@ -82,21 +82,27 @@ def cmd_design(args) -> int:
     return 0
 
 
+def _check_episode_flags(args) -> None:
+    """The integer and period flags every episode command shares (:mod:`jaxherd.validate`)."""
+    validate.check_N(args.N)
+    for name in ("seed", "cell", "episode", "horizon"):
+        validate.check_int(name, getattr(args, name), f"--{name}")
+    validate.check_dt(args.dt, "--dt")
+
+
 def _episode(args, record: bool):
     """Check the episode flags of ``run`` and ``figure`` and simulate: ``(config, result)``."""
     from jaxherd.batch import episode_key, simulate
     from jaxherd.scenarios import load_scenario, scenario_state
     from jaxherd.types import Config
 
-    validate.check_N(args.N)
+    _check_episode_flags(args)
     try:
         world, scenario_values = load_scenario(args.scenario)
     except ValueError as err:
         raise UsageError(f"--scenario: {err}") from None
-    if args.seed < 0:
-        raise UsageError(f"--seed: must be an integer >= 0, got {args.seed}")
     overrides = {**scenario_values, **_parse_set(args.set), **_design_overrides(args)}
-    validate.check_params(overrides)
+    validate.check_params(overrides, args.dt)
     if world == "random":
         validate.check_random_world(overrides)
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)  # checks both
@@ -135,15 +141,14 @@ def cmd_attack(args) -> int:
     from jaxherd.scenarios import load_scenario
     from jaxherd.types import Config
 
-    validate.check_N(args.N)
+    _check_episode_flags(args)
+    validate.check_int("seed", args.search_seed, "--search-seed")
     try:
         world, scenario_values = load_scenario(args.scenario)
     except ValueError as err:
         raise UsageError(f"--scenario: {err}") from None
-    if args.seed < 0 or args.search_seed < 0:
-        raise UsageError("--seed and --search-seed: must be integers >= 0")
     overrides = {**_parse_set(args.set), **_design_overrides(args)}
-    validate.check_params({**scenario_values, **overrides})
+    validate.check_params({**scenario_values, **overrides}, args.dt)
     if world == "random":
         validate.check_random_world({**scenario_values, **overrides})
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
@@ -214,8 +219,7 @@ def cmd_sweep(args) -> int:
 
     if args.out is None and not args.dry_run:
         raise UsageError("sweep: --out DIR is required (except with --dry-run)")
-    if args.chunk_size < 1:
-        raise UsageError(f"--chunk-size: must be an integer >= 1, got {args.chunk_size}")
+    validate.check_int("chunk_size", args.chunk_size, "--chunk-size")
     report = run_sweep(args.spec, args.out, chunk_size=args.chunk_size, overwrite=args.overwrite,
                        dry_run=args.dry_run, progress=not args.quiet, executor=args.executor,
                        address=args.address)
@@ -233,7 +237,8 @@ def _add_episode_flags(p):
     p.add_argument("--episode", type=int, default=0, help="episode index within the cell")
     p.add_argument("--controller", choices=("corrected", "printed"), default="corrected")
     p.add_argument("--horizon", type=int, default=4000, help="control periods (default 4000)")
-    p.add_argument("--dt", type=float, default=0.05, help="control period [s] (default 0.05)")
+    p.add_argument("--dt", type=float, default=0.05,
+                   help="control period [s] (default 0.05; at most eps_P / (V_A + V_D))")
     _add_design_flags(p)
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
 

@@ -14,10 +14,12 @@ over the target. A plain path stays a :class:`pathlib.Path`.
 
 from __future__ import annotations
 
+import errno
 import fnmatch
 import json
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import pandas as pd
@@ -98,6 +100,20 @@ def location(target) -> Path | FsPath:
         return Path(text)
     fs, path = pafs.FileSystem.from_uri(text)
     return FsPath(fs, path, text)
+
+
+def probe_directory(path: Path) -> None:
+    """Raise ``OSError`` unless a directory can be made at the local ``path`` (or written into it).
+
+    Creates and removes a hidden directory in ``path``, or in its nearest
+    existing parent when ``path`` does not exist yet; leaves nothing behind.
+    """
+    base = path.absolute()
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, f"{base} is not a directory")
+    os.rmdir(tempfile.mkdtemp(prefix=".jaxherd-probe-", dir=base))
 
 
 def temp_path(path):

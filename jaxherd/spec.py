@@ -53,7 +53,6 @@ DEFAULT_CHUNK_SIZE = 512
 
 SECTIONS = ("sweep", "axes", "fixed")
 RANGE_KEYS = ("start", "stop", "num")
-MAX_SEED = 2**32 - 1
 
 _STATIC_TYPES = typing.get_type_hints(Config)
 
@@ -129,11 +128,15 @@ class Spec:
         return hashlib.sha256(json.dumps(self.canonical()).encode()).hexdigest()
 
 
-def traced_overrides(values: dict, scenario: str = "paper") -> dict:
+def traced_overrides(values: dict, scenario: str = "paper", fixed: dict | None = None) -> dict:
     """The :class:`Params` overrides of one cell: the scenario spec's ``[fixed]``
     values, then the one-hot weights of a ``strategy`` value, then the cell's
-    own parameter values."""
-    out = dict(scenarios.load_scenario(scenario)[1])
+    own parameter values.
+
+    ``fixed`` is the scenario's ``[fixed]`` table when it is already loaded
+    (a caller looping over cells reads the scenario file once).
+    """
+    out = dict(scenarios.load_scenario(scenario)[1] if fixed is None else fixed)
     if "strategy" in values:
         out.update(types.strategy_weights(values["strategy"]))
     out.update({k: v for k, v in values.items() if k in Params._fields})
@@ -196,11 +199,12 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
     if "episodes_per_cell" not in sweep:
         fail("[sweep] episodes_per_cell: missing; give the number of episodes per cell (an integer >= 1)")
     episodes = sweep["episodes_per_cell"]
-    if not _is_int(episodes) or episodes < 1:
-        fail(f"[sweep] episodes_per_cell: must be an integer >= 1, got {_show(episodes)}")
     seed = sweep.get("seed", 0)
-    if not _is_int(seed) or not 0 <= seed <= MAX_SEED:
-        fail(f"[sweep] seed: must be an integer in [0, {MAX_SEED}], got {_show(seed)}")
+    for key, value in (("episodes_per_cell", episodes), ("seed", seed)):
+        try:
+            validate.check_int(key, value)
+        except ValueError as err:
+            fail(f"[sweep] {err}")
     name = sweep.get("name", default_name)
     if not isinstance(name, str) or not name:
         fail(f"[sweep] name: must be a non-empty string, got {_show(name)}")
@@ -222,6 +226,7 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
         if key in sweep:
             statics[key] = _check_key("[sweep]", key, sweep[key], fail)
 
+    _check_size(axes_raw, episodes, fail)
     axes = []
     for key, spec_value in axes_raw.items():
         values = _axis_values(key, spec_value, fail)
@@ -235,12 +240,17 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
                 horizon=statics.get("horizon"), dt=statics.get("dt"), axes=tuple(axes), fixed=fixed,
                 source=source if source is not None else to_toml(raw).encode(), origin=origin,
                 adversary=adversary)
-    sections = {**{k: "[fixed]" for k in fixed}, **{k: "[axes]" for k in axes_raw}}
+    sections = {**{k: "[sweep]" for k in statics}, **{k: "[fixed]" for k in fixed},
+                **{k: "[axes]" for k in axes_raw}}
+    scenario_fixed = scenarios.load_scenario(scenario)[1]
     for index, values in enumerate(spec.cells()):
+        config = spec.config(values)
         try:
-            validate.check_params(traced_overrides(values))
+            validate.check_relations(traced_overrides(values, fixed=scenario_fixed), config.dt)
         except ValueError as err:
-            where = sections.get(str(err).partition(":")[0])
+            key = str(err).partition(":")[0]
+            # A relation that fails in some cells only is named by its cell.
+            where = sections.get(key) if spec.num_cells == 1 or key in axes_raw else None
             if where is None:
                 where = f"cell {index} ({', '.join(f'{k} = {values[k]}' for k in spec.axis_names)}):"
             fail(f"{where} {err}")
@@ -272,6 +282,22 @@ def _adversary(value, fail) -> AttackConfig:
         return AttackConfig(**value)
     except ValueError as err:
         fail(f"[sweep] adversary.{err}")
+
+
+def _check_size(axes_raw: dict, episodes: int, fail) -> None:
+    """Refuse a grid too large to tabulate, or too many episodes, before any axis is expanded."""
+    lengths = [len(v) if isinstance(v, (list, tuple)) else v.get("num") if isinstance(v, dict) else 1
+               for v in axes_raw.values()]
+    if not all(_is_int(n) for n in lengths):
+        return  # a malformed range: _axis_values names it
+    cells = math.prod(max(n, 1) for n in lengths)  # an empty axis is refused later, by name
+    if cells > validate.MAX_CELLS:
+        sizes = " x ".join(str(n) for n in lengths)
+        fail(f"[axes]: {sizes} = {cells} cells; at most {validate.MAX_CELLS} (planning tabulates "
+             "every cell): split the sweep")
+    if cells * episodes > validate.MAX_EPISODES:
+        fail(f"[sweep] episodes_per_cell: {cells} cells x {episodes} = {cells * episodes} episodes; at most "
+             f"{validate.MAX_EPISODES}")
 
 
 def _axis_values(key, value, fail) -> list:
@@ -314,6 +340,13 @@ def _check_static(where, key, value, fail):
     elif not any(isinstance(value, t) and (t is bool or not isinstance(value, bool)) for t in types):
         allowed = " or ".join(t.__name__ for t in types)
         fail(f"{where} {key}: must be {'an' if allowed[0] in 'aeiou' else 'a'} {allowed}, got {_show(value)}")
+    try:
+        if key in validate.INTEGERS:
+            validate.check_int(key, value)
+        elif key == "dt":
+            validate.check_dt(value)
+    except ValueError as err:
+        fail(f"{where} {err}")
     try:
         Config(**{key: value})
     except ValueError as err:

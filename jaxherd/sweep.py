@@ -24,10 +24,12 @@ may run as Ray tasks (:mod:`jaxherd.executors`): the same files, the same bits.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import datetime
 import math
 import platform
+import re
 import sys
 import time
 from pathlib import Path
@@ -41,7 +43,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 import jaxherd
-from jaxherd import adversary, executors, io, sim
+from jaxherd import adversary, executors, io, scenarios, sim, validate
 from jaxherd.batch import broadcast_params, episode_key, run_batch
 from jaxherd.design import design
 from jaxherd.spec import DEFAULT_CHUNK_SIZE, STATIC_KEYS, Spec, load_spec, parse_spec, traced_overrides
@@ -57,6 +59,8 @@ from jaxherd.types import (
 )
 
 CALIBRATION_HORIZON = 200
+WEEK_S = 7 * 24 * 3600.0
+"""A dry run's estimate above this is printed with a warning."""
 Z95 = 1.959964
 """Two-sided 95 % standard-normal quantile of the Wilson interval."""
 
@@ -132,7 +136,11 @@ class Plan:
     notes: list
 
     def num_chunks(self, group: Group) -> int:
-        return math.ceil(len(group.cells) * self.spec.episodes_per_cell / self.chunk_size)
+        return -(-len(group.cells) * self.spec.episodes_per_cell // self.chunk_size)
+
+    def num_tasks(self) -> int:
+        """``len(tasks())``, without listing them."""
+        return sum(self.num_chunks(g) for g in self.groups)
 
     def tasks(self) -> list:
         """Every ``(group, chunk index)`` in execution order."""
@@ -156,14 +164,22 @@ def chunk_name(group: int, chunk: int) -> str:
     return f"part-{group:04d}-{chunk:06d}.parquet"
 
 
+def _parse_chunk_name(plan: Plan, name: str):
+    """``(group, chunk index)`` of a chunk file name of this plan, or None."""
+    m = re.fullmatch(r"part-(\d+)-(\d+)\.parquet", name)
+    if not m or chunk_name(int(m[1]), int(m[2])) != name or int(m[1]) >= len(plan.groups):
+        return None
+    group = plan.groups[int(m[1])]
+    return (group, int(m[2])) if int(m[2]) < plan.num_chunks(group) else None
+
+
 def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE) -> Plan:
     """Group a spec's cells by static config and fix the chunk size.
 
     The chunk size is capped at the largest group (so a small sweep does not
     simulate padding) and rounded up to a multiple of the local device count.
     """
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ValueError(f"chunk_size: must be an integer >= 1, got {chunk_size!r}")
+    validate.check_int("chunk_size", chunk_size)
     cells = spec.cells()
     by_config = {}
     for c, values in enumerate(cells):
@@ -178,7 +194,8 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE) -> Plan:
     if rounded != size:
         notes.append(f"chunk size rounded up from {size} to {rounded}, a multiple of the {devices} devices")
 
-    overrides = [traced_overrides(v, spec.scenario) for v in cells]
+    fixed = scenarios.load_scenario(spec.scenario)[1]
+    overrides = [traced_overrides(v, fixed=fixed) for v in cells]
     params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
               for f in Params._fields}
     table = _cell_table(spec, cells, groups, params)
@@ -267,6 +284,9 @@ class SweepReport:
         if self.estimate_s is not None:
             out.append(f"estimated time: {_duration(self.estimate_s)} "
                        "(calibrated on one chunk; nothing written)")
+            if self.estimate_s > WEEK_S:
+                out.append("warning: the estimate exceeds a week; fewer episodes per cell or cells, "
+                           "or --executor ray on a cluster")
         if self.tasks is not None:
             out.append(f"ray: would submit {self.tasks} tasks (one per chunk not yet written); "
                        "nothing written")
@@ -312,23 +332,28 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
         spec = load_spec(spec)
     elif isinstance(spec, dict):
         spec = parse_spec(spec)
-    runner = executors.resolve(executor, address)
-    plan = plan_sweep(spec, chunk_size)
     out = io.location(out_dir) if out_dir is not None else None
     if out is None and not dry_run:
         raise ValueError("out_dir: required unless dry_run")
+    if isinstance(out, Path):
+        try:
+            io.probe_directory(out)
+        except OSError as err:
+            raise SweepDirError(f"--out {out}: cannot create a directory there ({err.strerror})") from None
+    runner = executors.resolve(executor, address)
+    plan = plan_sweep(spec, chunk_size)
     done = _existing_chunks(out, plan, overwrite) if out is not None else set()
-    todo = [(g, k) for g, k in plan.tasks() if chunk_name(g.index, k) not in done]
     report = SweepReport(spec.name, out, spec.num_cells, spec.num_episodes, len(plan.groups),
-                         plan.chunk_size, len(plan.tasks()), len(done), 0,
+                         plan.chunk_size, plan.num_tasks(), len(done), 0,
                          runner.describe() if runner else f"{plan.num_devices} x {jax.devices()[0].platform}",
                          plan.notes)
-    if dry_run:
+    if dry_run:  # counts only: a dry run never lists the chunks
         if runner:
-            report.tasks = len(todo)
+            report.tasks = plan.num_tasks() - len(done)
         else:
-            report.estimate_s = _estimate(plan, todo)
+            report.estimate_s = _estimate(plan, done)
         return report
+    todo = [(g, k) for g, k in plan.tasks() if chunk_name(g.index, k) not in done]
 
     stream = sys.stderr if progress is True else progress or None
     bar = Progress(spec.num_episodes, _episodes_in(plan, done), stream, spec.name) if stream else None
@@ -513,7 +538,7 @@ def adversary_columns(plan: Plan, table: pd.DataFrame, attack_dir: Path, bar=Non
 
 
 def _episodes_in(plan: Plan, names) -> int:
-    return sum(plan.chunk(g, k)[2] for g, k in plan.tasks() if chunk_name(g.index, k) in names)
+    return sum(plan.chunk(*_parse_chunk_name(plan, name))[2] for name in names)
 
 
 def _existing_chunks(out, plan: Plan, overwrite: bool) -> set:
@@ -538,8 +563,7 @@ def _existing_chunks(out, plan: Plan, overwrite: bool) -> set:
         size = old.get("chunk_size")
         raise SweepDirError(f"--out {out}: was run with chunk size {size}, this run uses {plan.chunk_size}; "
                             f"resume with --chunk-size {size} or pass --overwrite")
-    expected = {chunk_name(g.index, k) for g, k in plan.tasks()}
-    return {p.name for p in (out / "episodes").glob("part-*.parquet")} & expected
+    return {p.name for p in (out / "episodes").glob("part-*.parquet") if _parse_chunk_name(plan, p.name)}
 
 
 def _clear(out) -> None:
@@ -564,19 +588,29 @@ def _manifest(out, plan: Plan, chunks_done: int, executor: str) -> dict:
         jaxlib=jaxlib.__version__,
         platform=dev.platform, device_kind=dev.device_kind, platform_version=dev.client.platform_version,
         devices=jax.device_count(), chunk_size=plan.chunk_size, cells=plan.spec.num_cells,
-        episodes=plan.spec.num_episodes, chunks_total=len(plan.tasks()), chunks_done=chunks_done,
+        episodes=plan.spec.num_episodes, chunks_total=plan.num_tasks(), chunks_done=chunks_done,
         started=old.get("started", run["started"]), ended=None, runs=[*old.get("runs", []), run],
     )
     io.write_json(path, manifest)
     return manifest
 
 
-def _estimate(plan: Plan, todo: list) -> float:
-    """Seconds to run ``todo``: one compile per group plus chunks scaled from a
-    short-horizon calibration of the first chunk."""
-    if not todo:
+def _estimate(plan: Plan, done: set) -> float:
+    """Seconds to run every chunk not in ``done``: one compile per group plus
+    chunks scaled from a short-horizon calibration of the first chunk to run.
+    O(groups + done), whatever the number of chunks."""
+    done_in = collections.Counter(_parse_chunk_name(plan, name)[0].index for name in done)
+    left = {g.index: plan.num_chunks(g) - done_in[g.index] for g in plan.groups}
+    groups = [g for g in plan.groups if left[g.index]]
+    if not groups:
         return 0.0
-    group = todo[0][0]
+    compile_s, per_period = _calibrate(plan, groups[0])
+    return len(groups) * compile_s + sum(per_period * g.config.horizon * left[g.index] for g in groups)
+
+
+def _calibrate(plan: Plan, group: Group) -> tuple[float, float]:
+    """``(compile seconds, seconds per control period of one chunk)``: chunk 0 of
+    ``group`` run twice at a horizon of at most :data:`CALIBRATION_HORIZON`."""
     cal = dataclasses.replace(group.config, horizon=min(group.config.horizon, CALIBRATION_HORIZON))
     cells, episodes, _ = plan.chunk(group, 0)
     sharding = NamedSharding(Mesh(np.asarray(jax.devices()), ("batch",)), P("batch"))
@@ -585,9 +619,7 @@ def _estimate(plan: Plan, todo: list) -> float:
     t1 = time.perf_counter()
     jax.block_until_ready(_run_chunk(plan, cal, cells, episodes, sharding))
     t2 = time.perf_counter()
-    per_period = (t2 - t1) / cal.horizon
-    compiles = len({g.index for g, _ in todo})
-    return compiles * max(t1 - t0 - (t2 - t1), 0.0) + sum(per_period * g.config.horizon for g, _ in todo)
+    return max(t1 - t0 - (t2 - t1), 0.0), (t2 - t1) / cal.horizon
 
 
 def replay(row) -> dict:
@@ -715,7 +747,10 @@ def _duration(seconds: float) -> str:
     minutes, s = divmod(seconds, 60)
     if minutes < 60:
         return f"{minutes} min {s:02d} s"
-    return f"{minutes // 60} h {minutes % 60:02d} min"
+    hours = minutes // 60
+    if hours < 48:
+        return f"{hours} h {minutes % 60:02d} min"
+    return f"{hours // 24} d {hours % 24:02d} h"
 
 
 def _now() -> str:

@@ -85,6 +85,11 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _show(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _in_range(name: str, value) -> bool:
     lo, hi, lo_in, hi_in = RANGES[name]
     above = value >= lo if lo_in else value > lo
@@ -131,14 +136,21 @@ def bounds(value) -> tuple[float, float]:
     return float(value), float(value)
 
 
-def check_params(values: dict) -> None:
+def check_params(values: dict, dt: float | None = None) -> None:
     """Check every given value and the relations between them.
 
     ``values`` holds overrides of :data:`jaxherd.types.PARAM_DEFAULTS`; the
-    relations (V_A < V_D, hold_min <= hold_max) are checked on the merged set.
+    relations (V_A < V_D, hold_min <= hold_max, and with ``dt`` the control
+    period against the pursuit circle, :func:`check_period`) are checked on
+    the merged set.
     """
     for name, value in values.items():
         check_value(name, value)
+    check_relations(values, dt)
+
+
+def check_relations(values: dict, dt: float | None = None) -> None:
+    """The relations of :func:`check_params` alone (``values`` already checked one by one)."""
     merged = {**PARAM_DEFAULTS, **values}
     if not merged["V_A"] < merged["V_D"]:
         raise ValueError(f"V_A: must be below V_D = {merged['V_D']:g} (the defenders must be faster), "
@@ -152,6 +164,26 @@ def check_params(values: dict) -> None:
     lo, hi = merged["arena_lo"], merged["arena_hi"]
     if not (hi[0] > lo[0] and hi[1] > lo[1]):
         raise ValueError(f"arena_hi: must be above arena_lo = {list(lo)} on both axes, got {list(hi)}")
+    if dt is not None:
+        check_period(dt, merged)
+
+
+def check_period(dt: float, values: dict) -> None:
+    """Raise unless the control period is short against the pursuit circle.
+
+    The dynamics are single integrators under a zero-order hold, and the
+    pursuit-circle event, the capture and every contact are checked once a
+    period. Within one period an attacker and a defender closing on each
+    other at full speed must not cover more than the pursuit-circle radius:
+    ``dt * (V_A + V_D) <= eps_P`` (0.119 s for Table I). A longer period lets
+    the attacker leave the circle between two checks, so every period becomes
+    an event and the controller is no longer the one the paper analyses.
+    """
+    merged = {**PARAM_DEFAULTS, **values}
+    bound = merged["eps_P"] / (merged["V_A"] + merged["V_D"])
+    if not dt <= bound:
+        raise ValueError(f"dt: must be at most eps_P / (V_A + V_D) = {bound:.4g} s (one period may not "
+                         f"carry the attacker and a defender across the pursuit circle), got {dt:g}")
 
 
 def check_random_world(values: dict) -> None:
@@ -182,7 +214,41 @@ def check_random_world(values: dict) -> None:
                              f"smaller side ({half:g}), got {size:g}")
 
 
+INTEGERS = {
+    "seed": (0, 2**32 - 1, "the key's 32-bit seed word"),
+    "cell": (0, 2**31 - 1, "an int32 index folded into the key"),
+    "episode": (0, 2**31 - 1, "an int32 index folded into the key"),
+    "episodes_per_cell": (1, 2**31 - 1, "the episode index is an int32"),
+    "horizon": (1, 2**24, "step counts up to 2^24 are exact in the float32 times"),
+    "chunk_size": (1, 2**20, "a chunk's keys, parameters and summaries are held at once"),
+    "N": (3, 8, "a fence needs three sides; the tests simulate N = 3 to 5, the benchmarks N = 8"),
+}
+"""``name: (low, high, why)``: the inclusive range of every integer that reaches
+an episode key, a step counter or an array shape, and the reason for it."""
+
+MAX_CELLS = 100_000
+"""Largest sweep grid: planning tabulates every cell."""
+
+MAX_EPISODES = 10**13
+"""Largest ``cells x episodes_per_cell``: some 300 years at the measured ~1,000 episodes/s."""
+
+
+def check_int(name: str, value, label: str | None = None) -> None:
+    """Raise unless ``value`` is an integer in the range :data:`INTEGERS` gives ``name``.
+
+    ``label`` names the value in the message (e.g. ``--seed``); default ``name``.
+    """
+    lo, hi, why = INTEGERS[name]
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"{label or name}: must be an integer in [{lo}, {hi}] ({why}), got {_show(value)}")
+
+
+def check_dt(value, label: str = "dt") -> None:
+    """Raise unless ``value`` is a finite number > 0 (its bound is :func:`check_period`)."""
+    if not _is_number(value) or not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{label}: must be a finite number of seconds > 0, got {_show(value)}")
+
+
 def check_N(N) -> None:
-    """Raise unless N is an integer >= 3."""
-    if isinstance(N, bool) or not isinstance(N, int) or N < 3:
-        raise ValueError(f"N: must be an integer >= 3 (a fence needs three sides), got {N!r}")
+    """Raise unless N is an integer in the range :data:`INTEGERS` gives it."""
+    check_int("N", N)

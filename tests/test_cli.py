@@ -50,3 +50,47 @@ def test_run_json_and_plot(tmp_path, capsys):
     assert out["min_J"] > 0
     assert png.stat().st_size > 10_000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "--seed", "99999999999"], "--seed: must be an integer in [0, 4294967295]"),
+    (["run", "--cell", "-3"], "--cell: must be an integer in [0, 2147483647]"),
+    (["run", "--episode", "5000000000"], "--episode: must be an integer in [0, 2147483647]"),
+    (["run", "--horizon", "99999999999"], "--horizon: must be an integer in [1, 16777216]"),
+    (["run", "--horizon", "16777217"], "--horizon: must be an integer in [1, 16777216]"),
+    (["run", "--N", "9"], "N: must be an integer in [3, 8]"),
+    (["run", "--dt", "1e9"], "dt: must be at most eps_P / (V_A + V_D) = 0.119 s"),
+    (["run", "--dt", "0.12"], "dt: must be at most eps_P / (V_A + V_D) = 0.119 s"),
+    (["run", "--dt", "nan"], "--dt: must be a finite number of seconds > 0, got nan"),
+    (["run", "--dt", "inf"], "--dt: must be a finite number of seconds > 0, got inf"),
+    (["run", "--set", "eps_P=0.1"], "dt: must be at most eps_P / (V_A + V_D) = 0.02381 s"),
+    (["figure", "--seed", "-1"], "--seed: must be an integer in [0, 4294967295]"),
+    (["attack", "--episode", "-1"], "--episode: must be an integer in [0, 2147483647]"),
+    (["attack", "--search-seed", "4294967296"], "--search-seed: must be an integer in [0, 4294967295]"),
+])
+def test_integers_and_the_period_are_bounded_one_line_exit_2(argv, message, capsys):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("jaxherd: error: ") and message in err
+
+
+@pytest.mark.parametrize("out", ["/proc/nope", "/proc/nope/deeper", "{spec}/below_a_file"])
+def test_an_impossible_out_is_one_line_exit_2_before_any_work(out, tmp_path, capsys, monkeypatch):
+    from jaxherd import sweep
+
+    spec = tmp_path / "ok.toml"
+    spec.write_text("[sweep]\nepisodes_per_cell = 1\nhorizon = 10\n")
+    monkeypatch.setattr(sweep, "plan_sweep", None)  # planning is work: it must not be reached
+    out = out.format(spec=spec)
+    assert cli.main(["sweep", str(spec), "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"jaxherd: error: --out {out}: cannot create a directory")
+    assert not list(tmp_path.glob(".jaxherd-probe-*"))
+
+
+def test_a_writable_out_is_probed_without_a_trace(tmp_path):
+    from jaxherd import io
+
+    io.probe_directory(tmp_path / "a" / "b")
+    io.probe_directory(tmp_path)
+    assert list(tmp_path.iterdir()) == []

@@ -123,6 +123,23 @@ BAD = [
     ("missing_episodes", '[sweep]\nname = "x"\n', "[sweep] episodes_per_cell: missing"),
     ("wrong_type_episodes", "[sweep]\nepisodes_per_cell = 2.5\n", "episodes_per_cell: must be an integer"),
     ("wrong_type_seed", HEAD + "seed = -1\n", "[sweep] seed: must be an integer in [0, 4294967295]"),
+    ("huge_seed", HEAD + "seed = 99999999999\n", "[sweep] seed: must be an integer in [0, 4294967295]"),
+    ("huge_episodes", "[sweep]\nepisodes_per_cell = 3000000000\n",
+     "[sweep] episodes_per_cell: must be an integer in [1, 2147483647]"),
+    ("too_many_episodes",
+     "[sweep]\nepisodes_per_cell = 2000000000\n[axes]\nK_p = {start = 1.1, stop = 3, num = 10000}\n",
+     "[sweep] episodes_per_cell: 10000 cells x 2000000000 = 20000000000000 episodes; at most 10000000000000"),
+    ("huge_range", A + "K_p = {start = 1.1, stop = 3, num = 100000000}\n",
+     "[axes]: 100000000 = 100000000 cells; at most 100000 (planning tabulates every cell)"),
+    ("huge_grid",
+     A + "K_p = {start = 1.1, stop = 3, num = 1000}\nalpha_hat = {start = 0.45, stop = 0.9, num = 1000}\n",
+     "[axes]: 1000 x 1000 = 1000000 cells; at most 100000"),
+    ("huge_horizon", HEAD + "horizon = 3000000000\n", "[sweep] horizon: must be an integer in [1, 16777216]"),
+    ("huge_N", A + "N = [3, 9]\n", "[axes] N: must be an integer in [3, 8]"),
+    ("nan_dt", HEAD + "dt = nan\n", "[sweep] dt: must be a finite number of seconds > 0, got nan"),
+    ("huge_dt", HEAD + "dt = 1e9\n", "[sweep] dt: must be at most eps_P / (V_A + V_D) = 0.119 s"),
+    ("dt_against_eps_P", HEAD + "dt = 0.05\n[axes]\neps_P = [0.5, 0.1]\n",
+     "cell 1 (eps_P = 0.1): dt: must be at most eps_P / (V_A + V_D) = 0.02381 s"),
     ("wrong_type_fixed", F + 'eps_P = "0.5"\n', "[fixed] eps_P: must be a number"),
     ("wrong_type_bool", F + "K_p = true\n", "[fixed] K_p: must be a number"),
     ("wrong_type_static", A + "N = [3, 4.5]\n", "[axes] N: must be an int"),
@@ -148,7 +165,7 @@ BAD = [
     ("range_extra_key", A + "K_p = {start = 1.0, stop = 3.0, num = 2, step = 1}\n", RANGE),
     ("range_out_of_bounds", A + "alpha_hat = {start = 0.5, stop = 1.5, num = 3}\n",
      "[axes] alpha_hat: must be in (0, 1), got 1.0"),
-    ("static_range", A + "N = [2, 3]\n", "[axes] N: N must be >= 3"),
+    ("static_range", A + "N = [2, 3]\n", "[axes] N: must be an integer in [3, 8]"),
     ("bad_controller", F + 'controller = "best"\n', "[fixed] controller: controller must be one of"),
     ("bad_scenario", HEAD + 'scenario = "moon"\n', "[sweep] scenario: unknown scenario 'moon'"),
     ("bad_strategy", A + 'strategy = ["paper", "sneak"]\n', "[axes] strategy: attacker strategy 'sneak'"),
@@ -179,7 +196,8 @@ def test_missing_spec_file(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--chunk-size", "0"], "--chunk-size: must be an integer >= 1"),
+    (["--chunk-size", "0"], "--chunk-size: must be an integer in [1, 1048576]"),
+    (["--chunk-size", "99999999999"], "--chunk-size: must be an integer in [1, 1048576]"),
     ([], "--out DIR is required"),
 ])
 def test_bad_sweep_arguments(argv, message, tmp_path, capsys):
