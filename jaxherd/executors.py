@@ -24,10 +24,18 @@ import logging
 import os
 import re
 import signal
+import socket
+import time
 import warnings
 from pathlib import Path
 
 EXECUTORS = ("local", "ray")
+CONNECT_TIMEOUT_S = 10.0
+"""How long :class:`RayExecutor` waits for a cluster's address to answer (``connect_timeout=None``)."""
+FRESH_CLUSTER = ("start one with 'ray start --head --node-ip-address=127.0.0.1 --include-dashboard=false', "
+                 "or leave out --address and RAY_ADDRESS for a fresh local cluster")
+LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+"""Ray binds a new local cluster to the loopback address where this reads 0."""
 CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
 FAULT_ENV = "JAXHERD_FAULT_KILL_ONCE"
 """Fault injection, for the tests only: when a worker's environment names a file
@@ -73,14 +81,49 @@ def require_ray():
     return ray
 
 
+def _ray_init(ray, **kwargs) -> None:
+    with warnings.catch_warnings():
+        # JAX warns of every fork; Ray's fork is subprocess's fork-exec, which is safe.
+        warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+        ray.init(**kwargs)
+
+
+def init_local_ray(**kwargs) -> None:
+    """Start a new local Ray cluster for this process: loopback address only, no dashboard.
+
+    Never joins a cluster an old ``ray start`` left in Ray's address file.
+    ``kwargs`` go to ``ray.init`` (e.g. ``num_cpus``). Ray picks the node's
+    address when its module is imported (:data:`LOOPBACK_ENV`), so the choice
+    is set for this call and restored after it.
+    """
+    ray = require_ray()
+    from ray._private import ray_constants
+
+    saved = os.environ.get(LOOPBACK_ENV), ray_constants.ENABLE_RAY_CLUSTER
+    os.environ[LOOPBACK_ENV] = "0"  # for the processes Ray starts
+    ray_constants.ENABLE_RAY_CLUSTER = False  # for this one, where Ray is imported already
+    try:
+        _ray_init(ray, address="local", include_dashboard=False, _node_ip_address="127.0.0.1", **kwargs)
+    finally:
+        if saved[0] is None:
+            os.environ.pop(LOOPBACK_ENV, None)
+        else:
+            os.environ[LOOPBACK_ENV] = saved[0]
+        ray_constants.ENABLE_RAY_CLUSTER = saved[1]
+
+
 @dataclasses.dataclass(frozen=True)
 class RayExecutor:
     """Run every chunk as a Ray task.
 
     Attributes:
       address: the cluster (``"auto"``, ``"HOST:6379"``, ``"ray://HOST:10001"``);
-        None: ``RAY_ADDRESS`` if set, else a new local cluster on this machine.
-        Ignored when Ray is already initialised in this process.
+        None: ``RAY_ADDRESS`` if set, else a new local cluster on this machine,
+        bound to the loopback address, without a dashboard (never a cluster an
+        old ``ray start`` left in Ray's address file). Ignored when Ray is
+        already initialised in this process.
+      connect_timeout: seconds to wait for a cluster's address to answer
+        before giving up with one line naming it (None: :data:`CONNECT_TIMEOUT_S`).
       max_retries: times Ray reruns a task whose worker died or raised.
       cache_dir: the workers' JAX compilation cache directory (None: each
         worker's ``$JAX_COMPILATION_CACHE_DIR`` or :func:`default_cache_dir`).
@@ -94,12 +137,51 @@ class RayExecutor:
     cache_dir: str | None = None
     env: dict | None = None
     options: dict | None = None
+    connect_timeout: float | None = None
 
     name = "ray"
 
+    def target(self) -> str | None:
+        """The cluster address to connect to, or None for a new local cluster."""
+        return self.address or os.environ.get("RAY_ADDRESS") or None
+
+    def check_address(self) -> None:
+        """Wait (at most :attr:`connect_timeout`) for the cluster's address to accept a connection.
+
+        Raises:
+          ExecutorError: nothing answers there, or ``"auto"`` finds no cluster.
+        """
+        target = self.target()
+        if target is None or require_ray().is_initialized():
+            return
+        host_port = target.removeprefix("ray://")
+        if target == "auto":  # the head the last `ray start` recorded (or a running GCS)
+            from ray._private.services import canonicalize_bootstrap_address
+
+            try:
+                host_port = canonicalize_bootstrap_address(target)
+            except ConnectionError as err:
+                raise ExecutorError(f"--address auto: {' '.join(str(err).split())}") from None
+        host, _, port = host_port.rpartition(":")
+        if not host or not port.isdigit():
+            raise ExecutorError(f"--address: must be HOST:PORT, ray://HOST:PORT or auto, got {target!r}")
+        timeout = CONNECT_TIMEOUT_S if self.connect_timeout is None else self.connect_timeout
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                socket.create_connection((host.strip("[]"), int(port)),
+                                         timeout=max(deadline - time.monotonic(), 0.1)).close()
+                return
+            except OSError:
+                if time.monotonic() >= deadline:
+                    break
+                time.sleep(0.2)
+        raise ExecutorError(f"--executor ray: no Ray cluster answers at {host_port} (waited {timeout:g} s); "
+                            f"{FRESH_CLUSTER}")
+
     def describe(self) -> str:
         """Where the chunks run, for the sweep report."""
-        return f"Ray tasks ({self.address or os.environ.get('RAY_ADDRESS') or 'local cluster'})"
+        return f"Ray tasks ({self.target() or 'local cluster'})"
 
     def worker_env(self) -> dict:
         """The workers' environment: one XLA host device, the compilation cache, :attr:`env`.
@@ -129,10 +211,11 @@ class RayExecutor:
         ray = require_ray()
         started = not ray.is_initialized()
         if started:
-            with warnings.catch_warnings():
-                # JAX warns of every fork; Ray's fork is subprocess's fork-exec, which is safe.
-                warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
-                ray.init(address=self.address, logging_level=logging.WARNING)
+            self.check_address()
+            if self.target() is None:
+                init_local_ray(logging_level=logging.WARNING)
+            else:
+                _ray_init(ray, address=self.target(), logging_level=logging.WARNING)
         try:
             if isinstance(episodes_dir, Path):
                 episodes_dir = episodes_dir.absolute()  # workers have their own working directory

@@ -353,6 +353,8 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
         else:
             report.estimate_s = _estimate(plan, done)
         return report
+    if runner:
+        runner.check_address()  # a cluster that does not answer is refused before anything is written
     todo = [(g, k) for g, k in plan.tasks() if chunk_name(g.index, k) not in done]
 
     stream = sys.stderr if progress is True else progress or None

@@ -1,8 +1,12 @@
-"""Bad input at the edges: huge sweeps plan in O(cells)."""
+"""Bad input at the edges: huge sweeps plan in O(cells), and a Ray cluster that
+does not answer is refused after a bounded wait."""
 
+import socket
 import time
 
-from jaxherd import cli, sweep
+import pytest
+
+from jaxherd import cli, executors, sweep
 
 
 def test_a_dry_run_of_10_12_episodes_answers_at_once_with_a_warning(tmp_path, monkeypatch, capsys):
@@ -32,3 +36,36 @@ def test_a_short_dry_run_has_no_warning(tmp_path, monkeypatch, capsys):
     assert cli.main(["sweep", str(spec), "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "estimated time: 14 s" in out and "warning" not in out
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_ray_address_nobody_answers_is_refused_after_a_bounded_wait(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("ray")
+    monkeypatch.setattr(executors, "CONNECT_TIMEOUT_S", 2.0)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    spec = tmp_path / "ok.toml"
+    spec.write_text("[sweep]\nepisodes_per_cell = 1\nhorizon = 10\n")
+    address = f"127.0.0.1:{_free_port()}"
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    argv = ["sweep", str(spec), "--out", str(out), "--executor", "ray", "--address", address, "--quiet"]
+    assert cli.main(argv) == 2
+    wall = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    assert err == (f"jaxherd: error: --executor ray: no Ray cluster answers at {address} (waited 2 s); "
+                   f"{executors.FRESH_CLUSTER}\n")
+    assert 2 <= wall < 30 and not out.exists()
+
+
+def test_a_bad_ray_address_is_one_line(tmp_path, capsys):
+    pytest.importorskip("ray")
+    executor = executors.RayExecutor(address="nowhere", connect_timeout=1)
+    message = "--address: must be HOST:PORT, ray://HOST:PORT or auto"
+    with pytest.raises(executors.ExecutorError, match=message):
+        sweep.run_sweep({"sweep": {"episodes_per_cell": 1, "horizon": 10}}, tmp_path / "o", executor=executor)
+    assert not (tmp_path / "o").exists()

@@ -11,7 +11,6 @@ environment without the ``ray`` extra); CI installs it (``.ci/run``), so they ru
 
 import json
 import sys
-import warnings
 
 import pytest
 from test_sweep import SPEC, assert_same_tables, tables
@@ -33,11 +32,14 @@ def ray():
 
 @pytest.fixture(scope="module")
 def cluster(ray):
-    with warnings.catch_warnings():  # JAX's fork warning: Ray forks only to exec
-        warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
-        ray.init(num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
+    executors.init_local_ray(num_cpus=2, object_store_memory=100 * 2**20)
     yield
     ray.shutdown()
+
+
+def test_the_local_cluster_listens_on_the_loopback_address_only(cluster, ray):
+    assert ray.get_runtime_context().gcs_address.startswith("127.0.0.1:")
+    assert ray.nodes()[0]["NodeManagerAddress"] == "127.0.0.1"
 
 
 @pytest.fixture(scope="module")
