@@ -292,9 +292,8 @@ def _check_size(axes_raw: dict, episodes: int, fail) -> None:
         return  # a malformed range: _axis_values names it
     cells = math.prod(max(n, 1) for n in lengths)  # an empty axis is refused later, by name
     if cells > validate.MAX_CELLS:
-        sizes = " x ".join(str(n) for n in lengths)
-        fail(f"[axes]: {sizes} = {cells} cells; at most {validate.MAX_CELLS} (planning tabulates "
-             "every cell): split the sweep")
+        fail(f"[axes] {' x '.join(axes_raw)}: {' x '.join(map(str, lengths))} = {cells} cells; at most "
+             f"{validate.MAX_CELLS} (planning tabulates every cell): split the sweep")
     if cells * episodes > validate.MAX_EPISODES:
         fail(f"[sweep] episodes_per_cell: {cells} cells x {episodes} = {cells * episodes} episodes; at most "
              f"{validate.MAX_EPISODES}")
@@ -366,7 +365,9 @@ def to_toml(raw: dict) -> str:
             return "[" + ", ".join(value(x) for x in v) + "]"
         if isinstance(v, dict):
             return "{" + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + "}"
-        return json.dumps(v)  # a string: JSON escapes are TOML escapes
+        # A string: JSON's escapes are TOML's, but not its \\uD800 surrogate pairs (kept as
+        # characters here) and TOML also escapes DEL.
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
 
     lines = []
     for section, table in raw.items():

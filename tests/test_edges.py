@@ -1,7 +1,10 @@
-"""Bad input at the edges: huge sweeps plan in O(cells), and a Ray cluster that
-does not answer is refused after a bounded wait."""
+"""Bad input at the edges: huge sweeps plan in O(cells), a Ray cluster that does
+not answer is refused after a bounded wait, non-UTF-8 input is one line."""
 
+import os
 import socket
+import subprocess
+import sys
 import time
 
 import pytest
@@ -69,3 +72,14 @@ def test_a_bad_ray_address_is_one_line(tmp_path, capsys):
     with pytest.raises(executors.ExecutorError, match=message):
         sweep.run_sweep({"sweep": {"episodes_per_cell": 1, "horizon": 10}}, tmp_path / "o", executor=executor)
     assert not (tmp_path / "o").exists()
+
+
+def test_non_utf8_arguments_from_the_console_script_are_one_line(tmp_path):
+    spec = tmp_path / "bad.toml"
+    spec.write_bytes(b'[sweep]\nepisodes_per_cell = 1\nname = "\xff\xfe"\n')
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    for argv, message in [([b"run", b"--seed", b"\xff\xfe"], "argument --seed: invalid int value"),
+                          ([b"sweep", os.fsencode(spec), b"--dry-run"], "invalid TOML: not UTF-8 text")]:
+        proc = subprocess.run([sys.executable, "-m", "jaxherd.cli", *argv], capture_output=True, env=env)
+        err = proc.stderr.decode("utf-8", "backslashreplace")
+        assert proc.returncode == 2 and err.count("\n") == 1 and message in err, err
