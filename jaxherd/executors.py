@@ -32,8 +32,9 @@ from pathlib import Path
 EXECUTORS = ("local", "ray")
 CONNECT_TIMEOUT_S = 10.0
 """How long :class:`RayExecutor` waits for a cluster's address to answer (``connect_timeout=None``)."""
-FRESH_CLUSTER = ("start one with 'ray start --head --node-ip-address=127.0.0.1 --include-dashboard=false', "
-                 "or leave out --address and RAY_ADDRESS for a fresh local cluster")
+FRESH_CLUSTER = ("start one with 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 ray start --head "
+                 "--include-dashboard=false', or leave out --address and RAY_ADDRESS for a fresh "
+                 "local cluster")
 LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 """Ray binds a new local cluster to the loopback address where this reads 0."""
 CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
