@@ -108,6 +108,15 @@ def test_strategy_axis_becomes_one_hot_weights():
         parse_spec({"sweep": {"episodes_per_cell": 1}, "axes": {"strategy": ["paper", "sneak"]}})
 
 
+def test_duration_sets_every_cells_horizon_from_its_dt():
+    spec = parse_spec({"sweep": {"episodes_per_cell": 1, "duration": 200},
+                       "axes": {"dt": [0.05, 0.025, 0.0125]}})
+    assert [spec.config(v).horizon for v in spec.cells()] == [4000, 8000, 16000]
+    assert spec.hash != parse_spec({"sweep": {"episodes_per_cell": 1}, "axes": {"dt": [0.05, 0.025, 0.0125]}}).hash
+    # Without duration, an old spec's hash is what it was (resume keeps working).
+    assert "duration" not in parse_spec({"sweep": {"episodes_per_cell": 1}}).canonical()
+
+
 HEAD = "[sweep]\nepisodes_per_cell = 2\n"
 A = HEAD + "[axes]\n"
 F = HEAD + "[fixed]\n"
@@ -138,6 +147,13 @@ BAD = [
     ("huge_N", A + "N = [3, 9]\n", "[axes] N: must be an integer in [3, 8]"),
     ("nan_dt", HEAD + "dt = nan\n", "[sweep] dt: must be a finite number of seconds > 0, got nan"),
     ("huge_dt", HEAD + "dt = 1e9\n", "[sweep] dt: must be at most eps_P / V_A = 0.4167 s"),
+    ("duration_and_horizon", HEAD + "duration = 200.0\nhorizon = 10\n",
+     "[sweep] duration: sets every cell's horizon; give duration or horizon, not both"),
+    ("duration_and_horizon_axis", HEAD + "duration = 200.0\n[axes]\nhorizon = [10, 20]\n",
+     "[axes] horizon: [sweep] duration sets every cell's horizon"),
+    ("bad_duration", HEAD + "duration = -1.0\n", "[sweep] duration: must be a number of seconds > 0"),
+    ("bool_duration", HEAD + "duration = true\n", "[sweep] duration: must be a number of seconds > 0"),
+    ("huge_duration", HEAD + "duration = 1e9\n", "horizon (duration / dt): must be an integer in [1, 16777216]"),
     ("dt_against_eps_P", HEAD + "dt = 0.05\n[axes]\neps_P = [0.5, 0.05]\n",
      "cell 1 (eps_P = 0.05): dt: must be at most eps_P / V_A = 0.04167 s"),
     ("wrong_type_fixed", F + 'eps_P = "0.5"\n', "[fixed] eps_P: must be a number"),
