@@ -28,7 +28,9 @@ NEVER = jnp.inf
 
 
 def _dot(a, b):
-    return jnp.sum(a * b, axis=-1)
+    """``<a, b>`` over the last axis of 2-vectors, written out (XLA's CPU code
+    handles a reduction over a length-2 axis poorly)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
 
 
 def disc_entry(d0, d1, radius):
@@ -60,7 +62,8 @@ def min_distance(d0, d1, s_end):
     """Smallest ``|d0 + s (d1 - d0)|`` over ``s`` in [0, s_end] ``[...]``."""
     w = d1 - d0
     s = jnp.clip(numerics.safe_div(-_dot(d0, w), _dot(w, w), fallback=0.0), 0.0, s_end)
-    return numerics.safe_norm(d0 + s[..., None] * w)
+    d = d0 + s[..., None] * w
+    return numerics.safe_sqrt(_dot(d, d))
 
 
 def polygon_exit(inside0, inside1):

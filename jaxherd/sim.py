@@ -139,11 +139,15 @@ def _judge(state: State, config: Config, p: Params, start, end, centres1, escort
     obs = state.obstacles
     finite = jnp.all(jnp.isfinite(x_A1)) & jnp.all(jnp.isfinite(x_D1)) & jnp.all(jnp.isfinite(c_F1))
 
-    agents0 = jnp.concatenate([x_A[None], x_D], axis=0)
+    agents0 = jnp.concatenate([x_A[None], x_D], axis=0)  # [N + 1, 2]
     agents1 = jnp.concatenate([x_A1[None], x_D1], axis=0)
-    rel0 = agents0[:, None, :] - state.centres  # [N + 1, M, 2]
-    rel1 = agents1[:, None, :] - centres1
-    s_obs = jnp.where(obs.mask, events.disc_entry(rel0, rel1, obs.radius + p.agent_radius), events.NEVER)
+    # One obstacle slot at a time (M is static): elementwise over the agents, then a running
+    # minimum, which XLA's CPU code runs several times faster than one reduction over [N + 1, M].
+    s_obs = jnp.full(n + 1, events.NEVER, x_A.dtype)
+    for m in range(obs.radius.shape[0]):
+        entry = events.disc_entry(agents0 - state.centres[m], agents1 - centres1[m],
+                                  obs.radius[m] + p.agent_radius)
+        s_obs = jnp.minimum(s_obs, jnp.where(obs.mask[m], entry, events.NEVER))
     gap0, gap1 = x_A - x_D, x_A1 - x_D1  # [N, 2]
     s_contact = events.disc_entry(gap0, gap1, p.agent_radius)
     s_intrusion = events.disc_entry(x_A - state.x_P, x_A1 - state.x_P, state.r_P)
@@ -153,21 +157,28 @@ def _judge(state: State, config: Config, p: Params, start, end, centres1, escort
     s_success = jnp.where(escorting, events.disc_entry(x_A - state.x_T, x_A1 - state.x_T, state.r_T),
                           events.NEVER)
 
-    times = jnp.stack([jnp.min(s_obs, initial=events.NEVER), jnp.min(s_contact), s_intrusion,
-                       s_breach, s_success])
-    first = jnp.min(times)
+    # The earliest event; going from the last priority to the first, ``<=`` hands a tie to the first.
+    first = jnp.asarray(events.NEVER, x_A.dtype)
+    event_code = jnp.asarray(RUNNING, jnp.int32)
+    times = (jnp.min(s_obs), jnp.min(s_contact), s_intrusion, s_breach, s_success)
+    for s_k, code in reversed(tuple(zip(times, EVENT_PRIORITY, strict=True))):
+        earlier = s_k <= first
+        first = jnp.where(earlier, s_k, first)
+        event_code = jnp.where(earlier, code, event_code)
     happened = first <= 1.0
-    event_code = jnp.asarray(EVENT_PRIORITY, jnp.int32)[jnp.argmin(times)]  # argmin: first of a tie
     timeout = state.step + 1 >= config.horizon
     outcome = jnp.where(happened, event_code, jnp.where(timeout, TIMEOUT, RUNNING))
     outcome = jnp.where(finite, outcome, NUMERICAL_FAULT).astype(jnp.int32)
     s_end = jnp.where(finite & happened, first, 1.0)
 
-    clearance = jnp.where(obs.mask, events.min_distance(rel0, rel1, s_end) - obs.radius, geometry.FAR)
+    clearance = jnp.full(n + 1, geometry.FAR, x_A.dtype)
+    for m in range(obs.radius.shape[0]):
+        dist = events.min_distance(agents0 - state.centres[m], agents1 - centres1[m], s_end) - obs.radius[m]
+        clearance = jnp.minimum(clearance, jnp.where(obs.mask[m], dist, geometry.FAR))
     judged = Judged(
         finite=finite,
         breached=finite & (s_breach <= s_end),
-        clearance=jnp.min(clearance, initial=geometry.FAR),
+        clearance=jnp.min(clearance),
         gap=jnp.min(events.min_distance(gap0, gap1, s_end)),
     )
     return outcome, s_end, judged
