@@ -1,8 +1,10 @@
 """Sweeps end to end: tables, bitwise reproducibility across chunk sizes and
 devices, SIGKILL and resume, directory refusals, dry run, replay, statistics.
 
-One small spec (12 cells in 2 static groups, 36 short episodes) is run once
-per module at chunk size 8; the other tests reuse its compiled functions.
+One small spec (12 cells in 2 static groups, 36 episodes of up to 75 s) is run
+once per module at chunk size 8; the other tests reuse its compiled functions.
+Its horizon is long enough for the escorts to reach the safe area, so the tables
+compared bit for bit hold successes, breaches, contacts and timeouts.
 """
 
 import io
@@ -12,7 +14,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ import pytest
 from pandas.testing import assert_frame_equal
 
 from jaxherd import cli, sweep
+from jaxherd import io as jio
 from jaxherd.batch import run_batch, simulate
 from jaxherd.design import design_report
 from jaxherd.spec import load_spec, parse_spec
@@ -31,15 +33,19 @@ SPEC = """\
 name = "tiny"
 episodes_per_cell = 3
 seed = 7
-horizon = 200
+horizon = 1500
 [axes]
 alpha_hat = [0.4, 0.65, 0.8]
 N = [3, 4]
-beacon_speed = [1.0, 2.5]
+beacon_speed = [1.0, 4.0]
 [fixed]
 eps_P = 0.5
 """
 CHUNK = 8
+HORIZON = 1500
+# Every outcome the spec produces (alpha_hat = 0.4 = alpha_V: V_B = 0, the fence never moves and
+# the episodes time out; 4 x the beacon bound: contacts and breaches; otherwise success).
+OUTCOMES_SEEN = {"success", "breach", "contact", "timeout"}
 REQUIRED = ["cell", "episode", "seed", "alpha_hat", "N", "beacon_speed", "eps_P", "eps_D", "eps_B", "V_B",
             "outcome", "success", "steps", "capture_time", "escort_time", "min_J", "min_J_hat", "breaches",
             "pc_events", "min_clearance", "strategy"]
@@ -50,8 +56,8 @@ def sweep_argv(spec, out, chunk=CHUNK, *extra):
     return ["sweep", str(spec), "--out", str(out), "--chunk-size", str(chunk), "--quiet", *extra]
 
 
-def cli_subprocess(argv, devices=1, **kwargs):
-    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
+def cli_subprocess(argv, devices=1, env=None, **kwargs):
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}", **(env or {}))
     return subprocess.Popen([sys.executable, "-m", "jaxherd.cli", *argv], env=env, cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
 
@@ -65,6 +71,7 @@ def tables(out):
 def assert_same_tables(a, b):
     for x, y in zip(tables(a), tables(b), strict=True):
         assert_frame_equal(x, y, check_exact=True)
+    assert set(tables(b)[0]["outcome"]) == OUTCOMES_SEEN
 
 
 @pytest.fixture(scope="module")
@@ -92,12 +99,16 @@ def test_episodes_table(base):
     assert list(episodes["cell"]) == [c for c in range(12) for _ in range(3)]
     assert list(episodes["episode"]) == [0, 1, 2] * 12
     assert (episodes["seed"] == 7).all() and (episodes["strategy"] == "paper").all()
-    assert (episodes["horizon"] == 200).all() and (episodes["controller"] == "corrected").all()
+    assert (episodes["horizon"] == HORIZON).all() and (episodes["controller"] == "corrected").all()
     for name in ("alpha_hat", "N", "beacon_speed", "eps_P"):
         assert list(episodes[name]) == [cells[c][name] for c in episodes["cell"]]
-    assert set(episodes["outcome"]) <= set(OUTCOMES)
+    assert set(episodes["outcome"]) == OUTCOMES_SEEN
     assert (episodes["success"] == (episodes["outcome"] == "success")).all()
-    assert (episodes["steps"] <= 200).all() and (episodes["steps"] > 0).all()
+    assert (episodes["steps"] <= HORIZON).all() and (episodes["steps"] > 0).all()
+    timeout = episodes["outcome"] == "timeout"
+    assert (episodes.loc[timeout, "steps"] == HORIZON).all()
+    assert (episodes.loc[~timeout, "steps"] < HORIZON).all()
+    assert (episodes.loc[episodes["success"], "escort_time"] > 20.0).all()
     row = episodes[episodes["cell"] == 7].iloc[0]  # alpha_hat 0.65, N 4
     expect = design_report(4, alpha_hat=0.65, K_p=2.0, eps_P=0.5)
     for name in ("eps_D", "eps_B", "V_B"):
@@ -113,8 +124,13 @@ def test_cells_table(base):
     assert (cells["n"] == 3).all()
     assert list(cells["successes"]) == list(episodes.groupby("cell")["success"].sum())
     assert np.array_equal(cells["success_rate"], cells["successes"] / 3)
-    low, high = sweep.wilson_interval(cells["successes"], cells["n"])
-    assert np.array_equal(cells["ci_low"], low) and np.array_equal(cells["ci_high"], high)
+    # Wilson 95 % for k of n = 3, z = 1.959964, z^2/n = 1.280486: centre (k/n + z^2/(2n)) / (1 + z^2/n),
+    # half-width z sqrt(p (1 - p)/n + z^2/(4 n^2)) / (1 + z^2/n), clipped into [0, 1]:
+    # k = 0: centre 0.280749, half 0.280749; k = 3: centre 0.719251, half 0.280749.
+    hand = {0: (0.0, 0.561497), 3: (0.438503, 1.0)}
+    assert set(cells["successes"]) == {0, 3}  # the spec's cells succeed always or never
+    for k, low, high in zip(cells["successes"], cells["ci_low"], cells["ci_high"], strict=True):
+        assert (low, high) == pytest.approx(hand[k], abs=1e-6), k
     rates = cells[["success_rate"] + [f"{o}_rate" for o in OUTCOMES[1:]]]
     assert np.allclose(rates.sum(axis=1), 1.0)
     timeout = episodes.groupby("cell")["outcome"].apply(lambda s: (s == "timeout").mean())
@@ -157,26 +173,25 @@ def test_bitwise_equal_on_two_devices(base, spec_path, tmp_path):
     assert_same_tables(base, tmp_path / "d2")
 
 
-def test_sigkill_then_rerun_gives_the_same_tables(base, spec_path, tmp_path, capsys):
-    out = tmp_path / "killed"
-    proc = cli_subprocess(sweep_argv(spec_path, out))
-    # Group 0's chunks land within milliseconds; group 1 still has to compile.
-    deadline = time.monotonic() + 120
-    while not list((out / "episodes").glob("part-*.parquet")) and time.monotonic() < deadline:
-        assert proc.poll() is None, proc.communicate()[1]
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.communicate()
-    assert proc.returncode == -signal.SIGKILL
-    written = len(list((out / "episodes").glob("part-*.parquet")))
-    assert 1 <= written < 6 and not (out / "cells.parquet").exists()
+def test_a_chunk_write_killed_mid_file_then_rerun_gives_the_same_tables(base, spec_path, tmp_path, capsys):
+    # The fault hook of jaxherd.io: the write of group 0's second chunk file stops half-way and the
+    # sweep SIGKILLs itself, with the first chunk file whole on disk.
+    out, marker = tmp_path / "killed", tmp_path / "killed-once"
+    fault = {jio.FAULT_ENV: str(marker), jio.FAULT_MATCH_ENV: "part-0000-000001.parquet"}
+    proc = cli_subprocess(sweep_argv(spec_path, out), env=fault)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == -signal.SIGKILL, err
+    assert marker.exists() and not (out / "cells.parquet").exists()
+    assert [p.name for p in (out / "episodes").glob("part-*.parquet")] == ["part-0000-000000.parquet"]
+    (torn,) = (out / "episodes").glob(".part-0000-000001.parquet.*.tmp")  # the torn bytes, hidden
+    assert torn.stat().st_size > 0
 
     assert cli.main(sweep_argv(spec_path, out)) == 0
-    assert f"resume: {written} of 6 chunks already in {out}" in capsys.readouterr().out
+    assert f"resume: 1 of 6 chunks already in {out}" in capsys.readouterr().out
     assert_same_tables(base, out)
     manifest = json.loads((out / "manifest.json").read_text())
     killed, resumed = manifest["runs"]
-    assert killed["ended"] is None and resumed["chunks_run"] == 6 - written
+    assert killed["ended"] is None and resumed["chunks_run"] == 5
     assert manifest["chunks_done"] == 6 and not list(out.rglob("*.tmp"))
 
     # A finished directory reruns nothing and keeps its tables.
