@@ -101,16 +101,27 @@ def test_search_finds_no_breach_on_the_paper_design(searches):
     assert np.all(np.diff(history) <= 0) and history[-1] == pytest.approx(float(found.rollout.margin))
 
 
-def test_adam_and_cem_agree_on_a_single_heading(starts):
-    # One heading for half a second: a smooth one-dimensional problem.
+def test_adam_optimises_and_agrees_with_cem_on_a_single_heading(starts):
+    # One heading for half a second: a smooth one-dimensional problem whose margin has three local
+    # minima over the heading (0.4409 m at 5.236 rad, 0.1348 m at pi, 0.09117 m at 1.047 rad, from
+    # a 721-point grid) and is a bowl of about 0.3 m/rad^2 around the lowest. Adam's 8 starts of
+    # search key 6 are all outside that basin's bottom: the best of them has a margin of 0.224 m.
     params, start = starts["paper"]
     out = {}
-    for method, restarts, steps in (("adam", 8, 30), ("cem", 16, 15)):
+    for method, restarts, steps, seed in (("adam", 8, 30, 6), ("cem", 16, 15, 1)):
         acfg = adversary.AttackConfig(method=method, restarts=restarts, steps=steps, segments=1, window=10)
-        out[method] = adversary.search(KEY, start, CONFIG, params, acfg, jax.random.key(1)).rollout
-    assert int(out["adam"].outcome) == int(out["cem"].outcome) == RUNNING
-    assert float(out["adam"].margin) == pytest.approx(float(out["cem"].margin), abs=1e-3)
-    assert float(out["adam"].margin) > 0
+        out[method] = adversary.search(KEY, start, CONFIG, params, acfg, jax.random.key(seed))
+    adam, cem = out["adam"], out["cem"]
+    assert int(adam.rollout.outcome) == int(cem.rollout.outcome) == RUNNING
+    history = np.asarray(adam.history)  # best so far; step 0 evaluates the starts themselves
+    assert np.all(np.diff(history) <= 0) and history[-1] == float(adam.rollout.margin)
+    assert history[0] > 0.2  # the best start
+    assert history[0] - history[-1] > 0.1  # the updates descend to the bottom of the bowl
+    # The same minimum as CEM's, to 2e-5 m (0.008 rad in the bowl); both just above 0.0911 m.
+    assert float(adam.rollout.margin) == pytest.approx(float(cem.rollout.margin), abs=2e-5)
+    assert 0.0911 < float(cem.rollout.margin) < 0.0913
+    gap = (float(adam.theta[0]) - float(cem.theta[0]) + np.pi) % (2 * np.pi) - np.pi
+    assert abs(gap) < 0.01
 
 
 def test_attack_config_checks():
