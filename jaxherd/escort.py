@@ -4,6 +4,13 @@ each defender on its fence edge) and the plan layer (fence motion).
 ``controller="corrected"`` applies PAPER_NOTES fixes 1-6 and the repulsive
 protected area; ``"printed"`` transcribes the paper's formulas as printed
 (with the numerical guards of fix 6, which change no formula).
+
+``Config.ablate`` names one correction to remove from the corrected controller
+(:data:`jaxherd.types.ABLATIONS`), its printed form taking its place:
+``signed_distances`` (|l_a|, |l_d|), ``e_h_sign`` (e_h = <x_A - x_D, t>, fix 1),
+``gv_axis`` (the vertical channel along the inward normal T t), ``ellD_sign``
+(feed-forward -l_D_dot), ``fence_ff`` (no v_Fc . n_out term), ``ppc_law`` (the
+inverse law, fix 5), ``protected_sign`` (the attractive protected area).
 """
 
 from __future__ import annotations
@@ -65,12 +72,12 @@ def game_layer(config: Config, ev, x_A, xA_prev, t_edge, n_edge, v_Fc, tau,
     p = params
     dt = config.dt
     corrected = config.controller == "corrected"
-    if corrected:
+    off = config.ablate
+    if corrected and off != "signed_distances":
         l_a, l_d = ev["l_a"], ev["l_d"]
-        e_h = ev["e_h"]
     else:
         l_a, l_d = jnp.abs(ev["l_a"]), jnp.abs(ev["l_d"])
-        e_h = -ev["e_h"]
+    e_h = ev["e_h"] if corrected and off != "e_h_sign" else -ev["e_h"]
     l_a = jnp.maximum(l_a, FLOOR)
     l_d = jnp.maximum(l_d, FLOOR)
     cos_e = jnp.clip(numerics.safe_div(l_a + l_d, ev["rho"], fallback=1.0), 0.0, 1.0)
@@ -86,14 +93,17 @@ def game_layer(config: Config, ev, x_A, xA_prev, t_edge, n_edge, v_Fc, tau,
     sdot_h = rate(g_t, g_prev) * rho + g_t * rho_dot
     sdot_v = rate(f_t, f_prev) * rho + f_t * rho_dot
     e_v = l_d - ell_D
-    law = config.law
+    law = "inverse" if off == "ppc_law" else config.law
     eh_dot = ppc_rate(e_h, s_h, sdot_h, p.K_h, law)
     ev_dot = ppc_rate(e_v, s_v, sdot_v, p.K_v, law)
     xA_t = jnp.sum(xA_dot * t_edge, axis=-1)
     if corrected:
         g_h = eh_dot + xA_t  # fix 1: e_h = <x_D - x_A, t>
-        g_n = ev_dot + ell_dot + jnp.sum(v_Fc * n_edge, axis=-1)  # fixes 2-4
-        u = g_h[:, None] * t_edge + g_n[:, None] * n_edge
+        g_n = ev_dot - ell_dot if off == "ellD_sign" else ev_dot + ell_dot
+        if off != "fence_ff":
+            g_n = g_n + jnp.sum(v_Fc * n_edge, axis=-1)  # fixes 2-4
+        normal = numerics.rot90(t_edge) if off == "gv_axis" else n_edge
+        u = g_h[:, None] * t_edge + g_n[:, None] * normal
     else:
         g_h = eh_dot + xA_t
         g_v = ev_dot - ell_dot
@@ -112,7 +122,7 @@ def plan_layer(config: Config, x_D, obs_dist, obs_unit, V_B, x_P, x_T, params):
     f_goal = p.K_Ta * (x_T - x_D)
     diff = x_D - x_P
     d2 = jnp.maximum(jnp.sum(diff * diff, axis=-1), 1e-6)
-    sign = 1.0 if config.controller == "corrected" else -1.0
+    sign = 1.0 if config.controller == "corrected" and config.ablate != "protected_sign" else -1.0
     f_prot = sign * p.K_Pr * diff / (d2**2)[:, None]
     f_obs = world.repulsion(obs_dist, obs_unit, p.K_r_ect, p.Gamma_ect)
     return numerics.saturate(jnp.sum(f_goal + f_prot + f_obs, axis=0), V_B)

@@ -42,6 +42,9 @@ STATIC, SINE, BOUNCE, WAYPOINT = range(4)
 
 CONTROLLERS = ("corrected", "printed")
 PPC_LAWS = ("standard", "inverse")
+ABLATIONS = ("e_h_sign", "gv_axis", "ellD_sign", "fence_ff", "ppc_law", "protected_sign", "signed_distances")
+"""Corrections of the corrected controller that ``Config.ablate`` can remove, one at a time
+(:mod:`jaxherd.escort`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +65,8 @@ class Config:
       record: keep the full trajectory as well as the summary.
       assignment: ``"auto"`` (exact enumeration for N <= 6, Hungarian beyond),
         ``"exact"`` or ``"hungarian"``.
+      ablate: ``""`` (the corrected controller) or one of :data:`ABLATIONS`: the
+        corrected controller with that one correction removed (for ablation studies).
     """
 
     N: int = 3
@@ -72,6 +77,7 @@ class Config:
     ppc_law: str | None = None
     record: bool = False
     assignment: str = "auto"
+    ablate: str = ""
 
     def __post_init__(self):
         if self.N < 3:
@@ -88,6 +94,9 @@ class Config:
             raise ValueError(f"ppc_law must be one of {PPC_LAWS}, got {self.ppc_law!r}")
         if self.assignment not in ("auto", "exact", "hungarian"):
             raise ValueError(f"assignment must be auto, exact or hungarian, got {self.assignment!r}")
+        if self.ablate and (self.ablate not in ABLATIONS or self.controller != "corrected"):
+            raise ValueError(f"ablate must be one of {ABLATIONS}, with the corrected controller, "
+                             f"got {self.ablate!r} with {self.controller!r}")
 
     @property
     def law(self) -> str:

@@ -4,17 +4,20 @@ error contraction), and the signs of the plan layer.
 
 Every expected number is written out from the formulas in the comments (no call
 to the code under test or to jaxherd.reference). Each layer is called eagerly on
-a few small arrays: nothing is compiled for the whole step.
+a few small arrays: nothing is compiled for the whole step. The ablations of
+``Config.ablate`` are each compiled (the two layers only) and compared with the
+corrected controller on the same states.
 """
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxherd import escort, geometry
-from jaxherd.types import Config, make_params
+from jaxherd.types import ABLATIONS, Config, make_params
 
 DT = 0.05
 
@@ -197,3 +200,62 @@ def test_plan_layer_attracts_to_the_safe_area_and_repels_from_the_protected_area
     # The print's attractive U_Pr = -K / (2 d^2) pulls the fence towards the protected area.
     toward = _plan("printed", K_Ta=0.0, K_Pr=2.0)
     np.testing.assert_allclose(toward, -away, rtol=1e-6)
+
+
+def _layers(config, x_D, params):
+    """The game layer (constructed state above, the defender at ``x_D``) and the plan layer."""
+    ev = geometry.edge_variables(jnp.asarray(X_A, jnp.float32), x_D, jnp.zeros((1, 2)),
+                                 jnp.asarray(T_EDGE, jnp.float32), jnp.asarray(N_EDGE, jnp.float32))
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    u = escort.game_layer(
+        config, ev, f32(X_A), f32(X_A - DT * XA_DOT), f32(T_EDGE), f32(N_EDGE), f32(V_FC), f32(TAU),
+        f32([ELL_D - 0.01]), f32([G_T - 0.02]), f32([F_T - 0.005]), jnp.asarray(True), params)[0]
+    v = escort.plan_layer(config, f32(PLAN_X_D), jnp.zeros((3, 0)), jnp.zeros((3, 0, 2)), jnp.float32(100.0),
+                          f32(PLAN_X_P), f32(PLAN_X_T), params)
+    return u[0], v
+
+
+_layers_jit = jax.jit(_layers, static_argnums=0)
+
+
+@pytest.fixture(scope="module")
+def corrected_layers():
+    p = make_params(**GAME, K_Ta=0.1, K_Pr=2.0)
+    out = {}
+    for name, x_D in (("off_edge", X_D), ("inside", np.array([[0.7, 0.3]]))):  # inside: l_d = -0.3
+        out[name] = [np.asarray(a) for a in _layers_jit(Config(dt=DT), jnp.asarray(x_D, jnp.float32), p)]
+    return p, out
+
+
+@pytest.mark.parametrize("ablate", ABLATIONS)
+def test_each_ablation_compiles_and_removes_its_correction(ablate, corrected_layers):
+    """Every variant jit-compiles; on the constructed states it differs from the corrected
+    controller exactly where its correction acts (hand differences for the linear ones)."""
+    p, base = corrected_layers
+    state = "inside" if ablate == "signed_distances" else "off_edge"
+    x_D = jnp.asarray(X_D if state == "off_edge" else [[0.7, 0.3]], jnp.float32)
+    u, v = (np.asarray(a) for a in _layers_jit(Config(dt=DT, ablate=ablate), x_D, p))
+    u0, v0 = base[state]
+    if ablate == "protected_sign":
+        np.testing.assert_array_equal(u, u0)
+        # The protected-area force (0, 2 * 0.5370370) flips: the fence velocity drops by twice it.
+        np.testing.assert_allclose(v0 - v, [0.0, 4 * (0.5 + 3 / 81)], rtol=1e-5, atol=1e-6)
+        return
+    np.testing.assert_array_equal(v, v0)
+    assert np.abs(u - u0).max() > 0.05
+    g_n = -u0[1]  # u0 = g_h t + g_n n with t = (1, 0), n = (0, -1)
+    expected_shift = dict(fence_ff=[0.0, 0.3], ellD_sign=[0.0, 2 * ELL_DOT], gv_axis=[0.0, 2 * g_n])
+    if ablate in expected_shift:  # u - u0 = -(change of g_n) n, or g_n (T t - n) = 2 g_n (0, 1)
+        np.testing.assert_allclose(u - u0, expected_shift[ablate], atol=1e-5)
+    if ablate == "e_h_sign":
+        assert u[1] == u0[1] and u[0] > u0[0]  # pushed further off along t instead of back
+    if ablate == "ppc_law":
+        s_h, sdot_h = G_T * RHO, G_DOT * RHO + G_T * RHO_DOT
+        assert u[0] == pytest.approx(_ppc(0.7, s_h, sdot_h, 3.0, inverse=True) + 0.4, abs=1e-4)
+
+
+def test_ablate_is_checked():
+    with pytest.raises(ValueError, match="ablate must be one of"):
+        Config(ablate="tan_cot")
+    with pytest.raises(ValueError, match="with the corrected controller"):
+        Config(controller="printed", ablate="fence_ff")
