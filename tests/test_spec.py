@@ -112,7 +112,8 @@ def test_duration_sets_every_cells_horizon_from_its_dt():
     spec = parse_spec({"sweep": {"episodes_per_cell": 1, "duration": 200},
                        "axes": {"dt": [0.05, 0.025, 0.0125]}})
     assert [spec.config(v).horizon for v in spec.cells()] == [4000, 8000, 16000]
-    assert spec.hash != parse_spec({"sweep": {"episodes_per_cell": 1}, "axes": {"dt": [0.05, 0.025, 0.0125]}}).hash
+    plain = parse_spec({"sweep": {"episodes_per_cell": 1}, "axes": {"dt": [0.05, 0.025, 0.0125]}})
+    assert spec.hash != plain.hash
     # Without duration, an old spec's hash is what it was (resume keeps working).
     assert "duration" not in parse_spec({"sweep": {"episodes_per_cell": 1}}).canonical()
 
@@ -153,7 +154,8 @@ BAD = [
      "[axes] horizon: [sweep] duration sets every cell's horizon"),
     ("bad_duration", HEAD + "duration = -1.0\n", "[sweep] duration: must be a number of seconds > 0"),
     ("bool_duration", HEAD + "duration = true\n", "[sweep] duration: must be a number of seconds > 0"),
-    ("huge_duration", HEAD + "duration = 1e9\n", "horizon (duration / dt): must be an integer in [1, 16777216]"),
+    ("huge_duration", HEAD + "duration = 1e9\n",
+     "horizon (duration / dt): must be an integer in [1, 16777216]"),
     ("dt_against_eps_P", HEAD + "dt = 0.05\n[axes]\neps_P = [0.5, 0.05]\n",
      "cell 1 (eps_P = 0.05): dt: must be at most eps_P / V_A = 0.04167 s"),
     ("wrong_type_fixed", F + 'eps_P = "0.5"\n', "[fixed] eps_P: must be a number"),
