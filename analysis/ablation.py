@@ -16,40 +16,25 @@ import json
 import sys
 import time
 
-import jax
 import numpy as np
 
 from jaxherd import batch, scenarios
+from jaxherd.sweep import wilson_interval
 from jaxherd.types import ABLATIONS, OUTCOMES, Config
 
-Z95 = 1.959964
 QUANTILES = (0.05, 0.5, 0.95)
-
-
-def wilson(k: int, n: int) -> tuple[float, float]:
-    """95 % Wilson score interval of a proportion k / n."""
-    p = k / n
-    centre = (p + Z95**2 / (2 * n)) / (1 + Z95**2 / n)
-    half = Z95 * np.sqrt(p * (1 - p) / n + Z95**2 / (4 * n**2)) / (1 + Z95**2 / n)
-    return max(centre - half, 0.0), min(centre + half, 1.0)
 
 
 def run(ablate: str, episodes: int, chunk: int, seed: int) -> dict:
     """Summaries of ``episodes`` paper episodes with one correction removed, as NumPy arrays."""
-    params = scenarios.scenario_params("paper")
-    parts = []
-    for start in range(0, episodes, chunk):
-        index = np.arange(start, start + chunk)
-        keys = jax.vmap(lambda e: batch.episode_key(seed, 0, e))(index)
-        s = batch.run_batch(keys, Config(ablate=ablate), batch.broadcast_params(params, chunk), "paper")
-        parts.append({k: np.asarray(v) for k, v in s._asdict().items()})
-    return {k: np.concatenate([p[k] for p in parts])[:episodes] for k in parts[0]}
+    return batch.run_cell("paper", Config(ablate=ablate), scenarios.scenario_params("paper"), episodes,
+                          seed=seed, chunk=chunk)
 
 
 def row(ablate: str, out: dict) -> dict:
     n = len(out["outcome"])
     rates = {name: float(np.mean(out["outcome"] == i)) for i, name in enumerate(OUTCOMES)}
-    lo, hi = wilson(int(np.sum(out["outcome"] == 0)), n)
+    lo, hi = (float(b) for b in wilson_interval(int(np.sum(out["outcome"] == 0)), n))
     escorted = out["escort_time"] > 0
     q = np.quantile(out["min_J"][escorted], QUANTILES) if escorted.any() else [float("nan")] * 3
     quantiles = {f"min_J_q{round(100 * a):02d}": float(v) for a, v in zip(QUANTILES, q, strict=True)}

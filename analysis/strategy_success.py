@@ -19,35 +19,20 @@ import json
 import sys
 import time
 
-import jax
 import numpy as np
 
 from jaxherd import batch, scenarios
+from jaxherd.sweep import wilson_interval
 from jaxherd.types import OUTCOMES, STRATEGIES, SUCCESS, Config, strategy_weights
 
 WORLDS = ("paper", "random")
-Z95 = 1.959964
 R_E_BINS = (0.5, 0.7, 0.9, 1.2)
-
-
-def wilson(k: int, n: int) -> tuple[float, float]:
-    """95 % Wilson score interval of a proportion k / n."""
-    p = k / n
-    centre = (p + Z95**2 / (2 * n)) / (1 + Z95**2 / n)
-    half = Z95 * np.sqrt(p * (1 - p) / n + Z95**2 / (4 * n**2)) / (1 + Z95**2 / n)
-    return centre - half, centre + half
 
 
 def run(world: str, strategy: str, cell: int, episodes: int, chunk: int, seed: int) -> dict:
     """Summaries of ``episodes`` episodes of one world and strategy, as NumPy arrays."""
     params = scenarios.scenario_params(world, **strategy_weights(strategy))
-    parts = []
-    for start in range(0, episodes, chunk):
-        index = np.arange(start, start + chunk)
-        keys = jax.vmap(lambda e: batch.episode_key(seed, cell, e))(index)
-        s = batch.run_batch(keys, Config(), batch.broadcast_params(params, chunk), world)
-        parts.append({k: np.asarray(v) for k, v in s._asdict().items()})
-    return {k: np.concatenate([p[k] for p in parts])[:episodes] for k in parts[0]}
+    return batch.run_cell(world, Config(), params, episodes, seed=seed, cell=cell, chunk=chunk)
 
 
 def main(argv=None):
@@ -66,7 +51,7 @@ def main(argv=None):
             n = len(out["outcome"])
             counts = {name: int(np.sum(out["outcome"] == i)) for i, name in enumerate(OUTCOMES)}
             ok = out["outcome"] == SUCCESS
-            lo, hi = wilson(counts["success"], n)
+            lo, hi = (float(b) for b in wilson_interval(counts["success"], n))
             escort = float(np.median(out["escort_time"][ok])) if ok.any() else None
             rows.append(dict(world=world, strategy=strategy, cell=10 * w + s, n=n, **counts,
                              ci_low=lo, ci_high=hi, median_escort_time=escort))

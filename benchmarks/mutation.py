@@ -42,6 +42,7 @@ ESC, CAP, GEO, DES, IO, SWP = ("jaxherd/escort.py", "jaxherd/capture.py", "jaxhe
 T_ESC, T_CAP, T_GEO, T_DES = ("tests/test_escort.py", "tests/test_capture.py", "tests/test_geometry.py",
                               "tests/test_design.py")
 T_IO = "tests/test_io.py"
+EVT, SIM, T_EVT = "jaxherd/events.py", "jaxherd/sim.py", "tests/test_events.py"
 _LOCAL_WRITE = """            with open(tmp, "wb") as f:
                 write(_faulty(f, path))
                 f.flush()
@@ -77,6 +78,20 @@ MUTANTS = [
            "return (theta, opt_state", "tests/test_adversary.py -k adam_optimises"),
     Mutant("wilson_half_halved", SWP, "half = z * np.sqrt(", "half = 0.5 * z * np.sqrt(",
            "tests/test_sweep.py::test_cells_table tests/test_sweep.py::test_wilson_interval_hand_values"),
+    Mutant("entry_at_samples_only", EVT, "crossing = (b < 0) & (disc > 0) & (root <= 1.0)",
+           "crossing = (b < 0) & (disc > 0) & (root <= 0.0)", T_EVT),
+    Mutant("entry_larger_root", EVT,
+           "root = numerics.safe_div(c, -b + numerics.safe_sqrt(disc), fallback=NEVER)",
+           "root = numerics.safe_div(-b + numerics.safe_sqrt(disc), a, fallback=NEVER)", T_EVT),
+    Mutant("exit_ignores_start", EVT, "return jnp.where(jnp.min(inside0, axis=-1) < 0, 0.0, s)", "return s",
+           T_EVT),
+    Mutant("tie_to_the_last", SIM, "earlier = s_k <= first", "earlier = s_k < first", T_EVT),
+    Mutant("breach_dropped", SIM, "EVENT_PRIORITY = (COLLISION, CONTACT, INTRUSION, BREACH, SUCCESS)",
+           "EVENT_PRIORITY = (COLLISION, CONTACT, INTRUSION, SUCCESS, SUCCESS)",
+           f"{T_EVT} tests/test_sim.py::test_printed_controller_fails"),
+    Mutant("swept_minimum_to_the_end", SIM, "dist = events.min_distance(agents0 - state.centres[m], "
+           "agents1 - centres1[m], s_end)", "dist = events.min_distance(agents0 - state.centres[m], "
+           "agents1 - centres1[m], 1.0)", T_EVT),
 ]
 
 

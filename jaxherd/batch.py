@@ -178,6 +178,29 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
     return sharded(keys, params)
 
 
+def run_cell(scenario: str, config: Config, params: Params, episodes: int, seed: int = 0, cell: int = 0,
+             chunk: int = 512) -> dict:
+    """Episodes ``0 .. episodes - 1`` of one sweep cell, in compiled chunks.
+
+    Args:
+      scenario: scenario name or spec path.
+      config: static configuration.
+      params: one design (no batch axis), shared by every episode.
+      episodes: how many episodes; keys :func:`episode_key` ``(seed, cell, e)``.
+      chunk: episodes per :func:`run_batch` call (one compile for all chunks).
+
+    Returns:
+      ``{field: np.ndarray [episodes]}`` for every :class:`Summary` field.
+    """
+    chunk = min(chunk, episodes)
+    parts = []
+    for start in range(0, episodes, chunk):
+        keys = jax.vmap(lambda e: episode_key(seed, cell, e))(np.arange(start, start + chunk))
+        summary = run_batch(keys, config, broadcast_params(params, chunk), scenario)
+        parts.append({k: np.asarray(v) for k, v in summary._asdict().items()})
+    return {k: np.concatenate([p[k] for p in parts])[:episodes] for k in parts[0]}
+
+
 def broadcast_params(params: Params, batch: int) -> Params:
     """Give every leaf of ``params`` a leading batch axis of size ``batch``."""
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), params)

@@ -206,9 +206,11 @@ def cmd_run(args) -> int:
           f"speed {s['speed_fraction']:.2f} V_A)")
     print(f"capture_time   {s['capture_time']:.2f} s")
     print(f"escort_time    {s['escort_time']:.2f} s")
+    print(f"event_time     {s['event_time']:.3f} s (when the episode ended, judged in continuous time)")
     print(f"min_J          {s['min_J']:.4f} (alpha_V)   min_J_hat {s['min_J_hat']:.4f} (alpha_hat)")
     print(f"pc_events      {s['pc_events']}")
-    print(f"min_clearance  {s['min_clearance']:.3f} m   peak defender speed {s['peak_speed']:.2f} m/s")
+    print(f"min_clearance  {s['min_clearance']:.3f} m   min_gap {s['min_gap']:.3f} m   "
+          f"peak defender speed {s['peak_speed']:.2f} m/s")
     if args.plot:
         print(f"plot           {args.plot}")
     return 0

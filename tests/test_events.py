@@ -201,6 +201,24 @@ def test_swept_entry_agrees_with_dense_sampling(coords, radius):
         assert chord <= 1.5 / 64 or (-b / a) >= 1 - 1.5 / 64 or c <= 0  # a graze between samples
 
 
+_polygon_exit = jax.jit(events.polygon_exit)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.0, 1.0), min_size=3, max_size=3), st.lists(st.floats(-1.0, 1.0), min_size=3,
+                                                                        max_size=3))
+def test_fence_exit_is_the_end_sample_and_the_first_edge_crossing(inside0, inside1):
+    """From inside, the attacker has left the (convex, translating) fence within the period iff it is
+    outside at the end, and it left at the earliest edge crossing: no exit and re-entry between samples."""
+    i0, i1 = np.asarray(inside0, np.float32), np.asarray(inside1, np.float32)
+    s = float(_polygon_exit(jnp.asarray(i0), jnp.asarray(i1)))
+    assert (s <= 1.0) == bool(np.min(i1) < 0)
+    if s <= 1.0:
+        grid = np.linspace(0.0, 1.0, 4097)
+        path = np.min(i0[None] + grid[:, None] * (i1 - i0)[None], axis=1)
+        assert s <= grid[np.argmax(path < 0)] + 1e-5 and np.all(path[grid < s - 1e-5] >= -1e-6)
+
+
 def test_gradients_are_finite_at_degenerate_pairs():
     def f(d0, d1):
         return events.disc_entry(d0, d1, 0.1) * 0 + events.min_distance(d0, d1, 1.0)
