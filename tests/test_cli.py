@@ -46,7 +46,8 @@ def test_run_json_and_plot(tmp_path, capsys):
     assert cli.main(["run", "--scenario", "paper", "--seed", "0", "--json", "--plot", str(png)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["outcome"] == "success"
-    assert 4 <= out["capture_time"] <= 10 and 50 <= out["escort_time"] <= 100
+    assert out["capture_time"] == pytest.approx(6.05, abs=1e-5)
+    assert out["escort_time"] == pytest.approx(69.45, abs=1e-4)
     assert out["min_J"] > 0
     assert png.stat().st_size > 10_000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

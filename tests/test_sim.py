@@ -36,12 +36,18 @@ def run_steps(key, state, config, params, n, step_fn):
 
 
 def test_paper_episode_reproduces_the_paper(paper_config):
+    """The deterministic paper episode, pinned. Counts exactly; the times are whole periods (float32
+    rounding only); min_J and the event time to 2e-4: rewrites of the step that changed its last bits
+    moved them by under 1e-6 (three variants in the session that pinned them), and 2e-4 is far below
+    the spread of min_J between episodes (0.13-0.15 m over randomised paper episodes)."""
     s = batch.simulate("paper", seed=0, config=paper_config).summary
-    assert s["outcome_name"] == "success"
-    assert 4.0 <= s["capture_time"] <= 10.0
-    assert 50.0 <= s["escort_time"] <= 100.0
-    assert s["min_J"] > 0 and s["breaches"] == 0
-    assert s["pc_events"] > 0
+    assert s["outcome_name"] == "success" and s["breaches"] == 0
+    assert s["steps"] == 1510 and s["pc_events"] == 12
+    assert s["capture_time"] == pytest.approx(6.05, abs=1e-5)
+    assert s["escort_time"] == pytest.approx(69.45, abs=1e-4)
+    assert s["event_time"] == pytest.approx(75.4507, abs=2e-4)
+    assert s["min_J"] == pytest.approx(0.14152, abs=2e-4)
+    assert s["min_J_hat"] == pytest.approx(0.04445, abs=2e-4)
 
 
 def test_corrected_controller_herds_randomised_paper_episodes(batch256):
