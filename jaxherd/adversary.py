@@ -42,6 +42,14 @@ subgradients. Every operation on the path is a safe one
 uninformative (an attack ended by contact has zero gradient after contact),
 the cross-entropy method searches the same parameters without it.
 
+Judgement. The step judges every period in continuous time
+(:mod:`jaxherd.events`): a rollout ends in BREACH only if the attacker left
+the fence before any other event of its period (a contact first is a
+defender win), so a breach found is a breach between the samples too. The
+exact fence margin is taken at the ends of the periods; the attacker's
+distance inside the translating fence is linear within a period, so its
+minimum over continuous time is at a sample.
+
 What a result means: a breach found is a counterexample (replay it with
 :func:`replay_attack`); none found is evidence, not proof: the search is
 local, over one family of attackers, one start and a finite window.
