@@ -101,6 +101,20 @@ def assert_agree(jax_state, ref_state, where=""):
             np.testing.assert_array_equal(value, want, err_msg=f"{name} {where}")
 
 
+def test_the_oracle_imports_nothing_of_what_it_checks():
+    """The oracle stays independent: numpy and the standard library only, no jax, no jaxherd."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(reference.__file__).read_text())
+    imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for alias in node.names}
+    imported |= {(node.module or "").split(".")[0] for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom) and node.level == 0}
+    assert not imported & {"jax", "jaxlib", "jaxherd", "optax"}, imported
+    assert all(node.level == 0 for node in ast.walk(tree) if isinstance(node, ast.ImportFrom))
+
+
 def test_constants_match_the_jax_modules():
     assert reference.TINY == numerics.TINY
     assert reference.FAR == geometry.FAR
