@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from jaxherd import design, events, geometry, reference, sim, world
@@ -178,20 +178,25 @@ def test_no_event_keeps_running_and_sampled_events_are_never_missed():
 # --- the functions themselves ----------------------------------------------------------------------
 
 _disc_entry = jax.jit(events.disc_entry)
+F32 = dict(width=32, allow_subnormal=False)  # XLA's CPU code flushes float32 subnormals to zero
 _min_distance = jax.jit(events.min_distance)
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4), st.floats(0.05, 0.5))
+@given(st.lists(st.floats(-1.0, 1.0, **F32), min_size=4, max_size=4), st.floats(0.0625, 0.5, **F32))
 def test_swept_entry_agrees_with_dense_sampling(coords, radius):
     """On a straight segment, the swept entry equals sampling at dt/64 up to one sub-period."""
     d0, d1 = np.array(coords[:2]), np.array(coords[2:])
+    w = d1 - d0
+    closest = np.linalg.norm(d0 + (np.clip(-(d0 @ w) / (w @ w), 0, 1) if w @ w > 0 else 0.0) * w)
+    # float32 against float64: a path that touches the disc to within rounding may go either way.
+    margins = [np.linalg.norm(d0), np.linalg.norm(d1), closest]
+    assume(min(abs(m - radius) for m in margins) > 1e-5)
     s = float(_disc_entry(jnp.asarray(d0, jnp.float32), jnp.asarray(d1, jnp.float32), radius))
     grid = np.linspace(0.0, 1.0, 65)
     inside = np.linalg.norm(d0 + grid[:, None] * (d1 - d0), axis=1) < radius
     if inside.any():  # the dense samples see it: the swept test saw it no later
         assert s <= grid[inside.argmax()] + 1e-5
-    w = d1 - d0
     a, b, c = w @ w, d0 @ w, d0 @ d0 - radius**2
     chord = 2 * np.sqrt(max(b * b - a * c, 0.0)) / a if a > 0 else 0.0
     if s <= 1.0 and c > 0 and chord > 1.5 / 64 and (-b / a) < 1 - 1.5 / 64:
@@ -205,8 +210,8 @@ _polygon_exit = jax.jit(events.polygon_exit)
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.floats(0.0, 1.0), min_size=3, max_size=3), st.lists(st.floats(-1.0, 1.0), min_size=3,
-                                                                        max_size=3))
+@given(st.lists(st.floats(0.0, 1.0, **F32), min_size=3, max_size=3),
+       st.lists(st.floats(-1.0, 1.0, **F32), min_size=3, max_size=3))
 def test_fence_exit_is_the_end_sample_and_the_first_edge_crossing(inside0, inside1):
     """From inside, the attacker has left the (convex, translating) fence within the period iff it is
     outside at the end, and it left at the earliest edge crossing: no exit and re-entry between samples."""
@@ -215,7 +220,9 @@ def test_fence_exit_is_the_end_sample_and_the_first_edge_crossing(inside0, insid
     assert (s <= 1.0) == bool(np.min(i1) < 0)
     if s <= 1.0:
         grid = np.linspace(0.0, 1.0, 4097)
-        path = np.min(i0[None] + grid[:, None] * (i1 - i0)[None], axis=1)
+        i0d, i1d = i0.astype(np.float64), i1.astype(np.float64)
+        path = np.min(i0d[None] + grid[:, None] * (i1d - i0d)[None], axis=1)
+        path[-1] = np.min(i1d)  # exactly the end sample
         assert s <= grid[np.argmax(path < 0)] + 1e-5 and np.all(path[grid < s - 1e-5] >= -1e-6)
 
 
@@ -269,8 +276,13 @@ def test_oracle_judges_random_periods_alike(v):
     f32 = [np.asarray(np.asarray(x, np.float32), np.float64) for x in (x_A0, x_A1, x_D0, x_D1, c_F0, c_F1)]
     p = reference._as_params(PARAMS)
     dsn = reference.design(p, 3)
-    want = reference.judge_period(state, p, 3, (f32[0], f32[2], f32[4]), (f32[1], f32[3], f32[5]),
-                                  np.asarray(centres1, np.float64), True, dsn["eps_B"],
+    start, end, c1 = (f32[0], f32[2], f32[4]), (f32[1], f32[3], f32[5]), np.asarray(centres1, np.float64)
+    # float32 against float64: skip periods that graze a disc or end on a fence line to within rounding.
+    clearance, gap = reference.swept_minima(state, start[:2], end[:2], c1, 1.0)
+    B1 = reference.beacons(f32[5], dsn["eps_B"], 3)
+    end_inside = np.min(-np.sum((f32[1] - B1) * reference.edge_frames(3)[1], axis=-1))
+    assume(min(abs(clearance - R), abs(gap - R), abs(end_inside)) > 1e-4)
+    want = reference.judge_period(state, p, 3, start, end, c1, True, dsn["eps_B"],
                                   reference.edge_frames(3)[1])
     if want["event"] is None:
         assert got == RUNNING

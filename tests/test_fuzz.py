@@ -37,13 +37,15 @@ BAD = {
     ("sweep", "episodes_per_cell"): st.one_of(BAD_INT, st.just(0)),
     ("sweep", "seed"): st.one_of(st.integers(2**32, 2**80), st.integers(max_value=-1), WRONG),
     ("sweep", "horizon"): st.one_of(st.integers(2**24 + 1, 2**80), st.integers(max_value=0), WRONG),
-    ("sweep", "dt"): st.one_of(st.floats(0.2, 1e300), st.floats(max_value=0.0), WRONG),
+    # dt is bounded by eps_P / V_A, at most 2.0 / 0.5 = 4 s for the valid values above.
+    ("sweep", "dt"): st.one_of(st.floats(4.5, 1e300), st.floats(max_value=0.0), WRONG),
     ("axes", "K_p"): st.one_of(st.just([]), st.fixed_dictionaries(
         {"start": st.just(1.1), "stop": st.just(3.0), "num": st.integers(100_001, 10**15)}),
         st.lists(WRONG, min_size=1, max_size=2)),
     ("axes", "alpha_hat"): st.lists(st.one_of(st.floats(1.0, 1e300), st.floats(max_value=0.0), WRONG),
                                     min_size=1, max_size=2),
-    ("fixed", "eps_P"): st.one_of(st.floats(1e-6, 0.2), st.floats(max_value=0.0), WRONG),
+    # Below dt V_A for every valid dt (>= 0.001) and V_A (>= 0.5): refused by the period bound.
+    ("fixed", "eps_P"): st.one_of(st.floats(1e-9, 4e-4), st.floats(max_value=0.0), WRONG),
     ("fixed", "V_A"): st.one_of(st.floats(3.0, 1e300), st.floats(max_value=0.0), WRONG),
     ("fixed", "N"): st.one_of(st.integers(min_value=9, max_value=2**70), st.integers(max_value=2), WRONG),
     ("fixed", "bogus"): st.integers(),
@@ -154,7 +156,7 @@ def refused_argvs(draw):
         value = draw(st.one_of(INT_FLAGS[flag].map(str), TEXT.filter(lambda t: not t.strip().lstrip("+-")
                                                                      .isdigit())))
     elif flag == "--dt":
-        value = draw(st.one_of(st.floats(0.2, 1e300), st.floats(max_value=0.0), st.just(math.nan),
+        value = draw(st.one_of(st.floats(0.42, 1e300), st.floats(max_value=0.0), st.just(math.nan),
                                st.just(math.inf)).map(repr))
     elif flag == "--set":
         name = draw(st.sampled_from(["alpha_hat", "eps_P", "V_A", "bogus", ""]))
