@@ -89,9 +89,8 @@ MUTANTS = [
     Mutant("breach_dropped", SIM, "EVENT_PRIORITY = (COLLISION, CONTACT, INTRUSION, BREACH, SUCCESS)",
            "EVENT_PRIORITY = (COLLISION, CONTACT, INTRUSION, SUCCESS, SUCCESS)",
            f"{T_EVT} tests/test_sim.py::test_printed_controller_fails"),
-    Mutant("swept_minimum_to_the_end", SIM, "dist = events.min_distance(agents0 - state.centres[m], "
-           "agents1 - centres1[m], s_end)", "dist = events.min_distance(agents0 - state.centres[m], "
-           "agents1 - centres1[m], 1.0)", T_EVT),
+    Mutant("swept_minimum_to_the_end", SIM, "dist = events.min_distance(rel0, rel1, s_end)",
+           "dist = events.min_distance(rel0, rel1, 1.0)", T_EVT),
 ]
 
 

@@ -1,7 +1,7 @@
 """Reach-avoid geometry: Apollonius circles, the judgment function J, edge
 variables of a fence side, and distances to polygons and circular obstacles.
 
-Conventions (PAPER_NOTES): beacons are counter-clockwise, B_i at angle i*lambda;
+Conventions (docs/controller.md): beacons are counter-clockwise, B_i at angle i*lambda;
 edge DL_i = B_i B_{i+1}; t_i is its unit direction and n_out = -T t_i its
 outward normal (T rotates counter-clockwise, so T t_i points inward).
 """
@@ -106,6 +106,17 @@ def edge_variables(x_A, x_D, B_i, t, n_out):
     return dict(l_a=l_a, l_d=l_d, sin_phi=sin_phi, e_h=e_h, rho=rho)
 
 
+def edge_inner_distances(p, vertices, n_out):
+    """Signed inward distance of ``p`` to each edge line of a polygon ``[n]`` (positive inside).
+
+    Args:
+      p: point ``[2]``.
+      vertices: ``[n, 2]`` with edge i from vertex i to i + 1.
+      n_out: outward unit normals ``[n, 2]``.
+    """
+    return -jnp.sum((p - vertices) * n_out, axis=-1)
+
+
 def polygon_inner_distance(p, vertices, n_out):
     """Signed distance of ``p`` inside a convex polygon (positive inside).
 
@@ -118,7 +129,7 @@ def polygon_inner_distance(p, vertices, n_out):
       vertices: ``[n, 2]`` with edge i from vertex i to i + 1.
       n_out: outward unit normals ``[n, 2]``.
     """
-    return jnp.min(-jnp.sum((p - vertices) * n_out, axis=-1))
+    return jnp.min(edge_inner_distances(p, vertices, n_out))
 
 
 def obstacle_distance(p, centres, radii, mask):

@@ -143,16 +143,16 @@ def _judge(state: State, config: Config, p: Params, start, end, centres1, escort
     agents1 = jnp.concatenate([x_A1[None], x_D1], axis=0)
     # One obstacle slot at a time (M is static): elementwise over the agents, then a running
     # minimum, which XLA's CPU code runs several times faster than one reduction over [N + 1, M].
+    rel = [(agents0 - state.centres[m], agents1 - centres1[m]) for m in range(obs.radius.shape[0])]
     s_obs = jnp.full(n + 1, events.NEVER, x_A.dtype)
-    for m in range(obs.radius.shape[0]):
-        entry = events.disc_entry(agents0 - state.centres[m], agents1 - centres1[m],
-                                  obs.radius[m] + p.agent_radius)
+    for m, (rel0, rel1) in enumerate(rel):
+        entry = events.disc_entry(rel0, rel1, obs.radius[m] + p.agent_radius)
         s_obs = jnp.minimum(s_obs, jnp.where(obs.mask[m], entry, events.NEVER))
     gap0, gap1 = x_A - x_D, x_A1 - x_D1  # [N, 2]
     s_contact = events.disc_entry(gap0, gap1, p.agent_radius)
     s_intrusion = events.disc_entry(x_A - state.x_P, x_A1 - state.x_P, state.r_P)
-    inside0 = -jnp.sum((x_A - geometry.beacons(c_F, eps_B, n)) * n_out, axis=-1)
-    inside1 = -jnp.sum((x_A1 - geometry.beacons(c_F1, eps_B, n)) * n_out, axis=-1)
+    inside0 = geometry.edge_inner_distances(x_A, geometry.beacons(c_F, eps_B, n), n_out)
+    inside1 = geometry.edge_inner_distances(x_A1, geometry.beacons(c_F1, eps_B, n), n_out)
     s_breach = jnp.where(escorting, events.polygon_exit(inside0, inside1), events.NEVER)
     s_success = jnp.where(escorting, events.disc_entry(x_A - state.x_T, x_A1 - state.x_T, state.r_T),
                           events.NEVER)
@@ -172,8 +172,8 @@ def _judge(state: State, config: Config, p: Params, start, end, centres1, escort
     s_end = jnp.where(finite & happened, first, 1.0)
 
     clearance = jnp.full(n + 1, geometry.FAR, x_A.dtype)
-    for m in range(obs.radius.shape[0]):
-        dist = events.min_distance(agents0 - state.centres[m], agents1 - centres1[m], s_end) - obs.radius[m]
+    for m, (rel0, rel1) in enumerate(rel):
+        dist = events.min_distance(rel0, rel1, s_end) - obs.radius[m]
         clearance = jnp.minimum(clearance, jnp.where(obs.mask[m], dist, geometry.FAR))
     judged = Judged(
         finite=finite,
@@ -263,7 +263,6 @@ def _step(key, state: State, config: Config, params: Params, u_A=None, escort_on
     outcome, s_end, judged = _judge(state, config, p, (x_A, x_D, c_F), (x_A1, x_D1, c_F1), centres1,
                                     escorting, dsn.eps_B, n_all)
 
-    speeds = numerics.safe_norm(u_D)
     speeds = numerics.safe_norm(u_D)
     new = State(
         step=state.step + 1, x_A=x_A1, x_D=x_D1, stage=stage, r_pc=r_pc,
