@@ -1,7 +1,7 @@
 """Defender-to-target assignment at each pursuit-circle event.
 
 The paper's MIQCP minimises travel time plus the overlap length of pairs of
-paths; the overlap of two generic straight paths is zero, so (PAPER_NOTES) a
+paths; the overlap of two generic straight paths is zero, so (docs/controller.md) a
 penalty per pair of crossing paths is the useful substitute. For N <= 6 all N!
 permutations are enumerated (exact); beyond, the linear part is solved by
 ``optax.assignment.hungarian_algorithm``.

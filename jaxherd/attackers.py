@@ -2,7 +2,7 @@
 for all of them: the strategy is a traced code drawn per episode.
 
 Every strategy shares the risk-averse part of the Section V attacker
-(PAPER_NOTES): APF evasion from any defender within its escape range R_e
+(docs/controller.md): APF evasion from any defender within its escape range R_e
 (both stages; it is what makes herding possible), and mild obstacle
 avoidance. In the capture stage every strategy drives for the protected area
 (there is no fence to break yet); in the escort they differ:

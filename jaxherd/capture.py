@@ -46,7 +46,7 @@ def tracking_control(x_D, targets_of_defender, obs_dist, obs_unit, params):
 
 
 def capture_complete(x_A, x_D, slot, r_pc, eps_D, eps_B, params, n: int):
-    """PAPER_NOTES' test: every defender within ``capture_tol`` of its target,
+    """The test of docs/controller.md: every defender within ``capture_tol`` of its target,
     the attacker inside the fence and every J (with alpha_V) positive."""
     targets = geometry.formation_targets(r_pc, eps_D, n)
     near = jnp.all(numerics.safe_norm(x_D - targets[slot]) < params.capture_tol)

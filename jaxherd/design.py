@@ -1,7 +1,7 @@
 """Formation design (Theorem 2, Appendix B) and the beacon speed bound (Theorem 3).
 
 Written in jnp so that the design is jittable, vmappable and differentiable in
-alpha_hat, K_p and eps_P. Per PAPER_NOTES the design ratio alpha_hat is used
+alpha_hat, K_p and eps_P. As docs/controller.md reads Theorem 2, the design ratio alpha_hat is used
 everywhere in Theorem 2, and eps_B is the fence *circumradius*
 (eps_D - l_Xi_min) / cos(lambda/2), not the printed min f.
 """

@@ -1,7 +1,7 @@
 """Escort stage: the game layer (prescribed-performance reach-avoid control of
 each defender on its fence edge) and the plan layer (fence motion).
 
-``controller="corrected"`` applies PAPER_NOTES fixes 1-6 and the repulsive
+``controller="corrected"`` applies fixes 1-6 of docs/controller.md and the repulsive
 protected area; ``"printed"`` transcribes the paper's formulas as printed
 (with the numerical guards of fix 6, which change no formula).
 

@@ -11,7 +11,7 @@ A scenario is a TOML spec (the format of the sweep specs)::
 ``paper`` and ``random`` ship with the package (``jaxherd/scenario_specs``);
 wherever a name works, so does a path to a spec file. The builders:
 
-- ``paper``: Table I and the Section V layout of PAPER_NOTES, randomised per
+- ``paper``: Table I and the Section V layout of docs/controller.md, randomised per
   episode (obstacle centres jittered by +- ``obstacle_jitter`` per axis,
   moving-obstacle phases drawn when ``random_phase`` is 1; with both 0 it is
   the paper's exact layout); the attacker's traits are drawn from the

@@ -56,7 +56,7 @@ class Config:
       M: number of obstacle slots (unused slots are masked out).
       horizon: number of control periods simulated.
       dt: control period [s].
-      controller: ``"corrected"`` (PAPER_NOTES fixes 1-6, repulsive protected
+      controller: ``"corrected"`` (fixes 1-6 of docs/controller.md, repulsive protected
         area) or ``"printed"`` (the game and plan layers exactly as printed).
       ppc_law: ``"standard"`` prescribed-performance feedback ``-K eps s`` or
         ``"inverse"`` (the exact inversion of eps_dot = -K eps, which has the
@@ -114,7 +114,7 @@ class Config:
 class Params(NamedTuple):
     """Traced design and scenario parameters (every leaf an array).
 
-    Scalars unless noted; units SI. Defaults are Table I and PAPER_NOTES for
+    Scalars unless noted; units SI. Defaults are Table I and docs/controller.md for
     the paper world, and a moderate random world for ``sample_world``. A field
     marked RANGE (:data:`RANGE_PARAMS`) is a number or a pair [lo, hi]: each
     episode draws its value uniformly from it at reset and keeps it in its
