@@ -79,6 +79,7 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
     zero = jnp.zeros((), dtype)
     inf = jnp.asarray(jnp.inf, dtype)
     centres = world.obstacle_centres(obstacles, zero)
+    centres_next = world.obstacle_centres(obstacles, jnp.asarray(config.dt, dtype))
     obs_dist, obs_unit = world.agent_geometry(x_A, x_D, centres, obstacles)
     return State(
         step=jnp.zeros((), jnp.int32), x_A=x_A, x_D=x_D,
@@ -91,7 +92,8 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
         strategy=traits.strategy, escape_range=traits.escape_range,
         speed_fraction=traits.speed_fraction, headings=traits.headings,
         x_P=x_P, r_P=r_P, x_T=x_T, r_T=r_T,
-        obstacles=obstacles, centres=centres, obs_dist=obs_dist, obs_unit=obs_unit,
+        obstacles=obstacles, centres=centres, centres_next=centres_next,
+        obs_dist=obs_dist, obs_unit=obs_unit,
         alive=jnp.asarray(True), outcome=jnp.asarray(RUNNING, jnp.int32),
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=jnp.zeros((), jnp.int32),
         event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
@@ -258,7 +260,10 @@ def _step(key, state: State, config: Config, params: Params, u_A=None, escort_on
     x_A1 = x_A + dt * u_A
     x_D1 = x_D + dt * u_D
     c_F1 = c_F + dt * v_Fc
-    centres1 = world.obstacle_centres(obs, (state.step + 1).astype(dtype) * dt)
+    # The end-of-period centres were evaluated last period: carried, they are computed once, where
+    # XLA would otherwise recompute every slot's closed form inside each test that reads one slot.
+    centres1 = state.centres_next
+    centres2 = world.obstacle_centres(obs, (state.step + 2).astype(dtype) * dt)
     obs_dist, obs_unit = world.agent_geometry(x_A1, x_D1, centres1, obs)
     outcome, s_end, judged = _judge(state, config, p, (x_A, x_D, c_F), (x_A1, x_D1, c_F1), centres1,
                                     escorting, dsn.eps_B, n_all)
@@ -273,7 +278,7 @@ def _step(key, state: State, config: Config, params: Params, u_A=None, escort_on
         strategy=state.strategy, escape_range=state.escape_range,
         speed_fraction=state.speed_fraction, headings=state.headings,
         x_P=state.x_P, r_P=state.r_P, x_T=state.x_T, r_T=state.r_T,
-        obstacles=obs, centres=centres1, obs_dist=obs_dist, obs_unit=obs_unit,
+        obstacles=obs, centres=centres1, centres_next=centres2, obs_dist=obs_dist, obs_unit=obs_unit,
         alive=outcome == RUNNING, outcome=outcome, capture_time=capture_time,
         event_time=jnp.where(outcome == RUNNING, state.event_time, t + s_end * dt),
         min_J=jnp.where(escorting, jnp.minimum(state.min_J, jnp.min(J)), state.min_J),

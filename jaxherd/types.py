@@ -312,6 +312,7 @@ class State(NamedTuple):
     r_T: jax.Array  # safe-area radius
     obstacles: Obstacles
     centres: jax.Array  # [M, 2] obstacle centres now (carried: each period evaluates the motion once)
+    centres_next: jax.Array  # [M, 2] ... at the end of this period (carried, so the step reads it)
     obs_dist: jax.Array  # [N + 1, M] attacker (row 0) and defenders to each obstacle boundary now
     obs_unit: jax.Array  # [N + 1, M, 2] unit vectors from each obstacle centre to each agent now
     alive: jax.Array  # bool
