@@ -49,8 +49,8 @@ def main():
             cfg, geometry.edge_variables(s.x_A, s.x_D, B[s.slot], t_all[s.slot], n_all[s.slot]), s.x_A,
             s.xA_prev, t_all[s.slot], n_all[s.slot], jnp.zeros(2), s.step * cfg.dt, s.ellD_prev, s.g_prev,
             s.f_prev, s.esc_steps > 0, p), s), "escort; edge variables included"),
-        ("attacker drives (all six strategies)", cost(lambda s: attackers.escort_drives(
-            s.x_A, s.x_D, s.slot, B, s.att_vertex, s.att_angle, s.att_count, traits, s.x_P, p), s),
+        ("attacker drives (all six strategies)", cost(lambda s: attackers.escort_drive(attackers.Situation(
+            s.x_A, s.x_D, s.slot, B, s.att_vertex, s.att_angle, s.att_count, traits, s.x_P, p)), s),
          "every lane evaluates all six, picks its own"),
         ("obstacle motion, 8 slots", cost(lambda o, t: world.obstacle_centres(o, t), s.obstacles, 1.0),
          "every kind's closed form, selected by kind"),

@@ -150,14 +150,6 @@ def edge_frames_of(slot, beacons):
     return own @ beacons, own @ t_all, own @ n_all
 
 
-def risk_margins(x_A, x_D, slot, beacons, alpha):
-    """Risk margin RM = J / (1 - a^2) of every defender on its own edge ``[N]`` (Appendix A)."""
-    start, direction, normal = edge_frames_of(slot, beacons)
-    ev = geometry.edge_variables(x_A, x_D, start, direction, normal)
-    J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
-    return numerics.safe_div(J, 1.0 - alpha**2)
-
-
 def otp_target(x_A, x_D, slot, beacons, alpha):
     """Optimal target point of the edge with the smallest risk margin.
 
@@ -184,19 +176,57 @@ def _heading(angle, dtype):
     return jnp.stack([jnp.cos(angle), jnp.sin(angle)]).astype(dtype)
 
 
-def escort_drives(x_A, x_D, slot, beacons, seg_vertex, seg_angle, seg_count, traits: Traits,
-                  x_P, params: Params):
-    """Unit escort drive of every strategy ``[len(STRATEGIES), 2]``, in STRATEGIES order."""
-    dtype = x_A.dtype
-    aim = numerics.unit_vector(beacons[jnp.maximum(seg_vertex, 0)] - x_A)
-    paper = jnp.where(seg_vertex >= 0, aim, _heading(seg_angle, dtype))
-    vertex = numerics.unit_vector(vertex_target(x_A, x_D, slot, beacons)[0] - x_A)
-    alpha = traits.speed_fraction * params.V_A / params.V_D
-    otp = numerics.unit_vector(otp_target(x_A, x_D, slot, beacons, alpha)[0] - x_A)
-    dash = _heading(traits.headings[0], dtype)
-    feint = _heading(traits.headings[(seg_count + 1) % 2], dtype)
-    goal = numerics.unit_vector(x_P - x_A)
-    return jnp.stack([paper, vertex, otp, dash, feint, goal])
+class Situation(NamedTuple):
+    """What an escort drive sees (one period, one episode)."""
+
+    x_A: jax.Array  # [2]
+    x_D: jax.Array  # [N, 2]
+    slot: jax.Array  # [N] each defender's edge
+    beacons: jax.Array  # [N, 2] fence vertices
+    seg_vertex: jax.Array  # current heading segment: aimed vertex (-1: none),
+    seg_angle: jax.Array  # free angle
+    seg_count: jax.Array  # and number of segments drawn
+    traits: Traits
+    x_P: jax.Array  # [2] protected-area centre
+    params: Params
+
+
+def _paper(s: Situation):
+    aim = numerics.unit_vector(s.beacons[jnp.maximum(s.seg_vertex, 0)] - s.x_A)
+    return jnp.where(s.seg_vertex >= 0, aim, _heading(s.seg_angle, s.x_A.dtype))
+
+
+def _vertex(s: Situation):
+    return numerics.unit_vector(vertex_target(s.x_A, s.x_D, s.slot, s.beacons)[0] - s.x_A)
+
+
+def _otp(s: Situation):
+    alpha = s.traits.speed_fraction * s.params.V_A / s.params.V_D
+    return numerics.unit_vector(otp_target(s.x_A, s.x_D, s.slot, s.beacons, alpha)[0] - s.x_A)
+
+
+def _dash(s: Situation):
+    return _heading(s.traits.headings[0], s.x_A.dtype)
+
+
+def _feint(s: Situation):
+    return _heading(s.traits.headings[(s.seg_count + 1) % 2], s.x_A.dtype)
+
+
+def _goal(s: Situation):
+    return numerics.unit_vector(s.x_P - s.x_A)
+
+
+DRIVES = {"paper": _paper, "vertex": _vertex, "otp": _otp, "dash": _dash, "feint": _feint, "goal": _goal}
+"""The strategy table: name -> unit escort drive ``[2]`` of a :class:`Situation`, in the
+order of STRATEGIES (a strategy code indexes both)."""
+
+
+def escort_drive(situation: Situation):
+    """The unit escort drive ``[2]`` of the episode's strategy (every strategy is
+    evaluated; the episode's own is picked)."""
+    drives = jnp.stack([drive(situation) for drive in DRIVES.values()])
+    return drives[situation.traits.strategy]
 
 
 def attacker_velocity(x_A, x_D, slot, escorting, beacons, seg_vertex, seg_angle, seg_count,
@@ -215,8 +245,8 @@ def attacker_velocity(x_A, x_D, slot, escorting, beacons, seg_vertex, seg_angle,
     """
     p = params
     f_ev, evading = evasion(x_A, x_D, traits.escape_range)
-    drives = escort_drives(x_A, x_D, slot, beacons, seg_vertex, seg_angle, seg_count, traits, x_P, p)
-    drive = jnp.where(escorting, drives[traits.strategy], numerics.unit_vector(x_P - x_A))
+    situation = Situation(x_A, x_D, slot, beacons, seg_vertex, seg_angle, seg_count, traits, x_P, p)
+    drive = jnp.where(escorting, escort_drive(situation), numerics.unit_vector(x_P - x_A))
     f_obs = world.repulsion(obs_dist, obs_unit, 1.0, p.att_avoid_range)
     wish = jnp.where(evading, numerics.unit_vector(f_ev), drive) + AVOID_WEIGHT * f_obs
     return traits.speed_fraction * p.V_A * numerics.unit_vector(wish)

@@ -129,11 +129,20 @@ def test_otp_heads_for_the_point_of_the_edge_with_the_smallest_risk_margin(escor
     s = np.clip(np.sum((centre[rows, d] - start[rows, d]) * direction[rows, d], axis=-1), 0.0, length)
     target = start[rows, d] + s[:, None] * direction[rows, d]
     assert angle_between(u, target - c["x_A"]).max() < np.deg2rad(0.1)
-    got = np.asarray(jax.vmap(attackers.risk_margins, in_axes=(0, 0, 0, None, 0))(
+    def risk_margins(x_A, x_D, slot, B, alpha):  # RM = J / (1 - a^2) on each defender's edge
+        start, direction, normal = attackers.edge_frames_of(slot, B)
+        ev = geometry.edge_variables(x_A, x_D, start, direction, normal)
+        return geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha) / (1.0 - alpha**2)
+
+    got = np.asarray(jax.vmap(risk_margins, in_axes=(0, 0, 0, None, 0))(
         jnp.asarray(c["x_A"], jnp.float32), jnp.asarray(c["x_D"], jnp.float32), jnp.asarray(c["slot"]),
         jnp.asarray(c["B"], jnp.float32), jnp.asarray(a, jnp.float32)))
     np.testing.assert_allclose(got, margin, atol=1e-4)
     assert len(np.unique(d)) == N and (s == 0).any() and ((s > 0) & (s < length)).any()
+
+
+def test_the_strategy_table_is_in_code_order():
+    assert tuple(attackers.DRIVES) == STRATEGIES
 
 
 def test_dash_keeps_one_heading_and_feint_alternates_between_two(escort_cases):
