@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from jaxherd import batch, scenarios
-from jaxherd.sweep import wilson_interval
+from jaxherd.stats import wilson_interval
 from jaxherd.types import ABLATIONS, OUTCOMES, Config
 
 QUANTILES = (0.05, 0.5, 0.95)

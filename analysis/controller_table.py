@@ -10,7 +10,7 @@ controller and alpha_hat when alpha_hat is an axis.
 
 import argparse
 
-from jaxherd.plots import load_cells, outcome_table
+from jaxherd.stats import load_cells, outcome_table
 
 
 def main(argv=None):

@@ -13,8 +13,7 @@ import argparse
 
 import numpy as np
 
-from jaxherd.plots import load_cells
-from jaxherd.sweep import wilson_interval
+from jaxherd.stats import load_cells, wilson_interval
 from jaxherd.types import OUTCOMES
 
 

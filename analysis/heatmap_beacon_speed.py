@@ -9,7 +9,8 @@ Also prints the success rate at, below and above the bound, per alpha_hat.
 
 import argparse
 
-from jaxherd.plots import heatmap, load_cells, outcome_table
+from jaxherd.plots import heatmap
+from jaxherd.stats import load_cells, outcome_table
 
 
 def main(argv=None):

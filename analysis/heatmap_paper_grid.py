@@ -12,7 +12,8 @@ import argparse
 
 import pandas as pd
 
-from jaxherd.plots import RATE_METRICS, aggregate_cells, heatmap, load_cells
+from jaxherd.plots import heatmap
+from jaxherd.stats import RATE_METRICS, aggregate_cells, load_cells
 
 
 def findings(run_dir) -> str:

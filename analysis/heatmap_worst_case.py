@@ -15,7 +15,8 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from jaxherd.plots import PAPER_RC, heatmap, load_cells
+from jaxherd.plots import PAPER_RC, heatmap
+from jaxherd.stats import load_cells
 
 
 def main(argv=None):

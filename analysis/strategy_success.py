@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from jaxherd import batch, scenarios
-from jaxherd.sweep import wilson_interval
+from jaxherd.stats import wilson_interval
 from jaxherd.types import OUTCOMES, STRATEGIES, SUCCESS, Config, strategy_weights
 
 WORLDS = ("paper", "random")

@@ -9,7 +9,8 @@ success rate over alpha_hat x strategy.
 
 import argparse
 
-from jaxherd.plots import heatmap, outcome_table
+from jaxherd.plots import heatmap
+from jaxherd.stats import outcome_table
 
 
 def main(argv=None):

@@ -38,7 +38,7 @@ class Mutant(NamedTuple):
 
 
 ESC, CAP, GEO, DES, IO, SWP = ("jaxherd/escort.py", "jaxherd/capture.py", "jaxherd/geometry.py",
-                               "jaxherd/design.py", "jaxherd/io.py", "jaxherd/sweep.py")
+                               "jaxherd/design.py", "jaxherd/io.py", "jaxherd/stats.py")
 T_ESC, T_CAP, T_GEO, T_DES = ("tests/test_escort.py", "tests/test_capture.py", "tests/test_geometry.py",
                               "tests/test_design.py")
 T_IO = "tests/test_io.py"

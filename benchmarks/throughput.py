@@ -73,11 +73,11 @@ def rollout_rate(n_batch, config, scenario, reps=1):
 def stage_costs(n_batch, config, periods=100):
     """Nanoseconds per env-step of a capture-stage and of an escort-stage step.
 
-    Jitted and vmapped in lanes of ``batch.SUB_BATCH`` episodes (``lax.map``
+    Jitted and vmapped in lanes of ``batch.CPU_LANES`` episodes (``lax.map``
     over them), as ``run_batch`` steps them, on one device.
     """
     p = make_params()
-    lanes = batch.SUB_BATCH
+    lanes = batch.CPU_LANES
     keys = keys_for(n_batch).reshape(-1, lanes)
     states = jax.vmap(jax.vmap(lambda k: scenarios.paper_state(k, config, p)))(keys)
 
@@ -129,7 +129,7 @@ def early_exit_saving(config, n_batch=4096):
     out = batch.run_batch(keys_for(n_batch), config, batch.broadcast_params(make_params(), n_batch))
     steps = np.asarray(out.steps)
     escort = np.rint(np.asarray(out.escort_time) / config.dt).astype(int)
-    computed = sum(lane_periods(part, batch.SUB_BATCH, batch.BLOCK)
+    computed = sum(lane_periods(part, batch.CPU_LANES, batch.BLOCK)
                    for shard in np.array_split(np.stack([steps - escort, escort], axis=1), jax.device_count())
                    for part in shard.T)
     return dict(alive_fraction=float(steps.sum() / computed),

@@ -70,6 +70,7 @@ import optax
 from jaxherd import attackers, design, geometry, io, numerics, scenarios, sim
 from jaxherd.batch import EpisodeResult, episode_key
 from jaxherd.types import BREACH, ESCORT, OUTCOMES, RUNNING, Config, Params, State
+from jaxherd.validate import ConfigError
 
 METHODS = ("adam", "cem", "random")
 OBJECTIVES = ("fence", "J")
@@ -117,26 +118,26 @@ class AttackConfig:
 
     def __post_init__(self):
         if self.method not in METHODS:
-            raise ValueError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
+            raise ConfigError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.objective not in OBJECTIVES:
-            raise ValueError(f"objective: must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+            raise ConfigError(f"objective: must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         for name in ("restarts", "steps", "segments", "window"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
+                raise ConfigError(f"{name}: must be an integer >= 1, got {value!r}")
         if self.method == "cem" and self.restarts < 2:
-            raise ValueError(f"restarts: the cross-entropy method needs a population >= 2, "
+            raise ConfigError(f"restarts: the cross-entropy method needs a population >= 2, "
                              f"got {self.restarts}")
         for name in ("clearance", "contact_weight"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-                raise ValueError(f"{name}: must be a number >= 0, got {value!r}")
+                raise ConfigError(f"{name}: must be a number >= 0, got {value!r}")
         for name in ("temperature", "learning_rate"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-                raise ValueError(f"{name}: must be a number > 0, got {value!r}")
+                raise ConfigError(f"{name}: must be a number > 0, got {value!r}")
         if not isinstance(self.evade, bool):
-            raise ValueError(f"evade: must be true or false, got {self.evade!r}")
+            raise ConfigError(f"evade: must be true or false, got {self.evade!r}")
 
 
 ATTACK_KEYS = tuple(f.name for f in dataclasses.fields(AttackConfig))
@@ -402,8 +403,8 @@ def attack(scenario: str = "paper", acfg: AttackConfig | None = None, config: Co
       An :class:`AttackReport` (see :func:`attack_design`).
 
     Raises:
-      ValueError: the episode never reached the escort stage, or the window
-        does not fit in the episode horizon.
+      jaxherd.validate.ConfigError: the episode never reached the escort stage, or the
+        window does not fit in the episode horizon.
     """
     params = scenarios.scenario_params(scenario, **overrides)
     report = attack_design(scenario, params, acfg, config, seed, cell, jax.random.key(search_seed))
@@ -436,17 +437,17 @@ def attack_design(scenario: str, params: Params, acfg: AttackConfig | None = Non
       search that breached), ``rollouts`` and the settings.
 
     Raises:
-      ValueError: as for :func:`attack`.
+      jaxherd.validate.ConfigError: as for :func:`attack`.
     """
     acfg = AttackConfig() if acfg is None else acfg
     config = Config() if config is None else config
     key = episode_key(seed, cell, 0)
     start = _escort_start(scenario, key, config, params)
     if not (bool(start.alive) and int(start.stage) == ESCORT):
-        raise ValueError(f"the episode (seed {seed}, cell {cell}) ended in {OUTCOMES[int(start.outcome)]} "
+        raise ConfigError(f"the episode (seed {seed}, cell {cell}) ended in {OUTCOMES[int(start.outcome)]} "
                          "before its escort started: nothing to attack")
     if int(start.step) + acfg.window >= config.horizon:
-        raise ValueError(f"horizon: capture took {int(start.step)} periods; the attack window of "
+        raise ConfigError(f"horizon: capture took {int(start.step)} periods; the attack window of "
                          f"{acfg.window} must end before the episode horizon {config.horizon}")
     found = search(key, start, config, params, acfg, key if search_key is None else search_key)
     replayed = replay_attack(found.theta, key, start, config, params, acfg)[0]

@@ -27,9 +27,18 @@ def episode_key(seed, cell, episode):
     return jax.random.fold_in(jax.random.fold_in(key, cell), episode)
 
 
-SUB_BATCH = 64
-"""Episodes stepped together in one vmapped block: their working set stays in
-cache (a plain vmap over thousands of episodes falls out of it)."""
+CPU_LANES = 64
+"""Lanes (episodes stepped together in one vmapped block) on a CPU: their
+working set stays in cache (a plain vmap over thousands of episodes falls out of it)."""
+
+ACCELERATOR_LANES = 8192
+"""Lanes on a GPU or TPU, which wants thousands of episodes in flight per device."""
+
+
+def default_lanes(platform: str) -> int:
+    """The lane count :func:`run_batch` uses on ``platform`` (``jax.devices()[0].platform``)
+    unless told: :data:`CPU_LANES` on ``"cpu"``, :data:`ACCELERATOR_LANES` elsewhere."""
+    return CPU_LANES if platform == "cpu" else ACCELERATOR_LANES
 
 BLOCK = 25
 """Control periods between two checks for ended episodes."""
@@ -89,8 +98,8 @@ def _drain(start, advance, finished, store, total: int, lanes: int):
     return jax.lax.while_loop(cond, body, carry)[-1]
 
 
-def _run_local(keys, params: Params, config: Config, scenario: str, sub_batch: int) -> Summary:
-    """Run a batch on one device, in two queues of ``sub_batch`` lanes.
+def _run_local(keys, params: Params, config: Config, scenario: str, lanes: int) -> Summary:
+    """Run a batch on one device, in two queues of ``lanes`` lanes.
 
     The first steps every episode with the whole step until its capture stage
     is over (or it has ended), holding it at the period that ended it; the
@@ -105,7 +114,6 @@ def _run_local(keys, params: Params, config: Config, scenario: str, sub_batch: i
     of the batch it came in.
     """
     n = keys.shape[0]
-    lanes = sub_batch
     pad = (-n) % lanes
     if pad:  # fewer episodes than lanes (or a ragged tail): repeat the first
         keys = jnp.concatenate([keys, jnp.broadcast_to(keys[:1], (pad,) + keys.shape[1:])])
@@ -145,15 +153,16 @@ def _run_local(keys, params: Params, config: Config, scenario: str, sub_batch: i
     return jax.tree.map(lambda x: x[:n], out)
 
 
-@partial(jax.jit, static_argnames=("config", "scenario", "sub_batch"))
+@partial(jax.jit, static_argnames=("config", "scenario", "lanes"))
 def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
-              sub_batch: int = SUB_BATCH) -> Summary:
+              lanes: int | None = None) -> Summary:
     """Summaries of a batch of episodes, with early exit.
 
     The batch is split over all local devices (when its size divides evenly);
-    on each device ``sub_batch`` lanes step episodes in blocks and take the
+    on each device ``lanes`` lanes step episodes in blocks and take the
     next episode as soon as theirs has ended (early exit without idle lanes).
-    Each episode's result depends on its key and parameters alone.
+    Each episode's result depends on its key, its parameters and the lane
+    count alone (bit for bit on one platform).
 
     Args:
       keys: ``[B]`` PRNG keys, one per episode.
@@ -161,14 +170,16 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
       params: :class:`Params` whose every leaf has a leading batch axis ``B``
         (use :func:`broadcast_params` for one shared value).
       scenario: a name in :data:`jaxherd.scenarios.SCENARIOS`.
-      sub_batch: lanes, i.e. episodes stepped together (static).
+      lanes: episodes stepped together on each device (static; None:
+        :func:`default_lanes` of the default platform).
 
     Returns:
       A :class:`Summary` of ``[B]`` arrays.
     """
     if config.record:
         raise ValueError("run_batch returns summaries only: use a Config with record=False")
-    local = partial(_run_local, config=config, scenario=scenario, sub_batch=sub_batch)
+    lanes = default_lanes(jax.default_backend()) if lanes is None else lanes
+    local = partial(_run_local, config=config, scenario=scenario, lanes=lanes)
     devices = jax.devices()
     if len(devices) == 1 or keys.shape[0] % len(devices):
         return local(keys, params)
@@ -206,13 +217,13 @@ def broadcast_params(params: Params, batch: int) -> Params:
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), params)
 
 
-@partial(jax.jit, static_argnames=("config", "scenario", "sub_batch"))
+@partial(jax.jit, static_argnames=("config", "scenario", "lanes"))
 def record_episode(key, config: Config, params: Params, scenario: str = "paper",
-                   sub_batch: int = SUB_BATCH):
+                   lanes: int | None = None):
     """One episode and its frames, computed in :func:`run_batch`'s lane shape.
 
-    The episode fills all ``sub_batch`` lanes (the vmapped step shape of
-    ``run_batch``), which keeps its trajectory close to the batch one: a
+    The episode fills all ``lanes`` lanes (the vmapped step shape of
+    ``run_batch``; None: :func:`default_lanes`), which keeps its trajectory close to the batch one: a
     single-episode program rounds differently in the last bits, and a chaotic
     episode amplifies that. The recording loop itself is compiled apart, so
     equality with ``run_batch`` is not guaranteed to the last bit.
@@ -221,8 +232,9 @@ def record_episode(key, config: Config, params: Params, scenario: str = "paper",
       ``(final_state, summary, frames)`` of the episode; ``frames`` is a
       :class:`jaxherd.sim.Frame` stacked over ``config.horizon`` periods.
     """
-    keys = jnp.repeat(key[None], sub_batch, axis=0)
-    lane_params = broadcast_params(params, sub_batch)
+    lanes = default_lanes(jax.default_backend()) if lanes is None else lanes
+    keys = jnp.repeat(key[None], lanes, axis=0)
+    lane_params = broadcast_params(params, lanes)
     states = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(keys, lane_params)
     capture_step = jax.vmap(lambda k, s, p: sim._step(k, s, config, p))
     escort_step = jax.vmap(lambda k, s, p: sim._step(k, s, config, p, escort_only=True))

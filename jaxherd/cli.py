@@ -1,7 +1,10 @@
 """``jaxherd`` command line: a thin layer over documented Python functions.
 
-Every subcommand parses its arguments, validates them (one-line errors, exit
-code 2, no traceback) and calls a function a notebook user can call too.
+Every subcommand parses its arguments, validates them and calls a function a
+notebook user can call too. A usage error (a bad flag, a refused value, spec,
+scenario, executor or output directory: :class:`UsageError` and
+:class:`jaxherd.validate.ConfigError`) is one line on stderr with exit code 2;
+any other exception is a bug and shows its traceback (exit code 1).
 
 On the CPU the command line runs one XLA host device per core (batches are
 sharded over devices, so every core works); set ``XLA_FLAGS`` yourself with
@@ -17,6 +20,7 @@ import sys
 
 from jaxherd import validate
 from jaxherd.spec import DEFAULT_CHUNK_SIZE
+from jaxherd.validate import ConfigError
 
 DESIGN_FLAGS = (("--alpha-hat", "alpha_hat"), ("--K-p", "K_p"), ("--eps-P", "eps_P"),
                 ("--V-A", "V_A"), ("--V-D", "V_D"))
@@ -93,13 +97,13 @@ def _check_episode_flags(args) -> None:
 def _episode(args, record: bool):
     """Check the episode flags of ``run`` and ``figure`` and simulate: ``(config, result)``."""
     from jaxherd.batch import episode_key, simulate
-    from jaxherd.scenarios import load_scenario, scenario_state
+    from jaxherd.scenarios import ScenarioError, load_scenario, scenario_state
     from jaxherd.types import Config
 
     _check_episode_flags(args)
     try:
         world, scenario_values = load_scenario(args.scenario)
-    except ValueError as err:
+    except ScenarioError as err:
         raise UsageError(f"--scenario: {err}") from None
     overrides = {**scenario_values, **_parse_set(args.set), **_design_overrides(args)}
     validate.check_params(overrides, args.dt)
@@ -138,14 +142,14 @@ def cmd_figure(args) -> int:
 
 def cmd_attack(args) -> int:
     from jaxherd.adversary import AttackConfig, attack, save_attack
-    from jaxherd.scenarios import load_scenario
+    from jaxherd.scenarios import ScenarioError, load_scenario
     from jaxherd.types import Config
 
     _check_episode_flags(args)
     validate.check_int("seed", args.search_seed, "--search-seed")
     try:
         world, scenario_values = load_scenario(args.scenario)
-    except ValueError as err:
+    except ScenarioError as err:
         raise UsageError(f"--scenario: {err}") from None
     overrides = {**_parse_set(args.set), **_design_overrides(args)}
     validate.check_params({**scenario_values, **overrides}, args.dt)
@@ -222,9 +226,11 @@ def cmd_sweep(args) -> int:
     if args.out is None and not args.dry_run:
         raise UsageError("sweep: --out DIR is required (except with --dry-run)")
     validate.check_int("chunk_size", args.chunk_size, "--chunk-size")
+    if args.lanes is not None:
+        validate.check_int("lanes", args.lanes, "--lanes")
     report = run_sweep(args.spec, args.out, chunk_size=args.chunk_size, overwrite=args.overwrite,
                        dry_run=args.dry_run, progress=not args.quiet, executor=args.executor,
-                       address=args.address)
+                       address=args.address, lanes=args.lanes)
     if args.dry_run or args.quiet:
         print("\n".join(report.lines()))
     else:
@@ -298,6 +304,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory or pyarrow URL, e.g. s3://bucket/dir (rerun to resume)")
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE,
                    help=f"episodes per compiled batch (default {DEFAULT_CHUNK_SIZE})")
+    p.add_argument("--lanes", type=int, default=None,
+                   help="episodes stepped together on each device (default: the spec's [sweep] lanes, "
+                   "else 64 on a CPU, 8192 on a GPU); a resume must use the same")
     p.add_argument("--overwrite", action="store_true", help="replace a sweep directory with another spec")
     p.add_argument("--dry-run", action="store_true",
                    help="plan it and time it (local) or count its tasks (ray); write nothing")
@@ -325,10 +334,16 @@ def _use_every_core() -> None:
 
 
 def main(argv=None) -> int:
+    """Run one command; 2 after a one-line usage error on stderr.
+
+    Only :class:`UsageError` and :class:`jaxherd.validate.ConfigError` (which
+    every refusal of user input derives from) are usage errors; anything else
+    propagates with its traceback, as the bug it is.
+    """
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
-    except (UsageError, ValueError) as err:
+    except (UsageError, ConfigError) as err:
         print(f"jaxherd: error: {err}", file=sys.stderr)
         return 2
 

@@ -1,12 +1,20 @@
 """Where a sweep's chunks run: in the sweep's own process (the default) or as Ray tasks.
 
-With :class:`RayExecutor` every chunk not yet on disk becomes one Ray task. A
-task simulates its chunk on one device of its worker and writes the chunk file
-straight into the sweep directory, which every worker must reach (a shared
-path, or a URL such as ``s3://bucket/dir``: see :mod:`jaxherd.io`). The driver
-only submits tasks, counts them as they complete and writes the manifest and
-the cells table. Per-episode keys do not depend on who runs a chunk, so the
-tables are bit-identical to a local run.
+Both executors implement :class:`Executor`, the one interface
+:func:`jaxherd.sweep.run_sweep` calls: ``describe()`` for the report,
+``check()`` before anything is written, and ``run(plan, todo, episodes_dir)``,
+which yields each chunk's episode count as its file lands. How one chunk is
+simulated and written is :mod:`jaxherd.sweep.execute`, the same for both.
+
+:class:`LocalExecutor` runs the chunks on every local device, the next chunk
+dispatched before the last one is written. With :class:`RayExecutor` every
+chunk not yet on disk becomes one Ray task. A task simulates its chunk on one
+device of its worker and writes the chunk file straight into the sweep
+directory, which every worker must reach (a shared path, or a URL such as
+``s3://bucket/dir``: see :mod:`jaxherd.io`). The driver only submits tasks,
+counts them as they complete and writes the manifest and the cells table.
+Per-episode keys do not depend on who runs a chunk, so the tables are
+bit-identical to a local run.
 
 A worker compiles once per static configuration it meets, and keeps the
 executable in JAX's persistent compilation cache (``cache_dir``, default
@@ -27,7 +35,11 @@ import signal
 import socket
 import time
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Protocol
+
+from jaxherd.validate import ConfigError
 
 EXECUTORS = ("local", "ray")
 CONNECT_TIMEOUT_S = 10.0
@@ -47,8 +59,60 @@ retry the task on a new worker."""
 _chunks_run_here = 0  # chunks this (worker) process has run; read by the fault-injection hook
 
 
-class ExecutorError(ValueError):
+class ExecutorError(ConfigError):
     """An executor that cannot be used (one-line message)."""
+
+
+class Executor(Protocol):
+    """Where the chunks of a sweep run: what :func:`jaxherd.sweep.run_sweep` calls.
+
+    Attributes:
+      name: recorded in the manifest's ``runs`` (``"local"``, ``"ray"``).
+    """
+
+    name: str
+
+    def describe(self) -> str:
+        """Where the chunks run, for the sweep report (e.g. ``"2 x cpu"``)."""
+
+    def check(self) -> None:
+        """Refuse (:class:`ExecutorError`) before anything is written, e.g. a cluster that does not answer."""
+
+    def run(self, plan, todo: list, episodes_dir) -> Iterator[int]:
+        """Run every ``(group, chunk index)`` of ``todo``; yield each chunk's episode count as its file lands.
+
+        Args:
+          plan: a :class:`jaxherd.sweep.Plan`.
+          todo: ``(group, chunk index)`` pairs not yet on disk.
+          episodes_dir: ``DIR/episodes``, where the chunk files go.
+        """
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalExecutor:
+    """Run every chunk in this process, sharded over every local device.
+
+    The next chunk is dispatched before the last one is written
+    (:func:`jaxherd.sweep.execute.run_local`), so the devices stay busy while
+    a chunk file is written.
+    """
+
+    name = "local"
+
+    def describe(self) -> str:
+        """``"K x PLATFORM"``: the local devices a chunk is sharded over."""
+        import jax
+
+        return f"{jax.device_count()} x {jax.devices()[0].platform}"
+
+    def check(self) -> None:
+        """Nothing to check: this process is the executor."""
+
+    def run(self, plan, todo: list, episodes_dir) -> Iterator[int]:
+        """Run ``todo`` on the local devices; yield each chunk's episode count as its file lands."""
+        from jaxherd.sweep import execute
+
+        yield from execute.run_local(plan, todo, episodes_dir)
 
 
 def default_cache_dir() -> str:
@@ -146,7 +210,7 @@ class RayExecutor:
         """The cluster address to connect to, or None for a new local cluster."""
         return self.address or os.environ.get("RAY_ADDRESS") or None
 
-    def check_address(self) -> None:
+    def check(self) -> None:
         """Wait (at most :attr:`connect_timeout`) for the cluster's address to accept a connection.
 
         Raises:
@@ -197,22 +261,21 @@ class RayExecutor:
             env[CACHE_ENV] = os.fspath(cache)
         return {**env, **(self.env or {})}
 
-    def run(self, plan, todo: list, episodes_dir, run_chunk):
+    def run(self, plan, todo: list, episodes_dir) -> Iterator[int]:
         """Submit one task per chunk of ``todo``; yield each chunk's episode count as it completes.
 
         Args:
           plan: a :class:`jaxherd.sweep.Plan` (sent to the object store once).
           todo: ``(group, chunk index)`` pairs to run.
-          episodes_dir: where the tasks write their chunk files.
-          run_chunk: ``run_chunk(plan, group, k, episodes_dir, devices) -> episodes``,
-            run in the worker (:func:`jaxherd.sweep.write_chunk`).
+          episodes_dir: where the tasks write their chunk files
+            (:func:`jaxherd.sweep.execute.write_chunk`, run in the worker).
         """
         if not todo:
             return
         ray = require_ray()
         started = not ray.is_initialized()
         if started:
-            self.check_address()
+            self.check()
             if self.target() is None:
                 init_local_ray(logging_level=logging.WARNING)
             else:
@@ -224,7 +287,7 @@ class RayExecutor:
                 num_cpus=1, max_retries=self.max_retries, retry_exceptions=True,
                 runtime_env={"env_vars": self.worker_env()}, **(self.options or {}))
             plan_ref = ray.put(plan)
-            pending = [task.remote(run_chunk, plan_ref, group, k, episodes_dir) for group, k in todo]
+            pending = [task.remote(plan_ref, group, k, episodes_dir) for group, k in todo]
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 yield from ray.get(ready)
@@ -233,37 +296,40 @@ class RayExecutor:
                 ray.shutdown()
 
 
-def resolve(executor, address: str | None = None) -> RayExecutor | None:
-    """The executor a sweep uses: None for ``"local"``, a :class:`RayExecutor` for ``"ray"``.
+def resolve(executor, address: str | None = None) -> Executor:
+    """The executor a sweep uses: a name (``"local"``, ``"ray"``) or an :class:`Executor` itself.
 
     Raises:
       ExecutorError: an unknown name, an address without Ray, or Ray not installed.
     """
-    if isinstance(executor, RayExecutor):
+    if not isinstance(executor, str):
         if address is not None:
             raise ExecutorError("address: give it to RayExecutor(address=...), not alongside one")
-        require_ray()
+        if isinstance(executor, RayExecutor):
+            require_ray()
         return executor
     if executor not in EXECUTORS:
         raise ExecutorError(f"--executor: must be one of {', '.join(EXECUTORS)}, got {executor!r}")
     if executor == "local":
         if address is not None:
             raise ExecutorError("--address: only with --executor ray")
-        return None
+        return LocalExecutor()
     require_ray()
     return RayExecutor(address=address)
 
 
-def _task(run_chunk, plan, group, k, episodes_dir) -> int:
+def _task(plan, group, k, episodes_dir) -> int:
     """One chunk in a Ray worker: configure JAX once per process, run, write."""
     global _chunks_run_here
     import jax
+
+    from jaxherd.sweep.execute import write_chunk
 
     use_compilation_cache()
     marker = os.environ.get(FAULT_ENV)
     if marker and _chunks_run_here and _claim(marker):
         os.kill(os.getpid(), signal.SIGKILL)
-    n = run_chunk(plan, group, k, episodes_dir, jax.local_devices()[:1])
+    n = write_chunk(plan, group, k, episodes_dir, jax.local_devices()[:1])
     _chunks_run_here += 1
     return n
 

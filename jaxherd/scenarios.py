@@ -109,7 +109,7 @@ SCENARIO_KEYS = ("world", "description")
 """Keys allowed in a spec's ``[scenario]`` table."""
 
 
-class ScenarioError(ValueError):
+class ScenarioError(validate.ConfigError):
     """A bad scenario spec; the message is one line naming the file and the key."""
 
 
@@ -171,14 +171,14 @@ def load_scenario(name_or_path) -> tuple[str, dict]:
             fail(f"[fixed] {key}: unknown parameter")
         try:
             validate.check_value(key, value)
-        except ValueError as err:
+        except validate.ConfigError as err:
             fail(f"[fixed] {err}")
         overrides[key] = [float(v) for v in value] if isinstance(value, list) else float(value)
     try:
         validate.check_params(overrides)
         if name == "random":
             validate.check_random_world(overrides)
-    except ValueError as err:
+    except validate.ConfigError as err:
         fail(f"[fixed] {err}")
     return name, overrides
 

@@ -3,7 +3,7 @@
 A spec has three tables::
 
     [sweep]                       # name, episodes_per_cell, seed, scenario, horizon, dt, duration,
-                                  # adversary
+                                  # adversary, lanes
     [axes]                        # name = [values...] or {start, stop, num}
     [fixed]                       # name = value
 
@@ -15,6 +15,13 @@ allowed. Parsing touches no file but the spec itself.
 ``[sweep] adversary = {method = "adam", restarts = 64, steps = 200}`` (any
 field of :class:`jaxherd.adversary.AttackConfig`) also searches every cell's
 worst-case attacker (``worst_min_J``, ``breach_found`` columns).
+
+``[sweep] lanes = 4096`` sets the episodes stepped together on each device
+(:func:`jaxherd.batch.run_batch`'s ``lanes``; default
+:func:`jaxherd.batch.default_lanes` of the platform). Like the chunk size it
+is how the sweep runs, not what it computes, so it is not part of
+:attr:`Spec.hash`; the tables are bit-identical for one lane count on one
+platform, and the manifest records it.
 """
 
 from __future__ import annotations
@@ -46,7 +53,8 @@ STRATEGIES = types.STRATEGIES
 PARAM_KEYS = (*Params._fields, *STATIC_KEYS, "strategy")
 """Every key allowed in ``[axes]`` and ``[fixed]``."""
 
-SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "duration", "adversary")
+SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "duration", "adversary",
+              "lanes")
 """Keys allowed in ``[sweep]``."""
 
 DEFAULT_CHUNK_SIZE = 512
@@ -58,7 +66,7 @@ RANGE_KEYS = ("start", "stop", "num")
 _STATIC_TYPES = typing.get_type_hints(Config)
 
 
-class SpecError(ValueError):
+class SpecError(validate.ConfigError):
     """A bad sweep spec; the message is one line naming the key."""
 
 
@@ -81,6 +89,7 @@ class Spec:
       source: the spec as bytes (the file itself, or TOML written from a dict).
       origin: where the spec came from (a path, or ``"<dict>"``), for messages.
       adversary: the worst-case search run in every cell, or None.
+      lanes: the ``[sweep] lanes`` setting (None: the platform default).
     """
 
     name: str
@@ -95,6 +104,7 @@ class Spec:
     origin: str
     adversary: AttackConfig | None = None
     duration: float | None = None
+    lanes: int | None = None
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -208,10 +218,12 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
         fail("[sweep] episodes_per_cell: missing; give the number of episodes per cell (an integer >= 1)")
     episodes = sweep["episodes_per_cell"]
     seed = sweep.get("seed", 0)
-    for key, value in (("episodes_per_cell", episodes), ("seed", seed)):
+    lanes = sweep.get("lanes")
+    checked = {"episodes_per_cell": episodes, "seed": seed, **({"lanes": lanes} if "lanes" in sweep else {})}
+    for key, value in checked.items():
         try:
             validate.check_int(key, value)
-        except ValueError as err:
+        except validate.ConfigError as err:
             fail(f"[sweep] {err}")
     name = sweep.get("name", default_name)
     if not isinstance(name, str) or not name:
@@ -257,22 +269,28 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
     spec = Spec(name=name, episodes_per_cell=episodes, seed=seed, scenario=scenario,
                 horizon=statics.get("horizon"), dt=statics.get("dt"), axes=tuple(axes), fixed=fixed,
                 source=source if source is not None else to_toml(raw).encode(), origin=origin,
-                adversary=adversary, duration=duration)
+                adversary=adversary, duration=duration, lanes=lanes)
     sections = {**{k: "[sweep]" for k in statics}, **{k: "[fixed]" for k in fixed},
                 **{k: "[axes]" for k in axes_raw}}
     scenario_fixed = scenarios.load_scenario(scenario)[1]
+    def cell(index, values):
+        return f"cell {index} ({', '.join(f'{k} = {values[k]}' for k in spec.axis_names)}):"
+
     for index, values in enumerate(spec.cells()):
-        config = spec.config(values)
+        try:
+            config = spec.config(values)
+        except ValueError as err:  # Config's checks of a combination, e.g. ablate with the printed controller
+            fail(f"{cell(index, values)} {err}")
         try:
             validate.check_relations(traced_overrides(values, fixed=scenario_fixed), config.dt)
             if spec.duration is not None:
                 validate.check_int("horizon", config.horizon, "horizon (duration / dt)")
-        except ValueError as err:
+        except validate.ConfigError as err:
             key = str(err).partition(":")[0]
             # A relation that fails in some cells only is named by its cell.
             where = sections.get(key) if spec.num_cells == 1 or key in axes_raw else None
             if where is None:
-                where = f"cell {index} ({', '.join(f'{k} = {values[k]}' for k in spec.axis_names)}):"
+                where = cell(index, values)
             fail(f"{where} {err}")
     return spec
 
@@ -284,7 +302,7 @@ def _scenario(value, fail) -> str:
              f"got {_show(value)}")
     try:
         scenarios.load_scenario(value)
-    except ValueError as err:
+    except validate.ConfigError as err:
         fail(f"[sweep] scenario: {err}")
     return value
 
@@ -300,7 +318,7 @@ def _adversary(value, fail) -> AttackConfig:
                  f"{', '.join(ATTACK_KEYS)}")
     try:
         return AttackConfig(**value)
-    except ValueError as err:
+    except validate.ConfigError as err:
         fail(f"[sweep] adversary.{err}")
 
 
@@ -346,7 +364,7 @@ def _check_key(where, key, value, fail):
         return _check_static(where, key, value, fail)
     try:
         validate.check_value(key, value)
-    except ValueError as err:
+    except validate.ConfigError as err:
         fail(f"{where} {err}")
     return [float(v) for v in value] if isinstance(value, (list, tuple)) else float(value)
 
@@ -364,7 +382,7 @@ def _check_static(where, key, value, fail):
             validate.check_int(key, value)
         elif key == "dt":
             validate.check_dt(value)
-    except ValueError as err:
+    except validate.ConfigError as err:
         fail(f"{where} {err}")
     try:
         Config(**{key: value})

@@ -1,6 +1,6 @@
 """Checks of user-supplied parameter values, shared by the CLI and sweep specs.
 
-Each failure is a ``ValueError`` whose message is one line naming the
+Each failure is a :class:`ConfigError` whose message is one line naming the
 parameter and its allowed range.
 """
 
@@ -17,6 +17,16 @@ from jaxherd.types import (
 )
 
 INF = math.inf
+
+
+class ConfigError(ValueError):
+    """A setting the user gave that jaxherd refuses; the message is one line naming it.
+
+    Every refusal of user input derives from it (:class:`jaxherd.spec.SpecError`,
+    :class:`jaxherd.scenarios.ScenarioError`, :class:`jaxherd.executors.ExecutorError`,
+    :class:`jaxherd.sweep.SweepDirError`); ``jaxherd`` reports it as one line
+    with exit code 2. Any other exception is a bug and shows its traceback.
+    """
 
 # name: (low, high, low inclusive, high inclusive)
 RANGES = {
@@ -98,7 +108,7 @@ def _in_range(name: str, value) -> bool:
 
 
 def check_value(name: str, value) -> None:
-    """Raise ``ValueError`` unless ``value`` is allowed for parameter ``name``.
+    """Raise :class:`ConfigError` unless ``value`` is allowed for parameter ``name``.
 
     A vector parameter (:data:`jaxherd.types.VECTOR_PARAMS`) is a pair of
     finite numbers; a range parameter (:data:`jaxherd.types.RANGE_PARAMS`) is a
@@ -106,26 +116,26 @@ def check_value(name: str, value) -> None:
     numbers for the obstacle counts); any other parameter is a number.
     """
     if name not in PARAM_DEFAULTS:
-        raise ValueError(f"unknown parameter {name!r}")
+        raise ConfigError(f"unknown parameter {name!r}")
     if name in VECTOR_PARAMS:
         ok = (isinstance(value, (list, tuple)) and len(value) == 2
               and all(_is_number(v) and math.isfinite(v) for v in value))
         if not ok:
-            raise ValueError(f"{name}: must be a pair of finite numbers [x, y], got {value!r}")
+            raise ConfigError(f"{name}: must be a pair of finite numbers [x, y], got {value!r}")
         return
     whole = " whole" if name in COUNT_PARAMS else ""
     if name in RANGE_PARAMS and isinstance(value, (list, tuple)):
         ok = (len(value) == 2 and all(_is_number(v) and _in_range(name, v) for v in value)
               and value[0] <= value[1] and (not whole or all(float(v).is_integer() for v in value)))
         if not ok:
-            raise ValueError(f"{name}: must be a{whole} number in {describe(name)} or a range [lo, hi] "
+            raise ConfigError(f"{name}: must be a{whole} number in {describe(name)} or a range [lo, hi] "
                              f"of them with lo <= hi, got {value!r}")
         return
     if not _is_number(value):
         kind = " or a range [lo, hi]" if name in RANGE_PARAMS else ""
-        raise ValueError(f"{name}: must be a{whole} number in {describe(name)}{kind}, got {value!r}")
+        raise ConfigError(f"{name}: must be a{whole} number in {describe(name)}{kind}, got {value!r}")
     if not _in_range(name, value) or (whole and not float(value).is_integer()):
-        raise ValueError(f"{name}: must be{' a whole number' if whole else ''} in {describe(name)}, "
+        raise ConfigError(f"{name}: must be{' a whole number' if whole else ''} in {describe(name)}, "
                          f"got {value!r}")
 
 
@@ -153,17 +163,17 @@ def check_relations(values: dict, dt: float | None = None) -> None:
     """The relations of :func:`check_params` alone (``values`` already checked one by one)."""
     merged = {**PARAM_DEFAULTS, **values}
     if not merged["V_A"] < merged["V_D"]:
-        raise ValueError(f"V_A: must be below V_D = {merged['V_D']:g} (the defenders must be faster), "
+        raise ConfigError(f"V_A: must be below V_D = {merged['V_D']:g} (the defenders must be faster), "
                          f"got {merged['V_A']:g}")
     if not merged["hold_min"] <= merged["hold_max"]:
-        raise ValueError(f"hold_min: must be <= hold_max = {merged['hold_max']:g}, "
+        raise ConfigError(f"hold_min: must be <= hold_max = {merged['hold_max']:g}, "
                          f"got {merged['hold_min']:g}")
     if not sum(merged[w] for w in WEIGHT_PARAMS) > 0:
-        raise ValueError(f"{WEIGHT_PARAMS[0]}: the strategy weights {', '.join(WEIGHT_PARAMS)} "
+        raise ConfigError(f"{WEIGHT_PARAMS[0]}: the strategy weights {', '.join(WEIGHT_PARAMS)} "
                          "must not all be 0")
     lo, hi = merged["arena_lo"], merged["arena_hi"]
     if not (hi[0] > lo[0] and hi[1] > lo[1]):
-        raise ValueError(f"arena_hi: must be above arena_lo = {list(lo)} on both axes, got {list(hi)}")
+        raise ConfigError(f"arena_hi: must be above arena_lo = {list(lo)} on both axes, got {list(hi)}")
     if dt is not None:
         check_period(dt, merged)
 
@@ -183,7 +193,7 @@ def check_period(dt: float, values: dict) -> None:
     merged = {**PARAM_DEFAULTS, **values}
     bound = merged["eps_P"] / merged["V_A"]
     if not dt <= bound:
-        raise ValueError(f"dt: must be at most eps_P / V_A = {bound:.4g} s (one period may not carry "
+        raise ConfigError(f"dt: must be at most eps_P / V_A = {bound:.4g} s (one period may not carry "
                          f"the attacker across the pursuit circle), got {dt:g}")
 
 
@@ -199,10 +209,10 @@ def check_random_world(values: dict) -> None:
     r_P, r_T = bounds(merged["r_P"])[1], bounds(merged["r_T"])[1]
     T_lo, A_lo = bounds(merged["T_dist"])[0], bounds(merged["A_dist"])[0]
     if not T_lo > r_P + r_T:
-        raise ValueError(f"T_dist: its low end must exceed r_P + r_T = {r_P + r_T:g} at most "
+        raise ConfigError(f"T_dist: its low end must exceed r_P + r_T = {r_P + r_T:g} at most "
                          f"(the areas must not overlap), got {T_lo:g}")
     if not A_lo > r_P:
-        raise ValueError(f"A_dist: its low end must exceed r_P = {r_P:g} at most (the attacker "
+        raise ConfigError(f"A_dist: its low end must exceed r_P = {r_P:g} at most (the attacker "
                          f"starts outside the protected area), got {A_lo:g}")
     lo, hi = merged["arena_lo"], merged["arena_hi"]
     half = min(hi[0] - lo[0], hi[1] - lo[1]) / 2
@@ -211,7 +221,7 @@ def check_random_world(values: dict) -> None:
     for name, size in need.items():
         if not size < half:
             extra = " + sine_amp" if name == "r_moving" else ""
-            raise ValueError(f"{name}: its high end{extra} must be below half the arena's "
+            raise ConfigError(f"{name}: its high end{extra} must be below half the arena's "
                              f"smaller side ({half:g}), got {size:g}")
 
 
@@ -222,6 +232,7 @@ INTEGERS = {
     "episodes_per_cell": (1, 2**31 - 1, "the episode index is an int32"),
     "horizon": (1, 2**24, "step counts up to 2^24 are exact in the float32 times"),
     "chunk_size": (1, 2**20, "a chunk's keys, parameters and summaries are held at once"),
+    "lanes": (1, 2**20, "every lane's episode state is held at once"),
     "N": (3, 8, "a fence needs three sides; the tests simulate N = 3 to 5, the benchmarks N = 8"),
 }
 """``name: (low, high, why)``: the inclusive range of every integer that reaches
@@ -241,13 +252,13 @@ def check_int(name: str, value, label: str | None = None) -> None:
     """
     lo, hi, why = INTEGERS[name]
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{label or name}: must be an integer in [{lo}, {hi}] ({why}), got {_show(value)}")
+        raise ConfigError(f"{label or name}: must be an integer in [{lo}, {hi}] ({why}), got {_show(value)}")
 
 
 def check_dt(value, label: str = "dt") -> None:
     """Raise unless ``value`` is a finite number > 0 (its bound is :func:`check_period`)."""
     if not _is_number(value) or not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{label}: must be a finite number of seconds > 0, got {_show(value)}")
+        raise ConfigError(f"{label}: must be a finite number of seconds > 0, got {_show(value)}")
 
 
 def check_N(N) -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxherd import adversary, plots, scenarios, sweep
+from jaxherd import adversary, plots, scenarios, stats, sweep
 from jaxherd.batch import episode_key
 from jaxherd.cli import main
 from jaxherd.spec import SpecError, parse_spec
@@ -174,6 +174,6 @@ def test_heatmap_of_worst_case_columns(tmp_path):
         fig = plots.heatmap(cells, "alpha_hat", "beacon_speed", metric=metric, out=tmp_path / f"{metric}.png")
         assert (tmp_path / f"{metric}.png").stat().st_size > 0
         fig.clf()
-    pooled = plots.aggregate_cells(cells, ["beacon_speed"])
+    pooled = stats.aggregate_cells(cells, ["beacon_speed"])
     np.testing.assert_allclose(pooled["worst_case_held"], [1.0, 0.0])
     np.testing.assert_allclose(pooled["worst_margin"], [0.01, -0.3])

@@ -36,6 +36,40 @@ def test_bad_argument_from_the_console_script_has_no_traceback():
     assert proc.stderr.strip() == "jaxherd: error: alpha_hat: must be in (0, 1), got 1.5"
 
 
+INTERNAL_FAILURE = """
+import sys
+import jaxherd.design
+def broken(*args, **kwargs):
+    raise ValueError("internal: a bug, not a usage error")
+jaxherd.design.design_report = broken
+sys.argv = ["jaxherd", "design"]
+from jaxherd import cli
+cli.entry()
+"""
+
+
+def test_an_internal_error_shows_its_traceback_and_exits_1():
+    # A plain ValueError from inside is a bug: only usage errors are one line with exit code 2.
+    proc = subprocess.run([sys.executable, "-c", INTERNAL_FAILURE], capture_output=True, text=True)
+    assert proc.returncode == 1
+    assert proc.stderr.startswith("Traceback (most recent call last):")
+    assert "in cmd_design" in proc.stderr
+    assert proc.stderr.rstrip().endswith("ValueError: internal: a bug, not a usage error")
+    assert "jaxherd: error" not in proc.stderr
+
+
+def test_a_configuration_error_is_one_line_exit_2(monkeypatch, capsys):
+    import jaxherd.design
+    from jaxherd.validate import ConfigError
+
+    def refused(*args, **kwargs):
+        raise ConfigError("K_p: refused here")
+
+    monkeypatch.setattr(jaxherd.design, "design_report", refused)
+    assert cli.main(["design"]) == 2
+    assert capsys.readouterr().err == "jaxherd: error: K_p: refused here\n"
+
+
 def test_design_text_names_the_case(capsys):
     assert cli.main(["design", "--N", "6"]) == 0
     assert "Psi > lambda/2" in capsys.readouterr().out
@@ -68,6 +102,10 @@ def test_run_json_and_plot(tmp_path, capsys):
     (["figure", "--seed", "-1"], "--seed: must be an integer in [0, 4294967295]"),
     (["attack", "--episode", "-1"], "--episode: must be an integer in [0, 2147483647]"),
     (["attack", "--search-seed", "4294967296"], "--search-seed: must be an integer in [0, 4294967295]"),
+    (["attack", "--restarts", "0"], "restarts: must be an integer >= 1, got 0"),
+    (["sweep", "sweeps/smoke.toml", "--dry-run", "--lanes", "0"],
+     "--lanes: must be an integer in [1, 1048576]"),
+    (["sweep", "sweeps/smoke.toml", "--out", "nowhere://x"], "--out nowhere://x: not a URL pyarrow can open"),
 ])
 def test_integers_and_the_period_are_bounded_one_line_exit_2(argv, message, capsys):
     assert cli.main(argv) == 2
@@ -77,11 +115,11 @@ def test_integers_and_the_period_are_bounded_one_line_exit_2(argv, message, caps
 
 @pytest.mark.parametrize("out", ["/proc/nope", "/proc/nope/deeper", "{spec}/below_a_file"])
 def test_an_impossible_out_is_one_line_exit_2_before_any_work(out, tmp_path, capsys, monkeypatch):
-    from jaxherd import sweep
+    from jaxherd.sweep import run
 
     spec = tmp_path / "ok.toml"
     spec.write_text("[sweep]\nepisodes_per_cell = 1\nhorizon = 10\n")
-    monkeypatch.setattr(sweep, "plan_sweep", None)  # planning is work: it must not be reached
+    monkeypatch.setattr(run, "plan_sweep", None)  # planning is work: it must not be reached
     out = out.format(spec=spec)
     assert cli.main(["sweep", str(spec), "--out", out]) == 2
     err = capsys.readouterr().err

@@ -10,11 +10,12 @@ import time
 import pytest
 
 from jaxherd import cli, executors, sweep
+from jaxherd.sweep import estimate
 
 
 def test_a_dry_run_of_10_12_episodes_answers_at_once_with_a_warning(tmp_path, monkeypatch, capsys):
     # The calibration compiles and times one chunk; stand in for it so only planning is measured.
-    monkeypatch.setattr(sweep, "_calibrate", lambda plan, group: (10.0, 1e-3))
+    monkeypatch.setattr(estimate, "calibrate", lambda plan, group: (10.0, 1e-3))
     spec = tmp_path / "huge.toml"
     spec.write_text("[sweep]\nepisodes_per_cell = 1000000000\n"
                     "[axes]\nK_p = {start = 1.1, stop = 3, num = 1000}\n")
@@ -33,7 +34,7 @@ def test_a_dry_run_of_10_12_episodes_answers_at_once_with_a_warning(tmp_path, mo
 
 
 def test_a_short_dry_run_has_no_warning(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(sweep, "_calibrate", lambda plan, group: (10.0, 1e-3))
+    monkeypatch.setattr(estimate, "calibrate", lambda plan, group: (10.0, 1e-3))
     spec = tmp_path / "small.toml"
     spec.write_text("[sweep]\nepisodes_per_cell = 100\n")
     assert cli.main(["sweep", str(spec), "--dry-run"]) == 0

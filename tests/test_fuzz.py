@@ -3,7 +3,7 @@ run (here: dry-run, the calibration stubbed) or exit 2 with one line naming the
 key, never a traceback, never a written directory for a refused spec.
 
 Nothing here compiles a simulation: a valid spec is only dry-run with
-``sweep._calibrate`` (the one step of a dry run that runs a chunk) stubbed, and
+``jaxherd.sweep.estimate.calibrate`` (the one step of a dry run that runs a chunk) stubbed, and
 the generated argument lists of ``run`` and ``sweep`` are all refused.
 """
 
@@ -15,8 +15,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxherd import cli, sweep
+from jaxherd import cli
 from jaxherd.spec import to_toml
+from jaxherd.sweep import estimate
 
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -28,7 +29,7 @@ BAD_INT = st.one_of(HUGE, st.integers(max_value=-1), WRONG, st.floats(allow_nan=
 
 VALID = {
     "sweep": {"episodes_per_cell": st.integers(1, 3), "seed": st.integers(0, 2**32 - 1),
-              "horizon": st.integers(1, 2**24), "dt": st.floats(0.001, 0.1)},
+              "horizon": st.integers(1, 2**24), "dt": st.floats(0.001, 0.1), "lanes": st.integers(1, 2**20)},
     "axes": {"K_p": st.lists(st.floats(1.1, 3.0), min_size=1, max_size=2, unique=True),
              "alpha_hat": st.lists(st.floats(0.45, 0.9), min_size=1, max_size=2, unique=True)},
     "fixed": {"eps_P": st.floats(0.5, 2.0), "V_A": st.floats(0.5, 1.5), "N": st.integers(3, 8)},
@@ -37,6 +38,7 @@ BAD = {
     ("sweep", "episodes_per_cell"): st.one_of(BAD_INT, st.just(0)),
     ("sweep", "seed"): st.one_of(st.integers(2**32, 2**80), st.integers(max_value=-1), WRONG),
     ("sweep", "horizon"): st.one_of(st.integers(2**24 + 1, 2**80), st.integers(max_value=0), WRONG),
+    ("sweep", "lanes"): st.one_of(st.integers(2**20 + 1, 2**80), st.integers(max_value=0), WRONG),
     # dt is bounded by eps_P / V_A, at most 2.0 / 0.5 = 4 s for the valid values above.
     ("sweep", "dt"): st.one_of(st.floats(4.5, 1e300), st.floats(max_value=0.0), WRONG),
     ("axes", "K_p"): st.one_of(st.just([]), st.fixed_dictionaries(
@@ -67,7 +69,7 @@ def spec_dicts(draw):
 
 def _run(argv, capsys):
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(sweep, "_calibrate", lambda plan, group: (1.0, 1e-6))
+        mp.setattr(estimate, "calibrate", lambda plan, group: (1.0, 1e-6))
         code = cli.main(argv)
     captured = capsys.readouterr()
     assert "Traceback" not in captured.err
@@ -141,9 +143,10 @@ def refused_argvs(draw):
     """``(argv, names one of which the error must contain)``: every one of them is refused."""
     command = draw(st.sampled_from(["run", "figure", "attack", "sweep"]))
     if command == "sweep":
-        flag = draw(st.sampled_from(["--chunk-size", "--executor", "--out", "spec"]))
-        value = {"--chunk-size": st.one_of(st.integers(2**20 + 1, 2**80), st.integers(max_value=0), TEXT)
-                 .map(str), "--executor": TEXT.filter(lambda t: t not in ("local", "ray")),
+        flag = draw(st.sampled_from(["--chunk-size", "--lanes", "--executor", "--out", "spec"]))
+        too_big_or_small = st.one_of(st.integers(2**20 + 1, 2**80), st.integers(max_value=0), TEXT).map(str)
+        value = {"--chunk-size": too_big_or_small, "--lanes": too_big_or_small,
+                 "--executor": TEXT.filter(lambda t: t not in ("local", "ray")),
                  "--out": st.sampled_from(["/proc/nope", "/proc/x/y", "/dev/null/out"]),
                  "spec": st.just("/nonexistent/spec.toml")}[flag]
         value = draw(value)

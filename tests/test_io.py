@@ -151,7 +151,7 @@ def test_describe(monkeypatch):
 
 
 def test_resolve():
-    assert executors.resolve("local") is None
+    assert executors.resolve("local") == executors.LocalExecutor()
     with pytest.raises(ExecutorError, match=r"^--address: only with --executor ray$"):
         executors.resolve("local", "head:6379")
     with pytest.raises(ExecutorError, match=r"^--executor: must be one of local, ray, got 'dask'$"):
@@ -168,7 +168,7 @@ def test_resolve_without_ray(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     with pytest.raises(ExecutorError, match=r"Ray is not installed; pip install 'jaxherd\[ray\]'"):
         executors.resolve("ray")
-    assert executors.resolve("local") is None
+    assert executors.resolve("local") == executors.LocalExecutor()
 
 
 def test_claim_once(tmp_path):

@@ -5,6 +5,9 @@ from one recorded paper episode, simulated once per module with the same
 static config as ``jaxherd run`` (so the compiled function is shared).
 """
 
+import subprocess
+import sys
+
 import matplotlib.image as mpimg
 import matplotlib.pyplot as plt
 import numpy as np
@@ -14,9 +17,10 @@ from matplotlib.collections import QuadMesh
 from matplotlib.patches import Rectangle
 from PIL import Image
 
-from jaxherd import cli, figures, geometry, plots
+from jaxherd import cli, figures, geometry, plots, stats
 from jaxherd.batch import simulate
 from jaxherd.types import Config
+from jaxherd.validate import ConfigError
 
 SPEC = """\
 [sweep]
@@ -61,7 +65,7 @@ def close_figures():
 
 
 def test_aggregate_cells_pools_counts_not_rates():
-    agg = plots.aggregate_cells(hand_table(), ["alpha_hat", "K_p"]).set_index(["alpha_hat", "K_p"])
+    agg = stats.aggregate_cells(hand_table(), ["alpha_hat", "K_p"]).set_index(["alpha_hat", "K_p"])
     # Hand-computed: (0.5, 1.0) pools 90/100 and 150/300 into 240/400 = 0.6 (a mean of rates gives 0.7);
     # breaches (10 + 90) / 400, timeouts 60 / 400; Wilson 95 % of 240/400 is [0.551259, 0.646838].
     row = agg.loc[(0.5, 1.0)]
@@ -93,12 +97,12 @@ def test_aggregate_cells_exact_medians_from_episodes_and_identity_without_poolin
         "escort_time": [10.0, 30.0, 20.0, 99.0, 5.0, 200.0],
         "capture_time": [6.0, 7.0, np.inf, 8.0, 6.0, np.inf],
     })
-    agg = plots.aggregate_cells(cells[cells["K_p"] == 1.0], ["alpha_hat", "K_p"], episodes)
+    agg = stats.aggregate_cells(cells[cells["K_p"] == 1.0], ["alpha_hat", "K_p"], episodes)
     assert agg.attrs["pooled_medians"] == "exact"
     assert agg["escort_time"].tolist() == [20.0, 5.0]  # successes only
     assert agg["capture_time"].tolist() == [7.0, 6.0]  # captured (finite) only
-    assert list(plots.canonical_columns(cells).columns).count("success_rate") == 1
-    same = plots.aggregate_cells(cells, ["alpha_hat", "K_p", "beacon_speed"])
+    assert list(stats.canonical_columns(cells).columns).count("success_rate") == 1
+    same = stats.aggregate_cells(cells, ["alpha_hat", "K_p", "beacon_speed"])
     assert (same["cells"] == 1).all()
     np.testing.assert_allclose(same["success_rate"], cells["success_rate"])
     np.testing.assert_allclose(same["escort_time"], cells["median_escort_time"])
@@ -183,19 +187,27 @@ def test_categorical_axis_and_outcome_table():
             for a in (0.45, 0.65) for i, s in enumerate(["paper", "vertex", "otp"])]
     ax = plots.heatmap(pd.DataFrame(rows), "alpha_hat", "strategy").axes[0]
     assert [t.get_text() for t in ax.get_yticklabels()] == ["paper", "vertex", "otp"]  # spec order
-    table = plots.outcome_table(hand_table(), ["beacon_speed"]).splitlines()
+    table = stats.outcome_table(hand_table(), ["beacon_speed"]).splitlines()
     # beacon_speed 1.0 pools 90+990+50+1000 of 2150; breaches 10+10 of 2150.
     assert table[0] == "| beacon_speed | n | success [95 % CI] | breach | timeout |"
     assert table[2].startswith(f"| 1 | 2150 | {2130 / 2150:.3f} [")
     assert table[2].endswith(f"| {20 / 2150:.3f} | 0.000 |")
 
 
+def test_the_statistics_import_no_matplotlib():
+    # The sweep and its statistics run where matplotlib is not installed (a cluster worker).
+    code = ("import sys, jaxherd.stats, jaxherd.sweep; "
+            "print(sorted(m for m in sys.modules if 'matplotlib' in m))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "[]"
+
+
 def test_bad_fields_and_metrics():
-    with pytest.raises(ValueError, match="--y: no field 'nope'"):
+    with pytest.raises(ConfigError, match="--y: no field 'nope'"):
         plots.heatmap(hand_table(), "alpha_hat", "nope")
-    with pytest.raises(ValueError, match="--metric"):
+    with pytest.raises(ConfigError, match="--metric"):
         plots.heatmap(hand_table(), "alpha_hat", "K_p", metric="fun_rate")
-    with pytest.raises(ValueError, match="different"):
+    with pytest.raises(ConfigError, match="different"):
         plots.heatmap(hand_table(), "alpha_hat", "alpha_hat")
 
 

@@ -145,6 +145,11 @@ BAD = [
      A + "K_p = {start = 1.1, stop = 3, num = 1000}\nalpha_hat = {start = 0.45, stop = 0.9, num = 1000}\n",
      "[axes] K_p x alpha_hat: 1000 x 1000 = 1000000 cells; at most 100000"),
     ("huge_horizon", HEAD + "horizon = 3000000000\n", "[sweep] horizon: must be an integer in [1, 16777216]"),
+    ("zero_lanes", HEAD + "lanes = 0\n", "[sweep] lanes: must be an integer in [1, 1048576]"),
+    ("huge_lanes", HEAD + "lanes = 2000000\n", "[sweep] lanes: must be an integer in [1, 1048576]"),
+    ("float_lanes", HEAD + "lanes = 64.0\n", "[sweep] lanes: must be an integer in [1, 1048576]"),
+    ("printed_ablation", A + 'controller = ["corrected", "printed"]\n[fixed]\nablate = "gv_axis"\n',
+     "cell 1 (controller = printed): ablate must be one of"),
     ("huge_N", A + "N = [3, 9]\n", "[axes] N: must be an integer in [3, 8]"),
     ("nan_dt", HEAD + "dt = nan\n", "[sweep] dt: must be a finite number of seconds > 0, got nan"),
     ("huge_dt", HEAD + "dt = 1e9\n", "[sweep] dt: must be at most eps_P / V_A = 0.4167 s"),
@@ -216,6 +221,9 @@ def test_missing_spec_file(tmp_path, capsys):
 @pytest.mark.parametrize("argv, message", [
     (["--chunk-size", "0"], "--chunk-size: must be an integer in [1, 1048576]"),
     (["--chunk-size", "99999999999"], "--chunk-size: must be an integer in [1, 1048576]"),
+    (["--lanes", "0"], "--lanes: must be an integer in [1, 1048576]"),
+    (["--lanes", "2000000"], "--lanes: must be an integer in [1, 1048576]"),
+    (["--lanes", "eight"], "argument --lanes: invalid int value: 'eight'"),
     ([], "--out DIR is required"),
 ])
 def test_bad_sweep_arguments(argv, message, tmp_path, capsys):

@@ -7,13 +7,16 @@ Its horizon is long enough for the escorts to reach the safe area, so the tables
 compared bit for bit hold successes, breaches, contacts and timeouts.
 """
 
+import fcntl
 import io
 import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +28,7 @@ from jaxherd import cli, sweep
 from jaxherd import io as jio
 from jaxherd.batch import run_batch, simulate
 from jaxherd.design import design_report
-from jaxherd.spec import load_spec, parse_spec
+from jaxherd.spec import load_spec, parse_spec, to_toml
 from jaxherd.types import OUTCOMES, Config
 
 SPEC = """\
@@ -60,6 +63,17 @@ def cli_subprocess(argv, devices=1, env=None, **kwargs):
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}", **(env or {}))
     return subprocess.Popen([sys.executable, "-m", "jaxherd.cli", *argv], env=env, cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def wait_for_lock(out, proc, timeout=120.0):
+    """What ``out``'s lock file names once the sweep ``proc`` holds it."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            return json.loads((out / sweep.LOCK_NAME).read_text())
+        except (FileNotFoundError, json.JSONDecodeError):  # not there yet, or not written yet
+            time.sleep(0.05)
+    raise AssertionError(f"no lock in {out} while the sweep ran: {proc.communicate()[1]}")
 
 
 def tables(out):
@@ -147,6 +161,7 @@ def test_outputs_spec_copy_and_manifest(base, spec_path):
     manifest = json.loads((base / "manifest.json").read_text())
     assert manifest["spec_hash"] == load_spec(spec_path).hash
     assert manifest["chunks_done"] == manifest["chunks_total"] == 6 and manifest["chunk_size"] == CHUNK
+    assert manifest["lanes"] == 64  # the CPU default (jaxherd.batch.default_lanes)
     assert manifest["devices"] == 1 and manifest["platform"] == "cpu" and manifest["jax"]
     assert manifest["started"] <= manifest["ended"]
     assert sorted(p.name for p in (base / "episodes").iterdir()) == [
@@ -179,15 +194,26 @@ def test_a_chunk_write_killed_mid_file_then_rerun_gives_the_same_tables(base, sp
     out, marker = tmp_path / "killed", tmp_path / "killed-once"
     fault = {jio.FAULT_ENV: str(marker), jio.FAULT_MATCH_ENV: "part-0000-000001.parquet"}
     proc = cli_subprocess(sweep_argv(spec_path, out), env=fault)
+    # While it runs (it takes the lock before it compiles), a second sweep there is refused.
+    holder = wait_for_lock(out, proc)
+    assert holder == {"pid": proc.pid, "host": socket.gethostname()}
+    assert cli.main(sweep_argv(spec_path, out)) == 2
+    err = capsys.readouterr().err
+    assert err == (f"jaxherd: error: --out {out}: another sweep (pid {proc.pid} on {socket.gethostname()}) "
+                   "is running there; wait for it to end or choose another directory\n")
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == -signal.SIGKILL, err
     assert marker.exists() and not (out / "cells.parquet").exists()
     assert [p.name for p in (out / "episodes").glob("part-*.parquet")] == ["part-0000-000000.parquet"]
     (torn,) = (out / "episodes").glob(".part-0000-000001.parquet.*.tmp")  # the torn bytes, hidden
     assert torn.stat().st_size > 0
+    assert json.loads((out / sweep.LOCK_NAME).read_text())["pid"] == proc.pid  # left by the killed run
 
     assert cli.main(sweep_argv(spec_path, out)) == 0
-    assert f"resume: 1 of 6 chunks already in {out}" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert f"resume: 1 of 6 chunks already in {out}" in text
+    assert f"note: took over the lock left by a killed sweep (pid {proc.pid} on " in text
+    assert not (out / sweep.LOCK_NAME).exists()
     assert_same_tables(base, out)
     manifest = json.loads((out / "manifest.json").read_text())
     killed, resumed = manifest["runs"]
@@ -223,12 +249,68 @@ def test_a_different_chunk_size_is_refused(base, spec_path, capsys):
     assert "was run with chunk size 8, this run uses 4; resume with --chunk-size 8" in err
 
 
+def test_a_held_lock_refuses_a_sweep_and_a_dead_runs_lock_is_taken_over(base, spec_path, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(base, out)
+    snapshot = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    lock = out / sweep.LOCK_NAME
+    lock.write_text(json.dumps({"pid": 4242, "host": "elsewhere"}))
+    with open(lock) as held:
+        fcntl.flock(held, fcntl.LOCK_EX)  # another live sweep holds it
+        with pytest.raises(sweep.SweepLockError, match=r"another sweep \(pid 4242 on elsewhere\) is running"):
+            sweep.run_sweep(spec_path, out, chunk_size=CHUNK)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p != lock} == snapshot
+
+    # Unlocked, it is what a killed run leaves: its pid is no longer alive, and the lock is taken over.
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    lock.write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname()}))
+    report = sweep.run_sweep(spec_path, out, chunk_size=CHUNK)
+    assert report.chunks_run == 0 and report.chunks_done == 6
+    who = f"pid {dead.pid} on {socket.gethostname()}"
+    assert f"took over the lock left by a killed sweep ({who})" in report.notes
+    assert not lock.exists()
+    assert_same_tables(base, out)
+
+
 def test_a_foreign_directory_is_refused_even_with_overwrite(spec_path, tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("keep me")
     for extra in ((), ("--overwrite",)):
         assert cli.main(sweep_argv(spec_path, tmp_path, CHUNK, *extra)) == 2
         assert "is not a jaxherd sweep directory" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+LANES_SPEC = {"sweep": {"name": "lanes", "episodes_per_cell": 3, "seed": 7, "horizon": 300, "lanes": 8},
+              "axes": {"alpha_hat": [0.65, 0.8], "beacon_speed": [1.0, 4.0]}, "fixed": {"eps_P": 0.5}}
+
+
+def test_lanes_are_recorded_bit_identical_and_a_resume_must_use_them(tmp_path, capsys):
+    # 12 episodes in one chunk through 8 lanes: a lane takes the next episode of the queue as its own ends.
+    with_lanes, without = tmp_path / "lanes.toml", tmp_path / "plain.toml"
+    with_lanes.write_text(to_toml(LANES_SPEC))
+    without.write_text(to_toml({**LANES_SPEC, "sweep": {k: v for k, v in LANES_SPEC["sweep"].items()
+                                                         if k != "lanes"}}))
+    report = sweep.run_sweep(with_lanes, tmp_path / "a", chunk_size=12)
+    assert report.lanes == 8 and report.lines()[1].endswith("1 chunks of 12 on 1 x cpu, 8 lanes per device")
+    manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    assert manifest["lanes"] == 8 and manifest["spec_hash"] == load_spec(without).hash  # how, not what
+
+    # The same lane count from the command line: the same program (no compile) and the same bits.
+    before = run_batch._cache_size()
+    assert cli.main(sweep_argv(without, tmp_path / "b", 12, "--lanes", "8")) == 0
+    assert run_batch._cache_size() == before
+    assert json.loads((tmp_path / "b" / "manifest.json").read_text())["lanes"] == 8
+    for x, y in zip(tables(tmp_path / "a"), tables(tmp_path / "b"), strict=True):
+        assert_frame_equal(x, y, check_exact=True)
+    assert set(tables(tmp_path / "b")[0]["outcome"]) >= {"breach", "timeout"}
+
+    # Resuming with another lane count (here the default, 64) would mix two programs' bits: refused.
+    capsys.readouterr()
+    assert cli.main(sweep_argv(without, tmp_path / "a", 12)) == 2
+    err = capsys.readouterr().err
+    assert err == (f"jaxherd: error: --out {tmp_path / 'a'}: was run with 8 lanes, this run uses 64; "
+                   "resume with --lanes 8 or pass --overwrite\n")
 
 
 def test_dry_run_plans_and_writes_nothing(base, spec_path, tmp_path, capsys):

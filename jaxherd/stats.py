@@ -1,0 +1,228 @@
+"""Statistics of a sweep's tables: binomial intervals, pooling of cells, outcome tables.
+
+The cells table (one row per cell, :func:`jaxherd.sweep.cells_table`) holds
+counts and rates; this module pools cells n-weighted (:func:`aggregate_cells`:
+counts are summed, never rates averaged), gives the Wilson 95 % interval of a
+success count (:func:`wilson_interval`, the one used by the sweep's tables too),
+reads a sweep directory's table (:func:`load_cells`) and prints an outcome
+table in markdown (:func:`outcome_table`). NumPy and pandas only: the drawing
+is :mod:`jaxherd.plots`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from jaxherd.spec import load_spec
+from jaxherd.types import OUTCOMES
+from jaxherd.validate import ConfigError
+
+Z95 = 1.959964
+"""Two-sided 95 % standard-normal quantile of the Wilson interval."""
+
+RATE_METRICS = tuple(f"{name}_rate" for name in OUTCOMES)
+TIME_METRICS = ("capture_time", "escort_time")
+SHARE_METRICS = ("worst_case_held", "breach_found")
+"""Worst-case search columns (a spec with ``adversary``) drawn on the 0-1 scale, pooled as means."""
+MARGIN_METRICS = ("worst_min_J", "worst_margin")
+"""Worst-case margins [m], drawn on a diverging scale centred at 0, pooled as minima."""
+METRICS = RATE_METRICS + TIME_METRICS + SHARE_METRICS + MARGIN_METRICS
+"""Metrics of a cells table (:func:`metric_name` also takes ``rate_<outcome>`` and ``median_<x>_time``)."""
+RESULT_COLUMNS = frozenset({"cell", "n", "successes", "ci_low", "ci_high", "theory_guarantee",
+                            "eps_D", "eps_B", "V_B", "alpha_V", "V_beacon", *METRICS})
+"""Columns of a cells table that are results or derived values, never axes."""
+
+
+def wilson_interval(successes, n, z: float = Z95):
+    """Wilson score interval of a binomial proportion.
+
+    Args:
+      successes: ``[...]`` success counts.
+      n: ``[...]`` trial counts (NaN where 0).
+      z: standard-normal quantile (1.959964 for 95 %).
+
+    Returns:
+      ``(low, high)``, arrays of the broadcast shape.
+    """
+    k = np.asarray(successes, np.float64)
+    n = np.asarray(n, np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = k / n
+        z2n = z * z / n
+        centre = (p + z2n / 2) / (1 + z2n)
+        half = z * np.sqrt(p * (1 - p) / n + z2n / (4 * n)) / (1 + z2n)
+    return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
+
+
+def metric_name(metric: str) -> str:
+    """The canonical name of a metric: ``rate_breach`` -> ``breach_rate``,
+    ``median_escort_time`` -> ``escort_time``.
+
+    Raises:
+      ConfigError: for anything else than :data:`METRICS` or those spellings.
+    """
+    name = metric
+    if name.startswith("rate_"):
+        name = f"{name[5:]}_rate"
+    if name.startswith("median_"):
+        name = name[7:]
+    if name not in METRICS:
+        raise ConfigError(f"--metric: must be one of {', '.join(METRICS)}, got {metric!r}")
+    return name
+
+
+def canonical_columns(df: pd.DataFrame) -> pd.DataFrame:
+    """Rename a cells table's ``rate_<outcome>`` and ``median_<x>_time`` columns to
+    the names of :data:`METRICS` (a table may use either spelling)."""
+    renames, duplicates = {}, []
+    for col in df.columns:
+        if col.startswith(("rate_", "median_")):
+            try:
+                name = metric_name(col)
+            except ConfigError:
+                continue
+            if name in df.columns:  # e.g. rate_success beside success_rate
+                duplicates.append(col)
+            else:
+                renames[col] = name
+    return df.drop(columns=duplicates).rename(columns=renames)
+
+
+def _rint(a) -> np.ndarray:
+    return np.rint(np.asarray(a, np.float64)).astype(np.int64)
+
+
+def aggregate_cells(df: pd.DataFrame, keys, episodes: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Pool the cells that share the values of ``keys``, n-weighted.
+
+    Counts are pooled, never rates: each group's ``n`` and ``successes`` are
+    sums, every ``<outcome>_rate`` is the pooled count over the pooled ``n``,
+    and ``ci_low``/``ci_high`` are the Wilson 95 % interval of the pooled
+    success count. A group with a single cell keeps its median times; a
+    larger one takes the exact median over its episodes when ``episodes`` is
+    given (capture time over captured episodes, escort time over successful
+    ones), otherwise the weighted mean of the cell medians (weights: ``n`` for
+    capture time, successes for escort time), and says so in
+    ``result.attrs["pooled_medians"]``.
+
+    Args:
+      df: a cells table (``n``, ``successes`` and the rates; either spelling
+        of :func:`canonical_columns`).
+      keys: the fields to keep; every other axis is pooled.
+      episodes: the sweep's episode table, with the ``keys`` columns,
+        ``outcome``, ``capture_time`` and ``escort_time`` (optional).
+
+    Returns:
+      One row per distinct ``keys`` value, in order of first appearance:
+      the keys, ``cells`` (cells pooled), ``n``, ``successes``,
+      ``success_rate``, ``ci_low``, ``ci_high``, the ``<outcome>_rate`` and
+      time columns present in ``df``, ``theory_guarantee`` (all pooled
+      cells guaranteed) when present, and the worst-case columns present
+      (:data:`SHARE_METRICS` as the mean over the pooled cells,
+      :data:`MARGIN_METRICS` as their minimum).
+    """
+    df = canonical_columns(df)
+    keys = list(keys)
+    rates = [m for m in RATE_METRICS if m in df.columns and m != "success_rate"]
+    counts = pd.DataFrame({m: _rint(df[m] * df["n"]) for m in rates}, index=df.index)
+    work = pd.concat([df[keys], df[["n", "successes"]].astype(np.int64), counts], axis=1)
+    work["cells"] = 1
+    grouped = work.groupby(keys, sort=False, dropna=False)
+    out = grouped[["cells", "n", "successes", *rates]].sum().reset_index()
+    n = out["n"].to_numpy(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out["success_rate"] = out["successes"] / n
+        for m in rates:
+            out[m] = out[m] / n
+    out["ci_low"], out["ci_high"] = wilson_interval(out["successes"], np.where(n > 0, n, np.nan))
+    if "theory_guarantee" in df.columns:
+        guaranteed = df.groupby(keys, sort=False, dropna=False)["theory_guarantee"].all()
+        out["theory_guarantee"] = guaranteed.to_numpy()
+    for m in SHARE_METRICS + MARGIN_METRICS:  # per cell, not per episode: a mean or a minimum over cells
+        if m in df.columns:
+            how = "mean" if m in SHARE_METRICS else "min"
+            out[m] = df[m].astype(np.float64).groupby([df[k] for k in keys], sort=False, dropna=False
+                                                      ).agg(how).to_numpy()
+    times = [m for m in TIME_METRICS if m in df.columns]
+    pooled = bool(times) and bool((out["cells"] > 1).any())
+    out.attrs["pooled_medians"] = None
+    if pooled and episodes is not None:
+        out.attrs["pooled_medians"] = "exact"
+        for m in times:
+            keep = episodes["outcome"] == OUTCOMES[0] if m == "escort_time" else np.isfinite(episodes[m])
+            med = episodes[keep].groupby(keys, sort=False, dropna=False)[m].median()
+            out[m] = med.reindex(pd.MultiIndex.from_frame(out[keys]) if len(keys) > 1 else out[keys[0]]
+                                 ).to_numpy()
+    elif pooled:
+        out.attrs["pooled_medians"] = "weighted mean of cell medians"
+        for m in times:
+            w = (df["successes"] if m == "escort_time" else df["n"]).astype(np.float64)
+            w = w.where(df[m].notna(), 0.0)
+            part = pd.DataFrame({"wv": w * df[m].fillna(0.0), "w": w})
+            part[keys] = df[keys]
+            s = part.groupby(keys, sort=False, dropna=False)[["wv", "w"]].sum()
+            with np.errstate(invalid="ignore", divide="ignore"):
+                out[m] = (s["wv"] / s["w"].where(s["w"] > 0)).to_numpy()
+    else:
+        for m in times:
+            out[m] = df.groupby(keys, sort=False, dropna=False)[m].first().to_numpy()
+    return out
+
+
+def load_cells(source):
+    """A cells table and its axis names, from a sweep directory or a DataFrame.
+
+    Args:
+      source: a sweep directory (``cells.parquet``, ``spec.toml``) or a cells
+        DataFrame (its axes are then the columns that vary, less
+        :data:`RESULT_COLUMNS`).
+
+    Returns:
+      ``(cells, axes, episodes_dir)``; ``episodes_dir`` is None for a DataFrame.
+
+    Raises:
+      ConfigError: if the directory has no ``cells.parquet``.
+    """
+    if isinstance(source, pd.DataFrame):
+        df = canonical_columns(source)
+        axes = [c for c in df.columns if c not in RESULT_COLUMNS and df[c].nunique(dropna=False) > 1]
+        return df, axes, None
+    root = Path(source)
+    if not (root / "cells.parquet").is_file():
+        raise ConfigError(f"heatmap: {root} has no cells.parquet (is it a sweep directory?)")
+    df = canonical_columns(pd.read_parquet(root / "cells.parquet"))
+    spec = root / "spec.toml"
+    if spec.is_file():
+        axes = list(load_spec(spec).axis_names)
+    else:
+        axes = load_cells(df)[1]
+    episodes = root / "episodes"
+    return df, axes, episodes if episodes.is_dir() else None
+
+
+def outcome_table(cells, keys) -> str:
+    """A markdown table of the outcomes per value of ``keys``, pooled n-weighted.
+
+    Args:
+      cells: a sweep directory or a cells DataFrame.
+      keys: the fields of the rows (e.g. ``["strategy"]``); every other axis is pooled.
+
+    Returns:
+      Markdown: the keys, n, the success rate with its Wilson 95 % interval,
+      and the rate of every other outcome that occurs.
+    """
+    df, _, _ = load_cells(cells)
+    agg = aggregate_cells(df, list(keys))
+    others = [m for m in RATE_METRICS[1:] if m in agg.columns and (agg[m] > 0).any()]
+    head = [*keys, "n", "success [95 % CI]", *(m.removesuffix("_rate") for m in others)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in agg.itertuples(index=False):
+        r = r._asdict()
+        cells_ = [f"{r[k]:g}" if isinstance(r[k], float) else str(r[k]) for k in keys]
+        cells_ += [str(r["n"]), f"{r['success_rate']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}]"]
+        cells_ += [f"{r[m]:.3f}" for m in others]
+        lines.append("| " + " | ".join(cells_) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,190 @@
+"""Planning a sweep: its cells grouped by static config, the chunks, the per-cell table.
+
+The cells (the Cartesian product of the spec's axes) are grouped by static
+:class:`jaxherd.types.Config`; each group's ``cells x episodes`` are flattened
+(cell-major) into chunks of one fixed size, the last one padded, so each group
+compiles :func:`jaxherd.batch.run_batch` once. Every chunk runs with the same
+lane count (:attr:`Plan.lanes`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+from jaxherd import scenarios, sim, validate
+from jaxherd.batch import default_lanes
+from jaxherd.design import design
+from jaxherd.spec import DEFAULT_CHUNK_SIZE, Spec, traced_overrides
+from jaxherd.types import PARAM_DEFAULTS, Config, Params
+
+REPLAY_STATICS = ("N", "controller", "horizon", "dt")
+"""Static settings written in every row, so any row can be replayed (and the
+ones ``jaxherd run`` can set: :func:`jaxherd.sweep.replay_command`)."""
+
+DERIVED = ("eps_D", "eps_B", "V_B")
+"""The design of every cell (:func:`jaxherd.design.design`), in the cells table."""
+
+
+def strategy_label(values: dict) -> str:
+    """The ``strategy`` column of a cell, from its spec values."""
+    return values.get("strategy", "paper")
+
+
+@dataclasses.dataclass(frozen=True)
+class Group:
+    """Cells sharing one static :class:`Config` (one compile)."""
+
+    index: int
+    config: Config
+    cells: np.ndarray  # [n_cells] int64 cell indices, ascending
+
+
+@dataclasses.dataclass
+class Plan:
+    """How a spec is executed: groups, chunking and the per-cell tables.
+
+    Attributes:
+      spec: the checked spec.
+      groups: static groups in order of their first cell.
+      chunk_size: episodes per chunk (a multiple of ``num_devices``).
+      num_devices: devices the batch axis is sharded over.
+      cells: one row per cell: the spec values, the replay statics, the
+        derived design and the theory flags (see the README, "Parameter sweeps").
+      params: ``Params`` field -> ``[n_cells, ...]`` float32 values.
+      notes: remarks for the user (e.g. a rounded chunk size).
+      lanes: episodes stepped together on each device
+        (:func:`jaxherd.batch.run_batch`'s ``lanes``); the tables are
+        bit-identical for one lane count on one platform.
+    """
+
+    spec: Spec
+    groups: list
+    chunk_size: int
+    num_devices: int
+    cells: pd.DataFrame
+    params: dict
+    notes: list
+    lanes: int
+
+    def num_chunks(self, group: Group) -> int:
+        return -(-len(group.cells) * self.spec.episodes_per_cell // self.chunk_size)
+
+    def num_tasks(self) -> int:
+        """``len(tasks())``, without listing them."""
+        return sum(self.num_chunks(g) for g in self.groups)
+
+    def tasks(self) -> list:
+        """Every ``(group, chunk index)`` in execution order."""
+        return [(g, k) for g in self.groups for k in range(self.num_chunks(g))]
+
+    def chunk(self, group: Group, k: int):
+        """Cell and episode indices of chunk ``k``, padded with the last row.
+
+        Returns:
+          ``(cells [chunk_size] int32, episodes [chunk_size] int32, valid)``;
+          rows ``valid:`` are padding.
+        """
+        per_cell = self.spec.episodes_per_cell
+        flat = np.arange(k * self.chunk_size, min((k + 1) * self.chunk_size, len(group.cells) * per_cell))
+        valid = len(flat)
+        flat = np.concatenate([flat, np.full(self.chunk_size - valid, flat[-1])])
+        return group.cells[flat // per_cell].astype(np.int32), (flat % per_cell).astype(np.int32), valid
+
+
+def chunk_name(group: int, chunk: int) -> str:
+    """The file name of chunk ``chunk`` of static group ``group``."""
+    return f"part-{group:04d}-{chunk:06d}.parquet"
+
+
+def parse_chunk_name(plan: Plan, name: str):
+    """``(group, chunk index)`` of a chunk file name of this plan, or None."""
+    m = re.fullmatch(r"part-(\d+)-(\d+)\.parquet", name)
+    if not m or chunk_name(int(m[1]), int(m[2])) != name or int(m[1]) >= len(plan.groups):
+        return None
+    group = plan.groups[int(m[1])]
+    return (group, int(m[2])) if int(m[2]) < plan.num_chunks(group) else None
+
+
+def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | None = None) -> Plan:
+    """Group a spec's cells by static config and fix the chunk size and the lane count.
+
+    The chunk size is capped at the largest group (so a small sweep does not
+    simulate padding) and rounded up to a multiple of the local device count.
+
+    Args:
+      spec: the checked spec.
+      chunk_size: episodes per compiled batch.
+      lanes: episodes stepped together on each device; None takes the spec's
+        ``[sweep] lanes``, else :func:`jaxherd.batch.default_lanes` of this
+        process's platform.
+
+    Raises:
+      jaxherd.validate.ConfigError: a chunk size or lane count out of range.
+    """
+    validate.check_int("chunk_size", chunk_size)
+    if lanes is not None:
+        validate.check_int("lanes", lanes)
+    lanes = lanes or spec.lanes or default_lanes(jax.devices()[0].platform)
+    cells = spec.cells()
+    by_config = {}
+    for c, values in enumerate(cells):
+        by_config.setdefault(spec.config(values), []).append(c)
+    groups = [Group(i, cfg, np.asarray(idx, np.int64)) for i, (cfg, idx) in enumerate(by_config.items())]
+
+    notes = []
+    largest = max(len(g.cells) for g in groups) * spec.episodes_per_cell
+    size = min(chunk_size, largest)
+    devices = jax.device_count()
+    rounded = -(-size // devices) * devices
+    if rounded != size:
+        notes.append(f"chunk size rounded up from {size} to {rounded}, a multiple of the {devices} devices")
+
+    fixed = scenarios.load_scenario(spec.scenario)[1]
+    overrides = [traced_overrides(v, fixed=fixed) for v in cells]
+    params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
+              for f in Params._fields}
+    table = _cell_table(spec, cells, groups, params)
+    return Plan(spec, groups, rounded, devices, table,
+                {f: v.astype(np.float32) for f, v in params.items()}, notes, lanes)
+
+
+def _cell_table(spec: Spec, cells: list, groups: list, params: dict) -> pd.DataFrame:
+    """Per-cell parameters by spec name, the replay statics, derived design and theory flags."""
+    names = list(dict.fromkeys([*spec.axis_names, *spec.fixed]))
+    table = pd.DataFrame({"cell": np.arange(len(cells), dtype=np.int64)})
+    table["scenario"] = spec.scenario
+    table["strategy"] = [strategy_label(v) for v in cells]
+    configs = [None] * len(cells)
+    for g in groups:
+        for c in g.cells:
+            configs[c] = g.config
+    for name in names:
+        table[name] = [v[name] for v in cells]
+    for name in REPLAY_STATICS:
+        if name not in names:
+            table[name] = [getattr(cfg, name) for cfg in configs]
+    derived = {k: np.zeros(len(cells), np.float32) for k in (*DERIVED, "V_beacon")}
+    for g in groups:
+        p = Params(**{f: jnp.asarray(v[g.cells], jnp.float32) for f, v in params.items()})
+        d = design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, g.config.N)
+        for k in DERIVED:
+            derived[k][g.cells] = np.asarray(getattr(d, k))
+        derived["V_beacon"][g.cells] = np.asarray(sim.beacon_speed(p, d.V_B))
+    for k in DERIVED:
+        table[k] = derived[k]
+    alpha_V = params["V_A"] / params["V_D"]
+    # alpha_hat = alpha_V is no guarantee even where rounding puts 1.2 / 3.0 just below 0.4.
+    above = (params["alpha_hat"] > alpha_V) & ~np.isclose(params["alpha_hat"], alpha_V, rtol=1e-9, atol=0.0)
+    absolute = params["beacon_speed_abs"] > 0
+    slow_enough = np.where(absolute, params["beacon_speed_abs"] <= derived["V_B"],
+                           params["beacon_speed"] <= 1.0)
+    table["alpha_V"] = alpha_V
+    table["V_beacon"] = derived["V_beacon"]
+    table["theory_guarantee"] = above & slow_enough
+    return table

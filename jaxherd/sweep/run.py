@@ -1,0 +1,201 @@
+"""Running a sweep: the spec planned, its directory checked and locked, the chunks run
+by an executor, the tables written (:func:`run_sweep`), and what it did (:class:`SweepReport`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from jaxherd import executors, io, validate
+from jaxherd.spec import DEFAULT_CHUNK_SIZE, load_spec, parse_spec
+from jaxherd.sweep.directory import (
+    SweepDirError,
+    clear,
+    episodes_in,
+    existing_chunks,
+    hold_lock,
+    now,
+    start_manifest,
+)
+from jaxherd.sweep.estimate import WEEK_S, estimate
+from jaxherd.sweep.plan import chunk_name, plan_sweep
+from jaxherd.sweep.progress import Progress, duration
+from jaxherd.sweep.tables import adversary_columns, cells_table
+
+
+@dataclasses.dataclass
+class SweepReport:
+    """What :func:`run_sweep` did (or, for a dry run, would do).
+
+    Attributes:
+      name, out_dir: the sweep and its directory (None for a dry run without one).
+      cells, episodes, compiles, chunk_size, chunks_total: the plan.
+      chunks_done: chunks already on disk when the run started (resume).
+      chunks_run: chunks simulated by this call (0 for a dry run).
+      devices: e.g. ``"2 x cpu"``, or ``"Ray tasks (local cluster)"``.
+      notes: remarks such as a rounded chunk size.
+      lanes: episodes stepped together on each device.
+      estimate_s: estimated run time (local dry run only).
+      tasks: Ray tasks the run submits (Ray dry run only).
+      wall_s: time this call took (real run only).
+      table: the cells table (real run only).
+    """
+
+    name: str
+    out_dir: Path | io.FsPath | None
+    cells: int
+    episodes: int
+    compiles: int
+    chunk_size: int
+    chunks_total: int
+    chunks_done: int
+    chunks_run: int
+    devices: str
+    notes: list
+    lanes: int
+    estimate_s: float | None = None
+    tasks: int | None = None
+    wall_s: float | None = None
+    table: pd.DataFrame | None = None
+
+    def lines(self) -> list:
+        """The report as the lines ``jaxherd sweep`` prints."""
+        out = [f"sweep {self.name}: {self.cells} cells x {self.episodes // max(self.cells, 1)} episodes "
+               f"= {self.episodes} episodes",
+               f"{self.compiles} static group(s) (one compile each), {self.chunks_total} chunks of "
+               f"{self.chunk_size} on {self.devices}, {self.lanes} lanes per device"]
+        out += [f"note: {n}" for n in self.notes]
+        if self.chunks_done:
+            out.append(f"resume: {self.chunks_done} of {self.chunks_total} chunks already in {self.out_dir}")
+        if self.estimate_s is not None:
+            out.append(f"estimated time: {duration(self.estimate_s)} "
+                       "(calibrated on one chunk; nothing written)")
+            if self.estimate_s > WEEK_S:
+                out.append("warning: the estimate exceeds a week; fewer episodes per cell or cells, "
+                           "or --executor ray on a cluster")
+        if self.tasks is not None:
+            out.append(f"ray: would submit {self.tasks} tasks (one per chunk not yet written); "
+                       "nothing written")
+        if self.table is not None:
+            t = self.table
+            out.append(f"ran {self.chunks_run} chunks in {duration(self.wall_s)}; overall success rate "
+                       f"{t.successes.sum() / t.n.sum():.3f}")
+            out.append(f"wrote {self.out_dir}/episodes/ and {self.out_dir}/cells.parquet")
+        return out
+
+
+def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overwrite: bool = False,
+              dry_run: bool = False, progress=False, executor="local", address: str | None = None,
+              lanes: int | None = None) -> SweepReport:
+    """Run (or resume) a sweep and write its tables.
+
+    Args:
+      spec: a TOML path, a spec dict (see :func:`jaxherd.spec.parse_spec`) or a
+        :class:`jaxherd.spec.Spec`.
+      out_dir: output directory, a local path or a URL that pyarrow understands
+        (``s3://bucket/dir``, ``file:///dir``); created if missing, resumed if it
+        holds the same spec. Optional for a dry run.
+      chunk_size: episodes per compiled batch (capped at the largest static
+        group, rounded up to a multiple of the device count).
+      overwrite: replace a sweep directory that holds a different spec.
+      dry_run: plan and time one calibration chunk (Ray: count the tasks); write nothing.
+      progress: False, True (stderr) or a text stream.
+      executor: ``"local"`` (this process, every local device), ``"ray"`` (one
+        Ray task per chunk) or a :class:`jaxherd.executors.Executor` such as a
+        :class:`jaxherd.executors.RayExecutor`.
+      address: the Ray cluster for ``executor="ray"`` (default: ``RAY_ADDRESS``
+        or a new local cluster).
+      lanes: episodes stepped together on each device (static; None: the
+        spec's ``[sweep] lanes``, else :func:`jaxherd.batch.default_lanes` of
+        this platform). Recorded in the manifest; a resume must use the same.
+
+    Returns:
+      A :class:`SweepReport`; after a real run its ``table`` is the cells table.
+
+    Raises:
+      jaxherd.spec.SpecError: a bad spec (nothing is written).
+      jaxherd.validate.ConfigError: a bad chunk size or lane count (nothing is written).
+      SweepDirError: ``out_dir`` holds something else (nothing is written).
+      SweepLockError: another sweep is running in ``out_dir`` (nothing is written).
+      jaxherd.executors.ExecutorError: an unknown executor, or Ray is not installed.
+    """
+    t_start = time.perf_counter()
+    if isinstance(spec, (str, Path)):
+        spec = load_spec(spec)
+    elif isinstance(spec, dict):
+        spec = parse_spec(spec)
+    try:
+        out = io.location(out_dir) if out_dir is not None else None
+    except (ValueError, OSError) as err:  # pyarrow refuses the URL
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise SweepDirError(f"--out {out_dir}: not a URL pyarrow can open ({reason})") from None
+    if out is None and not dry_run:
+        raise validate.ConfigError("out_dir: required unless dry_run")
+    if isinstance(out, Path):
+        try:
+            io.probe_directory(out)
+        except OSError as err:
+            raise SweepDirError(f"--out {out}: cannot create a directory there ({err.strerror})") from None
+    runner = executors.resolve(executor, address)
+    plan = plan_sweep(spec, chunk_size, lanes)
+    done = existing_chunks(out, plan, overwrite) if out is not None else set()
+    report = SweepReport(spec.name, out, spec.num_cells, spec.num_episodes, len(plan.groups),
+                         plan.chunk_size, plan.num_tasks(), len(done), 0, runner.describe(), plan.notes,
+                         plan.lanes)
+    if dry_run:  # counts only: a dry run never lists the chunks
+        if isinstance(runner, executors.LocalExecutor):
+            report.estimate_s = estimate(plan, done)
+        else:
+            report.tasks = plan.num_tasks() - len(done)
+        return report
+    runner.check()  # e.g. a cluster that does not answer is refused before anything is written
+    out.mkdir(parents=True, exist_ok=True)
+    with hold_lock(out) as note:
+        if note:
+            report.notes.append(note)
+        # Again under the lock: a sweep that ended meanwhile may have written more.
+        done = existing_chunks(out, plan, overwrite)
+        report.chunks_done = len(done)
+        _write(spec, out, plan, done, runner, overwrite, progress, report)
+    report.wall_s = time.perf_counter() - t_start
+    return report
+
+
+def _write(spec, out, plan, done: set, runner, overwrite: bool, progress, report: SweepReport) -> None:
+    """Run the chunks not in ``done`` and write the manifest and the tables (``out`` locked)."""
+    todo = [(g, k) for g, k in plan.tasks() if chunk_name(g.index, k) not in done]
+    stream = sys.stderr if progress is True else progress or None
+    bar = Progress(spec.num_episodes, episodes_in(plan, done), stream, spec.name) if stream else None
+    if bar:
+        for line in report.lines():
+            bar.message(line)
+    if overwrite:
+        clear(out)
+    # The manifest comes first: a directory holding anything else is never mistaken for a sweep.
+    io.remove_temporaries(out)
+    manifest = start_manifest(out, plan, len(done), runner.name)
+    io.write_bytes(out / "spec.toml", spec.source)
+    episodes_dir = out / "episodes"
+    episodes_dir.mkdir(exist_ok=True)
+    io.remove_temporaries(episodes_dir)
+
+    for n in runner.run(plan, todo, episodes_dir):
+        report.chunks_run += 1
+        manifest["chunks_done"] += 1
+        manifest["runs"][-1]["chunks_run"] = report.chunks_run
+        io.write_json(out / "manifest.json", manifest)
+        if bar:
+            bar.update(n)
+    if bar:
+        bar.close()
+
+    report.table = cells_table(plan, episodes_dir)
+    if spec.adversary is not None:
+        report.table = adversary_columns(plan, report.table, out / "adversary", bar)
+    io.write_parquet(out / "cells.parquet", report.table)
+    manifest["ended"] = manifest["runs"][-1]["ended"] = now()
+    io.write_json(out / "manifest.json", manifest)
