@@ -1,5 +1,6 @@
 """Sweeps end to end: tables, bitwise reproducibility across chunk sizes and
-devices, SIGKILL and resume, directory refusals, dry run, replay, statistics.
+devices, SIGKILL and resume, directory refusals, the lock of a running sweep,
+lane counts, dry run, replay, statistics.
 
 One small spec (12 cells in 2 static groups, 36 episodes of up to 75 s) is run
 once per module at chunk size 8; the other tests reuse its compiled functions.
