@@ -18,7 +18,8 @@ import time
 
 import numpy as np
 
-from jaxherd import batch, scenarios
+from jaxherd import batch
+from jaxherd.scenarios import Scenario
 from jaxherd.sweep import wilson_interval
 from jaxherd.types import ABLATIONS, OUTCOMES, Config
 
@@ -27,8 +28,8 @@ QUANTILES = (0.05, 0.5, 0.95)
 
 def run(ablate: str, episodes: int, chunk: int, seed: int) -> dict:
     """Summaries of ``episodes`` paper episodes with one correction removed, as NumPy arrays."""
-    return batch.run_cell("paper", Config(ablate=ablate), scenarios.scenario_params("paper"), episodes,
-                          seed=seed, chunk=chunk)
+    paper = Scenario.resolve("paper")
+    return batch.run_cell(paper.name, Config(ablate=ablate), paper.params(), episodes, seed=seed, chunk=chunk)
 
 
 def row(ablate: str, out: dict) -> dict:

@@ -2,7 +2,9 @@
 
     python analysis/paper_figures.py docs/figures
 
-The same as ``jaxherd figure --scenario paper --seed 0 --out docs/figures``.
+The same as ``jaxherd figure --scenario paper --seed 0 --out docs/figures``: the
+scenario's values, and the areas and R_e the episode drew, as
+:func:`jaxherd.batch.simulate` gives them.
 """
 
 import argparse

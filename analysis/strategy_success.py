@@ -21,7 +21,8 @@ import time
 
 import numpy as np
 
-from jaxherd import batch, scenarios
+from jaxherd import batch
+from jaxherd.scenarios import Scenario
 from jaxherd.sweep import wilson_interval
 from jaxherd.types import OUTCOMES, STRATEGIES, SUCCESS, Config, strategy_weights
 
@@ -31,8 +32,9 @@ R_E_BINS = (0.5, 0.7, 0.9, 1.2)
 
 def run(world: str, strategy: str, cell: int, episodes: int, chunk: int, seed: int) -> dict:
     """Summaries of ``episodes`` episodes of one world and strategy, as NumPy arrays."""
-    params = scenarios.scenario_params(world, **strategy_weights(strategy))
-    return batch.run_cell(world, Config(), params, episodes, seed=seed, cell=cell, chunk=chunk)
+    scenario = Scenario.resolve(world, strategy_weights(strategy))
+    return batch.run_cell(scenario.name, Config(), scenario.params(), episodes, seed=seed, cell=cell,
+                          chunk=chunk)
 
 
 def main(argv=None):

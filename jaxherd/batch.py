@@ -14,7 +14,7 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from jaxherd import scenarios, sim
-from jaxherd.types import CAPTURE, ESCORT, OUTCOMES, Config, Obstacles, Params, Summary, make_params
+from jaxherd.types import CAPTURE, ESCORT, OUTCOMES, Config, Obstacles, Params, State, Summary
 
 
 def episode_key(seed, cell, episode):
@@ -160,7 +160,8 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
       config: static configuration (``record`` must be False).
       params: :class:`Params` whose every leaf has a leading batch axis ``B``
         (use :func:`broadcast_params` for one shared value).
-      scenario: a name in :data:`jaxherd.scenarios.SCENARIOS`.
+      scenario: a name in :data:`jaxherd.scenarios.SCENARIOS` or a scenario spec path (its world
+        builder; the values are in ``params``: :meth:`jaxherd.scenarios.Scenario.params`).
       sub_batch: lanes, i.e. episodes stepped together (static).
 
     Returns:
@@ -206,6 +207,21 @@ def broadcast_params(params: Params, batch: int) -> Params:
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), params)
 
 
+def _lane_states(key, config: Config, params: Params, scenario: str, sub_batch: int):
+    """One episode's key, parameters and initial state repeated over ``sub_batch`` lanes."""
+    keys = jnp.repeat(key[None], sub_batch, axis=0)
+    lane_params = broadcast_params(params, sub_batch)
+    states = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(keys, lane_params)
+    return keys, lane_params, states
+
+
+@partial(jax.jit, static_argnames=("config", "scenario", "sub_batch"))
+def reset_episode(key, config: Config, params: Params, scenario: str = "paper",
+                  sub_batch: int = SUB_BATCH) -> State:
+    """The initial state of one episode, computed in :func:`run_batch`'s lane shape."""
+    return jax.tree.map(lambda x: x[0], _lane_states(key, config, params, scenario, sub_batch)[2])
+
+
 @partial(jax.jit, static_argnames=("config", "scenario", "sub_batch"))
 def record_episode(key, config: Config, params: Params, scenario: str = "paper",
                    sub_batch: int = SUB_BATCH):
@@ -221,9 +237,7 @@ def record_episode(key, config: Config, params: Params, scenario: str = "paper",
       ``(final_state, summary, frames)`` of the episode; ``frames`` is a
       :class:`jaxherd.sim.Frame` stacked over ``config.horizon`` periods.
     """
-    keys = jnp.repeat(key[None], sub_batch, axis=0)
-    lane_params = broadcast_params(params, sub_batch)
-    states = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(keys, lane_params)
+    keys, lane_params, states = _lane_states(key, config, params, scenario, sub_batch)
     capture_step = jax.vmap(lambda k, s, p: sim._step(k, s, config, p))
     escort_step = jax.vmap(lambda k, s, p: sim._step(k, s, config, p, escort_only=True))
 
@@ -240,36 +254,48 @@ class EpisodeResult(NamedTuple):
     """What :func:`simulate` returns."""
 
     summary: dict
-    params: Params
+    params: Params  # the run's Params, with the episode's draws (scenarios.episode_params)
     frames: sim.Frame | None
     obstacles: Obstacles
 
 
-def simulate(scenario: str = "paper", seed: int = 0, cell: int = 0, episode_index: int = 0,
-             config: Config | None = None, record: bool = False, **overrides):
+def simulate(scenario: str | scenarios.Scenario = "paper", seed: int = 0, cell: int = 0,
+             episode_index: int = 0, config: Config | None = None, record: bool = False,
+             **overrides) -> EpisodeResult:
     """Run one episode the way ``jaxherd run`` does.
 
     Args:
-      scenario: scenario name.
+      scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`;
+        the parameters are its values with ``overrides`` on top
+        (:meth:`jaxherd.scenarios.Scenario.resolve`, checked like the CLI's).
       seed, cell, episode_index: the episode key (:func:`episode_key`), so a
         sweep row ``(seed, cell, episode)`` is replayed exactly: the summary
         comes from :func:`run_batch`, bit for bit the sweep's numbers.
       config: static configuration (default ``Config()``).
       record: also return the frames of every control period (from
         :func:`record_episode`, whose trajectory equals the batch one up to
-        rounding in the last bits).
+        rounding in the last bits); without it the recording program is not
+        compiled or run.
       **overrides: parameter values by :class:`Params` field name.
 
     Returns:
       An :class:`EpisodeResult`: the summary as a dict of Python scalars plus
-      ``outcome_name``, the :class:`Params` used, the stacked
-      :class:`jaxherd.sim.Frame` (None unless ``record``) and the obstacles.
+      ``outcome_name``; the :class:`Params` it ran with, the areas, R_e and
+      speed fraction the episode drew in place of their ranges
+      (:func:`jaxherd.scenarios.episode_params`, what the figures draw); the
+      stacked :class:`jaxherd.sim.Frame` (None unless ``record``); the
+      episode's obstacles (from its initial state: they do not change).
+
+    Raises:
+      ValueError: a bad override or relation (one line naming the parameter).
     """
     config = dataclasses.replace(Config() if config is None else config, record=False)
-    params = make_params(**overrides)
+    resolved = scenarios.Scenario.resolve(scenario, overrides, config.dt)
+    params = resolved.params()
     key = episode_key(seed, cell, episode_index)
-    summary = run_batch(key[None], config, broadcast_params(params, 1), scenario)
-    final, _, frames = record_episode(key, config, params, scenario)
+    summary = run_batch(key[None], config, broadcast_params(params, 1), resolved.name)
+    start = reset_episode(key, config, params, resolved.name)
+    frames = record_episode(key, config, params, resolved.name)[2] if record else None
     out = {k: v.item() for k, v in jax.tree.map(lambda x: x[0], summary)._asdict().items()}
     out["outcome_name"] = OUTCOMES[out["outcome"]]
-    return EpisodeResult(out, params, frames if record else None, final.obstacles)
+    return EpisodeResult(out, scenarios.episode_params(params, start), frames, start.obstacles)

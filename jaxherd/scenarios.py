@@ -17,10 +17,19 @@ wherever a name works, so does a path to a spec file. The builders:
   the paper's exact layout); the attacker's traits are drawn from the
   strategy weights and ranges like in any world.
 - ``random``: :func:`jaxherd.worlds.sample_world`.
+
+Every entry point (``jaxherd run``, ``attack``, ``figure``,
+:func:`jaxherd.batch.simulate`, :func:`jaxherd.adversary.attack`, the
+analysis scripts) resolves a scenario the same way, once:
+:meth:`Scenario.resolve` reads the spec, puts the user's overrides on top of
+its ``[fixed]`` values and checks the merged set (the same checks and
+messages everywhere); :meth:`Scenario.params` is then the :class:`Params` of
+the run and :meth:`Scenario.state` its world builder.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -183,15 +192,119 @@ def load_scenario(name_or_path) -> tuple[str, dict]:
     return name, overrides
 
 
+def _plain(value):
+    """A value as the checks read it: NumPy and JAX scalars and arrays become Python numbers and lists."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value.tolist() if hasattr(value, "tolist") else value
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Scenario:
+    """A resolved scenario: its spec, the user's overrides and the checks they passed.
+
+    Build it with :meth:`resolve` (or :meth:`load` for the spec alone); every
+    entry point runs what :meth:`params` and :meth:`state` give.
+
+    Attributes:
+      name: the name or spec path as given: what :func:`jaxherd.batch.run_batch`
+        and the result tables are given.
+      world: the builder's name in :data:`WORLDS`.
+      fixed: the spec's ``[fixed]`` values by :class:`Params` field.
+      overrides: the user's values on top of them (Python numbers and lists).
+    """
+
+    name: str
+    world: str
+    fixed: dict
+    overrides: dict = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def load(cls, name_or_path) -> Scenario:
+        """The scenario of a spec, without overrides.
+
+        Raises:
+          ScenarioError: as :func:`load_scenario`.
+        """
+        world_name, fixed = load_scenario(name_or_path)
+        return cls(str(name_or_path), world_name, fixed)
+
+    @classmethod
+    def resolve(cls, scenario, overrides: dict | None = None, dt: float | None = None) -> Scenario:
+        """The scenario ``scenario`` (a name, a spec path or a :class:`Scenario`) with ``overrides`` on top.
+
+        Every override is checked (:func:`jaxherd.validate.check_value`), then
+        the merged values (:meth:`check`).
+
+        Args:
+          scenario: a name in :data:`SCENARIOS`, a spec path, or a
+            :class:`Scenario` (its overrides are kept, the new ones go on top).
+          overrides: :class:`Params` values by field name (numbers, pairs,
+            ranges; NumPy values are accepted).
+          dt: the control period, checked against the pursuit circle when given.
+
+        Raises:
+          ScenarioError: the spec is unknown or bad (names the file).
+          ValueError: a bad override or relation; one line naming the parameter
+            (the message every entry point gives).
+        """
+        base = scenario if isinstance(scenario, Scenario) else cls.load(scenario)
+        extra = {k: _plain(v) for k, v in (overrides or {}).items()}
+        for key, value in extra.items():
+            validate.check_value(key, value)
+        resolved = dataclasses.replace(base, overrides={**base.overrides, **extra})
+        resolved.check(resolved.values, dt)
+        return resolved
+
+    @property
+    def values(self) -> dict:
+        """The merged values: the spec's ``[fixed]``, then the overrides."""
+        return {**self.fixed, **self.overrides}
+
+    def check(self, values: dict, dt: float | None = None) -> None:
+        """Check the relations of merged ``values`` for this scenario's world.
+
+        The relations every world needs (:func:`jaxherd.validate.check_relations`,
+        with ``dt`` the control period), and those of the random world
+        (:func:`jaxherd.validate.check_random_world`). A sweep spec checks each
+        cell's values with it.
+
+        Raises:
+          ValueError: one line naming the parameter.
+        """
+        validate.check_relations(values, dt)
+        if self.world == "random":
+            validate.check_random_world(values)
+
+    def params(self, dtype=jnp.float32) -> Params:
+        """The :class:`Params` of the run: defaults, the spec's values, the overrides."""
+        return make_params(dtype, **self.values)
+
+    def state(self, key, config: Config, params: Params) -> State:
+        """Initial state of this scenario's world, drawn with ``key`` (``params`` from :meth:`params`)."""
+        return WORLDS[self.world](key, config, params)
+
+
+def episode_params(params: Params, state: State) -> Params:
+    """``params`` with what one episode drew in place of the ranges: its areas, R_e and speed fraction.
+
+    The figures (:mod:`jaxherd.figures`) draw the areas and R_e from the
+    parameters; ``state`` is any state of the episode (these fields do not change).
+    """
+    return params._replace(x_P=state.x_P, r_P=state.r_P, x_T=state.x_T, r_T=state.r_T,
+                           R_e=state.escape_range, att_speed=state.speed_fraction)
+
+
 def scenario_params(name_or_path, dtype=jnp.float32, **overrides) -> Params:
-    """:class:`Params` of a scenario: its ``[fixed]`` values, then ``overrides`` on top."""
-    return make_params(dtype, **{**load_scenario(name_or_path)[1], **overrides})
+    """:class:`Params` of a scenario: its ``[fixed]`` values, then ``overrides`` on top
+    (``Scenario.resolve(name_or_path, overrides).params(dtype)``)."""
+    return Scenario.resolve(name_or_path, overrides).params(dtype)
 
 
 def scenario_state(name_or_path, key, config: Config, params: Params) -> State:
     """Initial state of a scenario's world, drawn with ``key``.
 
-    ``params`` must already hold the scenario's values (:func:`scenario_params`):
+    ``params`` must already hold the scenario's values (:meth:`Scenario.params`):
     only the spec's world builder is taken from it here.
     """
-    return WORLDS[load_scenario(name_or_path)[0]](key, config, params)
+    return Scenario.load(name_or_path).state(key, config, params)
