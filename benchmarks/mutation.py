@@ -74,7 +74,8 @@ MUTANTS = [
     Mutant("atomic_write_in_place", IO, _LOCAL_WRITE, _LOCAL_WRITE.replace("open(tmp", "open(path").replace(
            "\n            os.replace(tmp, path)", ""),
            f"{T_IO}::test_a_write_killed_mid_file_leaves_the_old_file_or_none"),
-    Mutant("adam_no_update", "jaxherd/adversary.py", "return (optax.apply_updates(theta, updates), opt_state",
+    Mutant("adam_no_update", "jaxherd/adversary/optimise.py",
+           "return (optax.apply_updates(theta, updates), opt_state",
            "return (theta, opt_state", "tests/test_adversary.py -k adam_optimises"),
     Mutant("wilson_half_halved", SWP, "half = z * np.sqrt(", "half = 0.5 * z * np.sqrt(",
            "tests/test_sweep.py::test_cells_table tests/test_sweep.py::test_wilson_interval_hand_values"),

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxherd import scenarios, types, validate
-from jaxherd.adversary import ATTACK_KEYS, AttackConfig
+from jaxherd.adversary import ATTACK_KEYS, AttackConfig, check_window
 from jaxherd.scenarios import SCENARIOS
 from jaxherd.types import Config, Params
 
@@ -260,11 +260,11 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
                 adversary=adversary, duration=duration)
     sections = {**{k: "[sweep]" for k in statics}, **{k: "[fixed]" for k in fixed},
                 **{k: "[axes]" for k in axes_raw}}
-    scenario_fixed = scenarios.load_scenario(scenario)[1]
+    world = scenarios.Scenario.load(scenario)
     for index, values in enumerate(spec.cells()):
         config = spec.config(values)
         try:
-            validate.check_relations(traced_overrides(values, fixed=scenario_fixed), config.dt)
+            world.check(traced_overrides(values, fixed=world.fixed), config.dt)
             if spec.duration is not None:
                 validate.check_int("horizon", config.horizon, "horizon (duration / dt)")
         except ValueError as err:
@@ -274,6 +274,11 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
             if where is None:
                 where = f"cell {index} ({', '.join(f'{k} = {values[k]}' for k in spec.axis_names)}):"
             fail(f"{where} {err}")
+        if adversary is not None:
+            try:
+                check_window(adversary, config)
+            except ValueError as err:
+                fail(f"[sweep] adversary.{err}")
     return spec
 
 

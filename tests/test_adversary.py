@@ -1,5 +1,6 @@
 """The worst-case attacker search: gradients, counterexamples, agreement of the methods."""
 
+import dataclasses
 import json
 
 import jax
@@ -9,10 +10,11 @@ import pandas as pd
 import pytest
 
 from jaxherd import adversary, plots, scenarios, sweep
+from jaxherd.adversary.rollout import _escort_start
 from jaxherd.batch import episode_key
 from jaxherd.cli import main
 from jaxherd.spec import SpecError, parse_spec
-from jaxherd.types import BREACH, ESCORT, RUNNING, Config, make_params
+from jaxherd.types import BREACH, CONTACT, ESCORT, RUNNING, Config, make_params
 
 CONFIG = Config()
 KEY = episode_key(0, 0, 0)
@@ -30,7 +32,7 @@ def starts():
     out = {}
     for name, over in (("paper", {}), ("weak", WEAK)):
         params = scenarios.scenario_params("paper", **over)
-        out[name] = params, adversary._escort_start("paper", KEY, CONFIG, params)
+        out[name] = params, _escort_start("paper", KEY, CONFIG, params)
     return out
 
 
@@ -124,6 +126,56 @@ def test_adam_optimises_and_agrees_with_cem_on_a_single_heading(starts):
     assert 0.0911 < float(cem.rollout.margin) < 0.0913
     gap = (float(adam.theta[0]) - float(cem.theta[0]) + np.pi) % (2 * np.pi) - np.pi
     assert abs(gap) < 0.01
+
+
+def test_new_float_settings_reuse_the_compiled_search(starts):
+    # The float fields are traced: the single-heading search above, with another learning rate and
+    # another surrogate, runs in the program compiled once for it.
+    params, start = starts["paper"]
+    base = adversary.AttackConfig(method="adam", restarts=8, steps=30, segments=1, window=10)
+    first = adversary.search(KEY, start, CONFIG, params, base, jax.random.key(6))
+    compiled = adversary.search._cache_size()
+    slower = adversary.search(KEY, start, CONFIG, params, dataclasses.replace(base, learning_rate=0.05),
+                              jax.random.key(6))
+    smoother = dataclasses.replace(base, temperature=0.2, clearance=0.5, contact_weight=2.0)
+    replayed = adversary.replay_attack(first.theta, KEY, start, CONFIG, params, base)[0]
+    replays = adversary.replay_attack._cache_size()
+    again = adversary.replay_attack(first.theta, KEY, start, CONFIG, params, smoother)[0]
+    assert adversary.search._cache_size() == compiled
+    assert adversary.replay_attack._cache_size() == replays
+    # ... and the new values are used: another descent, another surrogate of the same attack.
+    assert float(slower.history[-1]) != float(first.history[-1])
+    assert float(again.surrogate) != float(replayed.surrogate)
+    assert float(again.margin) == float(replayed.margin)  # the exact margin does not depend on them
+
+
+def test_no_escort_is_a_result_and_a_bad_window_an_error(starts, monkeypatch):
+    from jaxherd.adversary import worst_case
+
+    params, start = starts["paper"]
+    acfg = adversary.AttackConfig(segments=1, window=10)
+
+    def never(*args):
+        raise AssertionError("the capture ran")
+
+    monkeypatch.setattr(worst_case, "_escort_start", never)
+    with pytest.raises(ValueError,
+                       match=r"^window: 10 periods must end before the episode horizon 10 ") as err:
+        adversary.attack_design("paper", params, acfg, Config(horizon=10))
+    assert not isinstance(err.value, adversary.NoEscort)
+    late = r"\[sweep\] adversary.window: 400 periods must end before the episode horizon 300"
+    with pytest.raises(SpecError, match=late):
+        parse_spec({"sweep": {"episodes_per_cell": 1, "horizon": 300, "adversary": {"method": "cem"}}})
+
+    ended = start._replace(alive=jnp.asarray(False), outcome=jnp.asarray(CONTACT, jnp.int32))
+    monkeypatch.setattr(worst_case, "_escort_start", lambda *args: ended)
+    with pytest.raises(adversary.NoEscort, match=r"ended in contact before its escort started"):
+        adversary.attack_design("paper", params, acfg, CONFIG)
+    monkeypatch.setattr(worst_case, "_escort_start", lambda *args: start)
+    short = Config(horizon=int(start.step) + 10)  # the window fits the horizon, not after this capture
+    with pytest.raises(ValueError, match=rf"^horizon: capture took {int(start.step)} periods") as err:
+        adversary.attack_design("paper", params, acfg, short)
+    assert not isinstance(err.value, adversary.NoEscort)
 
 
 def test_attack_config_checks():

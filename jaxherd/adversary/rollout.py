@@ -1,0 +1,142 @@
+"""The attack rollout through the real step, and the smooth surrogate the search minimises.
+
+See :mod:`jaxherd.adversary` for the parametrisation, the margins and what is
+(not) differentiable.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxherd import attackers, design, geometry, numerics, scenarios, sim
+from jaxherd.adversary.settings import AttackConfig
+from jaxherd.types import BREACH, ESCORT, Config, Params, State
+
+MASKED = 1e3
+"""Margin given to the steps after an episode has ended (finite: no inf in a soft-min)."""
+
+
+class Rollout(NamedTuple):
+    """One attack from the formed formation, reduced."""
+
+    surrogate: jax.Array  # the smooth objective (soft-min of the margins)
+    margin: jax.Array  # exact min of the margin over the live steps
+    min_J: jax.Array  # exact min of J (alpha_V) over the live steps and defenders
+    outcome: jax.Array  # int32 outcome code at the end of the window (RUNNING: held)
+
+
+def segment_of(k, segments: int, window: int):
+    """Heading segment of escort period ``k``: K equal spans of the window."""
+    return jnp.minimum((k * segments) // window, segments - 1)
+
+
+def soft_min(m, tau, axis=None):
+    """``-tau logsumexp(-m / tau)``: smooth, below ``min(m)`` by at most tau log(count).
+
+    ``tau`` is traced (:class:`AttackConfig`); the division is a product with
+    ``1 / tau`` in ``m``'s dtype, the form XLA gives a division by a constant,
+    so a traced tau and a constant one give the same bits.
+    """
+    inv_tau = 1 / jnp.asarray(tau, m.dtype)
+    return -tau * jax.scipy.special.logsumexp(-m * inv_tau, axis=axis)
+
+
+def attack_velocity(theta, k, state: State, acfg: AttackConfig, params: Params):
+    """The attacker's velocity ``[2]`` at escort period ``k`` of an attack ``theta [K]``.
+
+    Heading segment ``segment_of(k)`` at exactly V_A; with ``acfg.evade`` the
+    evasion direction instead whenever a defender is within R_e.
+    """
+    angle = theta[segment_of(k, acfg.segments, acfg.window)]
+    drive = jnp.stack([jnp.cos(angle), jnp.sin(angle)])
+    if acfg.evade:
+        f_ev, evading = attackers.evasion(state.x_A, state.x_D, state.escape_range)
+        drive = jnp.where(evading, numerics.unit_vector(f_ev), drive)
+    return params.V_A * drive
+
+
+def margins(state: State, config: Config, params: Params, tau):
+    """Per-period margins of a state: the exact and soft fence distance and J.
+
+    Returns:
+      ``(fence, soft_fence, J_min, soft_J, gap)``: the attacker's signed
+      distance inside the fence (min over edges) and its soft-min, the min
+      over defenders of J on their own edges (alpha_V) and its soft-min, and
+      the smallest attacker-defender distance less the contact distance.
+    """
+    n = config.N
+    dsn = design.design(params.alpha_hat, params.K_p, params.eps_P, params.V_A, params.V_D, n)
+    B = geometry.beacons(state.c_F, dsn.eps_B, n)
+    t_all, n_all = geometry.edge_frames(n, state.x_A.dtype)
+    inside = geometry.edge_inner_distances(state.x_A, B, n_all)  # [N]
+    ev = geometry.edge_variables(state.x_A, state.x_D, B[state.slot], t_all[state.slot], n_all[state.slot])
+    J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], params.V_A / params.V_D)
+    gap = jnp.min(ev["rho"]) - params.agent_radius
+    return jnp.min(inside), soft_min(inside, tau), jnp.min(J), soft_min(J, tau), gap
+
+
+def attack_rollout(theta, key, start: State, config: Config, params: Params, acfg: AttackConfig,
+                   record: bool = False):
+    """Run an attack ``theta [K]`` for ``acfg.window`` periods from ``start``.
+
+    Args:
+      theta: heading angles [rad].
+      key: the episode key (the step's other random draws; none in the escort).
+      start: a state in the escort stage (:func:`escort_start`).
+      config, params: as for :func:`jaxherd.sim.step`; ``config.horizon``
+        must exceed ``start.step + acfg.window`` for the window to end in
+        RUNNING rather than TIMEOUT.
+      acfg: the attack settings.
+      record: also return the frames.
+
+    Returns:
+      ``(rollout, final_state, frames)``: a :class:`Rollout`, the state after
+      the window, and the stacked :class:`jaxherd.sim.Frame` (None unless
+      ``record``).
+    """
+    tau = acfg.temperature
+
+    def body(s, k):
+        u = attack_velocity(theta, k, s, acfg, params)
+        s1, frame = sim._step(key, s, config, params, u_A=u, escort_only=True)
+        m = margins(s1, config, params, tau)
+        # A period counts if the episode goes on or breaches in it: the attacker
+        # meeting a defender on the fence line (contact) is no breach margin.
+        return s1, ((m, s.alive & (s1.alive | (s1.outcome == BREACH))), frame if record else None)
+
+    final, (((fence, soft_fence, J, soft_J, gap), live), frames) = jax.lax.scan(
+        body, start, jnp.arange(acfg.window))
+    exact, soft = (fence, soft_fence) if acfg.objective == "fence" else (J, soft_J)
+    barrier = config.dt * jnp.sum(jnp.where(live, jax.nn.relu(acfg.clearance - gap), 0.0))
+    surrogate = soft_min(jnp.where(live, soft, MASKED), tau) + acfg.contact_weight * barrier
+    return Rollout(surrogate, jnp.min(jnp.where(live, exact, jnp.inf)),
+                   jnp.min(jnp.where(live, J, jnp.inf)), final.outcome), final, frames
+
+
+def escort_start(scenario: str, key, config: Config, params: Params) -> State:
+    """The formed formation: the scenario's episode stepped until its escort starts.
+
+    The capture stage runs with the episode's own attacker (its strategy and
+    traits from ``key``); the returned state is the first one in the ESCORT
+    stage, or the final state if the episode ended first (check
+    ``state.stage == ESCORT and state.alive``).
+    """
+    s0 = scenarios.scenario_state(scenario, key, config, params)
+
+    def capturing(s):
+        return (s.stage != ESCORT) & s.alive
+
+    return jax.lax.while_loop(capturing, lambda s: sim.step(key, s, config, params), s0)
+
+
+@partial(jax.jit, static_argnames="config")
+def replay_attack(theta, key, start: State, config: Config, params: Params, acfg: AttackConfig):
+    """Replay one attack in the real step and record it: ``(rollout, final_state, frames)``."""
+    return attack_rollout(theta, key, start, config, params, acfg, record=True)
+
+
+_escort_start = jax.jit(escort_start, static_argnames=("scenario", "config"))

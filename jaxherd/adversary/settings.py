@@ -1,0 +1,103 @@
+"""The settings of a worst-case search: :class:`AttackConfig`, its static and traced fields."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+
+METHODS = ("adam", "cem", "random")
+OBJECTIVES = ("fence", "J")
+
+TRACED = ("temperature", "learning_rate", "clearance", "contact_weight")
+"""The float fields of :class:`AttackConfig`: traced leaves, so a new value reuses the compiled search."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AttackConfig:
+    """Settings of a worst-case search, checked when built.
+
+    An ``AttackConfig`` is a pytree: the float fields (:data:`TRACED`) are
+    its leaves, traced by the compiled search, and the others are static
+    (each value compiles its own search), like the ``pytree_node=False``
+    fields of hj_reachability's settings.
+
+    Attributes:
+      method: ``"adam"``, ``"cem"`` or ``"random"`` (see :mod:`jaxherd.adversary`).
+      restarts: random starts (Adam), population (CEM) or samples per step (random).
+      steps: optimiser steps, CEM generations or random rounds; every method
+        runs ``restarts * steps`` rollouts.
+      segments: K, the heading segments of the attack.
+      window: escort control periods searched from the formed formation.
+      objective: ``"fence"`` or ``"J"``.
+      temperature: soft-min temperature tau [m] (traced).
+      learning_rate: Adam's peak learning rate [rad per step] (traced).
+      clearance: contact barrier range [m]: the surrogate is penalised while
+        the attacker is within this of touching a defender (traced).
+      contact_weight: weight of that barrier [1/s] (0: none); the barrier is
+        the time integral of the intrusion into the clearance [m s] (traced).
+      evade: the attacker evades defenders within R_e (the risk-averse
+        attacker of Section V) instead of driving its headings regardless.
+    """
+
+    method: str = "adam"
+    restarts: int = 64
+    steps: int = 200
+    segments: int = 8
+    window: int = 400
+    objective: str = "fence"
+    temperature: float = 0.05
+    learning_rate: float = 0.2
+    clearance: float = 0.3
+    contact_weight: float = 1.0
+    evade: bool = False
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective: must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+        for name in ("restarts", "steps", "segments", "window"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
+        if self.method == "cem" and self.restarts < 2:
+            raise ValueError(f"restarts: the cross-entropy method needs a population >= 2, "
+                             f"got {self.restarts}")
+        for name in ("clearance", "contact_weight"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise ValueError(f"{name}: must be a number >= 0, got {value!r}")
+        for name in ("temperature", "learning_rate"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise ValueError(f"{name}: must be a number > 0, got {value!r}")
+        if not isinstance(self.evade, bool):
+            raise ValueError(f"evade: must be true or false, got {self.evade!r}")
+
+
+ATTACK_KEYS = tuple(f.name for f in dataclasses.fields(AttackConfig))
+"""Keys of an ``adversary`` table in a sweep spec (and of :class:`AttackConfig`)."""
+
+STATIC = tuple(k for k in ATTACK_KEYS if k not in TRACED)
+"""The static fields of :class:`AttackConfig`: the pytree's auxiliary data."""
+
+
+def _leaf(value):
+    """A traced field as a leaf: an integer value is traced as a float (one program for 1 and 1.5)."""
+    return float(value) if type(value) is int else value
+
+
+def _flatten(acfg: AttackConfig):
+    return tuple(_leaf(getattr(acfg, k)) for k in TRACED), tuple(getattr(acfg, k) for k in STATIC)
+
+
+def _unflatten(statics, leaves) -> AttackConfig:
+    # Leaves may be tracers (or JAX's placeholders): bypass __init__, whose checks need numbers.
+    acfg = object.__new__(AttackConfig)
+    for name, value in (*zip(STATIC, statics, strict=True), *zip(TRACED, leaves, strict=True)):
+        object.__setattr__(acfg, name, value)
+    return acfg
+
+
+jax.tree_util.register_pytree_node(AttackConfig, _flatten, _unflatten)
