@@ -90,30 +90,27 @@ def _check_episode_flags(args) -> None:
     validate.check_dt(args.dt, "--dt")
 
 
+def _scenario(args, overrides: dict):
+    """``--scenario`` with ``overrides``, checked (:meth:`jaxherd.scenarios.Scenario.resolve`)."""
+    from jaxherd.scenarios import Scenario, ScenarioError
+
+    try:
+        return Scenario.resolve(args.scenario, overrides, args.dt)
+    except ScenarioError as err:
+        raise UsageError(f"--scenario: {err}") from None
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
 def _episode(args, record: bool):
     """Check the episode flags of ``run`` and ``figure`` and simulate: ``(config, result)``."""
-    from jaxherd.batch import episode_key, simulate
-    from jaxherd.scenarios import load_scenario, scenario_state
+    from jaxherd.batch import simulate
     from jaxherd.types import Config
 
     _check_episode_flags(args)
-    try:
-        world, scenario_values = load_scenario(args.scenario)
-    except ValueError as err:
-        raise UsageError(f"--scenario: {err}") from None
-    overrides = {**scenario_values, **_parse_set(args.set), **_design_overrides(args)}
-    validate.check_params(overrides, args.dt)
-    if world == "random":
-        validate.check_random_world(overrides)
+    scenario = _scenario(args, {**_parse_set(args.set), **_design_overrides(args)})
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)  # checks both
-    res = simulate(args.scenario, args.seed, args.cell, args.episode, config, record=record, **overrides)
-    if record:
-        # The figures read the areas and R_e from params: give them what this episode drew.
-        s0 = scenario_state(args.scenario, episode_key(args.seed, args.cell, args.episode), config,
-                            res.params)
-        res = res._replace(params=res.params._replace(x_P=s0.x_P, r_P=s0.r_P, x_T=s0.x_T, r_T=s0.r_T,
-                                                      R_e=s0.escape_range, att_speed=s0.speed_fraction))
-    return config, res
+    return config, simulate(scenario, args.seed, args.cell, args.episode, config, record=record)
 
 
 def cmd_figure(args) -> int:
@@ -137,26 +134,22 @@ def cmd_figure(args) -> int:
 
 
 def cmd_attack(args) -> int:
-    from jaxherd.adversary import AttackConfig, attack, save_attack
-    from jaxherd.scenarios import load_scenario
+    from jaxherd.adversary import AttackConfig, NoEscort, attack, save_attack
     from jaxherd.types import Config
 
     _check_episode_flags(args)
     validate.check_int("seed", args.search_seed, "--search-seed")
-    try:
-        world, scenario_values = load_scenario(args.scenario)
-    except ValueError as err:
-        raise UsageError(f"--scenario: {err}") from None
-    overrides = {**_parse_set(args.set), **_design_overrides(args)}
-    validate.check_params({**scenario_values, **overrides}, args.dt)
-    if world == "random":
-        validate.check_random_world({**scenario_values, **overrides})
+    scenario = _scenario(args, {**_parse_set(args.set), **_design_overrides(args)})
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
-    acfg = AttackConfig(method=args.method, restarts=args.restarts, steps=args.steps, segments=args.segments,
-                        window=args.window, objective=args.objective, evade=args.evade)
-    report = attack(args.scenario, acfg, config, args.seed, args.cell, args.search_seed, **overrides)
+    try:
+        acfg = AttackConfig(method=args.method, restarts=args.restarts, steps=args.steps,
+                            segments=args.segments, window=args.window, objective=args.objective,
+                            evade=args.evade)
+        report = attack(scenario, acfg, config, args.seed, args.cell, args.search_seed)
+    except (NoEscort, ValueError) as err:  # a bad setting, or a seed whose episode has no escort
+        raise UsageError(str(err)) from None
     s = report.summary
-    path = save_attack(report, args.out, config, overrides) if args.out else None
+    path = save_attack(report, args.out, config, scenario.overrides) if args.out else None
     if args.json:
         print(json.dumps(dict(s, theta=report.theta.tolist(), saved=str(path) if path else None)))
         return 0
