@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxherd import scenarios, types, validate
-from jaxherd.adversary import ATTACK_KEYS, AttackConfig
+from jaxherd.adversary import ATTACK_KEYS, AttackConfig, check_window
 from jaxherd.scenarios import SCENARIOS
 from jaxherd.types import Config, Params
 
@@ -272,7 +272,8 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
                 adversary=adversary, duration=duration, lanes=lanes)
     sections = {**{k: "[sweep]" for k in statics}, **{k: "[fixed]" for k in fixed},
                 **{k: "[axes]" for k in axes_raw}}
-    scenario_fixed = scenarios.load_scenario(scenario)[1]
+    world = scenarios.Scenario.load(scenario)
+
     def cell(index, values):
         return f"cell {index} ({', '.join(f'{k} = {values[k]}' for k in spec.axis_names)}):"
 
@@ -282,7 +283,7 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
         except ValueError as err:  # Config's checks of a combination, e.g. ablate with the printed controller
             fail(f"{cell(index, values)} {err}")
         try:
-            validate.check_relations(traced_overrides(values, fixed=scenario_fixed), config.dt)
+            world.check(traced_overrides(values, fixed=world.fixed), config.dt)
             if spec.duration is not None:
                 validate.check_int("horizon", config.horizon, "horizon (duration / dt)")
         except validate.ConfigError as err:
@@ -292,6 +293,11 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
             if where is None:
                 where = cell(index, values)
             fail(f"{where} {err}")
+        if adversary is not None:
+            try:
+                check_window(adversary, config)
+            except validate.ConfigError as err:
+                fail(f"[sweep] adversary.{err}")
     return spec
 
 

@@ -145,7 +145,7 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | No
     if rounded != size:
         notes.append(f"chunk size rounded up from {size} to {rounded}, a multiple of the {devices} devices")
 
-    fixed = scenarios.load_scenario(spec.scenario)[1]
+    fixed = scenarios.Scenario.load(spec.scenario).fixed
     overrides = [traced_overrides(v, fixed=fixed) for v in cells]
     params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
               for f in Params._fields}

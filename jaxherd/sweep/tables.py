@@ -114,7 +114,7 @@ def adversary_columns(plan, table: pd.DataFrame, attack_dir: Path, bar=None) -> 
                                                 plan.spec.seed, int(c)).summary
                     row = dict(worst_min_J=s["worst_min_J"], worst_margin=s["worst_margin"],
                                breach_found=s["breach_found"], attack_outcome=s["outcome"])
-                except ValueError as err:
+                except adversary.NoEscort as err:  # a result; a bad setting is raised
                     row = dict(worst_min_J=math.nan, worst_margin=math.nan, breach_found=False,
                                attack_outcome=f"no escort: {err}")
                 io.write_json(path, row)
