@@ -1,16 +1,30 @@
-"""Where a step's work goes: XLA's HLO cost analysis of the whole step and of
-its parts, for one paper episode (N = 3, M = 8).
+"""Where a step's work goes, for the paper scenario (N = 3, M = 8).
 
     python benchmarks/profile_step.py
 
-Prints a markdown table of flops and transcendental operations per env-step
-(the numbers the compiler's cost model assigns; they are counts, not seconds).
+Prints two markdown tables:
+
+- the kernels of one compiled block of the escort-only step (64 lanes, 25
+  periods, as :func:`jaxherd.batch.run_batch` steps an escort), timed with
+  ``jax.profiler``: microseconds per period for the slowest fused kernels, and
+  the operation each computes (its root in the optimised HLO);
+- XLA's HLO cost analysis of the whole step and of its parts: flops and
+  transcendental operations per env-step (counts the compiler's cost model
+  assigns, not seconds).
 """
 
 from __future__ import annotations
 
+import collections
+import glob
+import gzip
+import json
+import re
+import tempfile
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxherd import attackers, batch, capture, design, escort, geometry, scenarios, sim, world
 from jaxherd.types import Config, make_params
@@ -21,7 +35,52 @@ def cost(fn, *args):
     return int(analysis.get("flops", 0)), int(analysis.get("transcendentals", 0))
 
 
+def kernel_profile(lanes: int = 64, periods: int = 25, reps: int = 20):
+    """Per-kernel time of one compiled block of the escort-only step.
+
+    Returns:
+      ``(rows, total_us, kernels)``: rows ``(kernel, us per period, calls per
+      period, what)`` slowest first, the kernels' summed time per period [us]
+      and the number of distinct kernels the block runs.
+    """
+    cfg, p = Config(), make_params()
+    keys = jax.vmap(lambda e: batch.episode_key(0, 0, e))(np.arange(lanes))
+    vfull = jax.vmap(lambda k, s: sim.step(k, s, cfg, p))
+    s = jax.vmap(lambda k: scenarios.paper_state(k, cfg, p))(keys)
+    s = jax.jit(lambda s: jax.lax.fori_loop(0, 300, lambda _, s: vfull(keys, s), s))(s)  # into the escort
+    vesc = jax.vmap(lambda k, s: sim.step(k, s, cfg, p, escort_only=True))
+    block = jax.jit(lambda s: jax.lax.fori_loop(0, periods, lambda _, s: vesc(keys, s), s))
+    jax.block_until_ready(block(s))
+    hlo = block.lower(s).compile().as_text()
+    what = {m.group(1): m.group(2) for m in re.finditer(
+        r"^\s*%(\S+) = \S+ fusion\(.*?op_name=\"[^\"]*?/([\w.-]+)\"", hlo, re.M)}
+    with tempfile.TemporaryDirectory() as tmp:
+        with jax.profiler.trace(tmp):
+            for _ in range(reps):
+                jax.block_until_ready(block(s))
+        trace = glob.glob(f"{tmp}/**/*.trace.json.gz", recursive=True)[0]
+        with gzip.open(trace) as fh:
+            events = json.load(fh)["traceEvents"]
+    total, count = collections.Counter(), collections.Counter()
+    for e in events:
+        name = e.get("name", "")
+        if e.get("ph") == "X" and name in what:
+            total[name] += e["dur"]
+            count[name] += 1
+    calls = reps * periods
+    rows = [(k, v / calls, count[k] / calls, what[k]) for k, v in total.most_common()]
+    return rows, sum(total.values()) / calls, len(rows)
+
+
 def main():
+    rows, total, kernels = kernel_profile()
+    print(f"Escort-only step, 64 lanes: {kernels} fused kernels, {total:.0f} us per period "
+          f"({1e3 * total / 64:.0f} ns per env-step in kernels)\n")
+    print("| kernel | us per period | share | computes |")
+    print("|---|---|---|---|")
+    for name, us, _, op in rows[:12]:
+        print(f"| {name} | {us:.1f} | {100 * us / total:.0f} % | {op} |")
+    print()
     cfg, p = Config(), make_params()
     key = batch.episode_key(0, 0, 0)
     s = scenarios.paper_state(key, cfg, p)
@@ -34,7 +93,7 @@ def main():
     rows = [
         ("whole step", cost(lambda k, s: sim.step(k, s, cfg, p), key, s),
          "capture stage: both stages' work"),
-        ("escort-only step", cost(lambda k, s: sim._step(k, s, cfg, p, escort_only=True)[0], key, s),
+        ("escort-only step", cost(lambda k, s: sim.step(k, s, cfg, p, escort_only=True), key, s),
          "escort stage, as run_batch steps it"),
         ("assignment (N! = 6 permutations)",
          cost(lambda x, t: capture.assign(cfg, x, t, p.V_D), s.x_D, targets),
@@ -49,8 +108,9 @@ def main():
             cfg, geometry.edge_variables(s.x_A, s.x_D, B[s.slot], t_all[s.slot], n_all[s.slot]), s.x_A,
             s.xA_prev, t_all[s.slot], n_all[s.slot], jnp.zeros(2), s.step * cfg.dt, s.ellD_prev, s.g_prev,
             s.f_prev, s.esc_steps > 0, p), s), "escort; edge variables included"),
-        ("attacker drives (all six strategies)", cost(lambda s: attackers.escort_drive(attackers.Situation(
-            s.x_A, s.x_D, s.slot, B, s.att_vertex, s.att_angle, s.att_count, traits, s.x_P, p)), s),
+        ("attacker drives (all six strategies)", cost(lambda s, tr: attackers.escort_drive(
+            attackers.Situation(s.x_A, s.x_D, s.slot, B, s.att_vertex, s.att_angle, s.att_count, tr,
+                                s.x_P, p)), s, traits),
          "every lane evaluates all six, picks its own"),
         ("obstacle motion, 8 slots", cost(lambda o, t: world.obstacle_centres(o, t), s.obstacles, 1.0),
          "every kind's closed form, selected by kind"),

@@ -82,7 +82,7 @@ def stage_costs(n_batch, config, periods=100):
     states = jax.vmap(jax.vmap(lambda k: scenarios.paper_state(k, config, p)))(keys)
 
     def advancer(escort_only):
-        vstep = jax.vmap(lambda k, s: sim._step(k, s, config, p, escort_only=escort_only)[0])
+        vstep = jax.vmap(lambda k, s: sim.step(k, s, config, p, escort_only=escort_only))
         return jax.jit(lambda s: jax.lax.map(
             lambda ks: jax.lax.fori_loop(0, periods, lambda _, s: vstep(ks[0], s), ks[1]), (keys, s)))
 

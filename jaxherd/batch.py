@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from functools import partial
 from typing import NamedTuple
 
@@ -104,7 +103,7 @@ def _run_local(keys, params: Params, config: Config, scenario: str, lanes: int) 
     The first steps every episode with the whole step until its capture stage
     is over (or it has ended), holding it at the period that ended it; the
     second takes it from there with the escort-only step
-    (:func:`jaxherd.sim._step`'s ``escort_only``: the same controller without
+    (:func:`jaxherd.sim.step_frame`'s ``escort_only``: the same controller without
     the capture stage's work). Where the step changes is thus a property of
     the episode, not of the block it happened in. An ended episode is frozen by the
     step, so the rest of its block changes nothing: every summary equals that
@@ -123,11 +122,11 @@ def _run_local(keys, params: Params, config: Config, scenario: str, lanes: int) 
     vstate = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))
 
     def capture_step(k, s, p):  # an episode past its capture stage waits for the second queue
-        s1 = sim._step(k, s, config, p)[0]
+        s1 = sim.step(k, s, config, p)
         return jax.tree.map(lambda a, b: jnp.where(s.stage == CAPTURE, a, b), s1, s)
 
     def escort_step(k, s, p):
-        return sim._step(k, s, config, p, escort_only=True)[0]
+        return sim.step(k, s, config, p, escort_only=True)
 
     def blocks(step):
         vstep = jax.vmap(step)
@@ -166,7 +165,7 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
 
     Args:
       keys: ``[B]`` PRNG keys, one per episode.
-      config: static configuration (``record`` must be False).
+      config: static configuration.
       params: :class:`Params` whose every leaf has a leading batch axis ``B``
         (use :func:`broadcast_params` for one shared value).
       scenario: a name in :data:`jaxherd.scenarios.SCENARIOS` or a scenario spec path (its world
@@ -177,8 +176,6 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
     Returns:
       A :class:`Summary` of ``[B]`` arrays.
     """
-    if config.record:
-        raise ValueError("run_batch returns summaries only: use a Config with record=False")
     lanes = default_lanes(jax.default_backend()) if lanes is None else lanes
     local = partial(_run_local, config=config, scenario=scenario, lanes=lanes)
     devices = jax.devices()
@@ -251,8 +248,8 @@ def record_episode(key, config: Config, params: Params, scenario: str = "paper",
       :class:`jaxherd.sim.Frame` stacked over ``config.horizon`` periods.
     """
     keys, lane_params, states = _lane_states(key, config, params, scenario, lanes)
-    capture_step = jax.vmap(lambda k, s, p: sim._step(k, s, config, p))
-    escort_step = jax.vmap(lambda k, s, p: sim._step(k, s, config, p, escort_only=True))
+    capture_step = jax.vmap(lambda k, s, p: sim.step_frame(k, s, config, p))
+    escort_step = jax.vmap(lambda k, s, p: sim.step_frame(k, s, config, p, escort_only=True))
 
     def body(s, _):  # the step run_batch takes: the escort-only one once the capture is over
         s1, frame = jax.lax.cond(s.stage[0] == CAPTURE, capture_step, escort_step, keys, s, lane_params)
@@ -302,7 +299,7 @@ def simulate(scenario: str | scenarios.Scenario = "paper", seed: int = 0, cell: 
     Raises:
       ValueError: a bad override or relation (one line naming the parameter).
     """
-    config = dataclasses.replace(Config() if config is None else config, record=False)
+    config = Config() if config is None else config
     resolved = scenarios.Scenario.resolve(scenario, overrides, config.dt)
     params = resolved.params()
     key = episode_key(seed, cell, episode_index)

@@ -29,7 +29,7 @@ from jaxherd.types import (
 
 
 class Frame(NamedTuple):
-    """One recorded control period (``Config.record``): positions before the move."""
+    """One recorded control period (:func:`step_frame`): positions before the move."""
 
     t: jax.Array
     x_A: jax.Array  # [2]
@@ -186,8 +186,9 @@ def _judge(state: State, config: Config, p: Params, start, end, centres1, escort
     return outcome, s_end, judged
 
 
-def _step(key, state: State, config: Config, params: Params, u_A=None, escort_only: bool = False):
-    """One control period; returns the new state and the recorded frame.
+def step_frame(key, state: State, config: Config, params: Params, u_A=None, escort_only: bool = False):
+    """One control period: :func:`step`, which returns the new state, and the period's
+    :class:`Frame` (what a recording keeps).
 
     ``u_A`` (``[2]``, optional) is the attacker's velocity this period, used
     instead of its strategy (:mod:`jaxherd.adversary`); None is the strategy.
@@ -295,7 +296,7 @@ def _step(key, state: State, config: Config, params: Params, u_A=None, escort_on
     return new, frame
 
 
-def step(key, state: State, config: Config, params: Params) -> State:
+def step(key, state: State, config: Config, params: Params, u_A=None, escort_only: bool = False) -> State:
     """Advance one episode by one control period.
 
     Args:
@@ -304,11 +305,14 @@ def step(key, state: State, config: Config, params: Params) -> State:
       state: the current :class:`State`.
       config: static :class:`Config`.
       params: traced :class:`Params`.
+      u_A: the attacker's velocity this period ``[2]`` instead of its
+        strategy's (:mod:`jaxherd.adversary`); None: the strategy.
+      escort_only: static; see :func:`step_frame`.
 
     Returns:
       The next state; a finished episode (``alive`` False) is returned unchanged.
     """
-    return _step(key, state, config, params)[0]
+    return step_frame(key, state, config, params, u_A, escort_only)[0]
 
 
 def summarize(state: State, config: Config) -> Summary:
@@ -322,20 +326,3 @@ def summarize(state: State, config: Config) -> Summary:
         peak_speed=state.peak_speed, strategy=state.strategy, escape_range=state.escape_range,
         speed_fraction=state.speed_fraction,
     )
-
-
-def rollout(key, state: State, config: Config, params: Params):
-    """Run ``config.horizon`` control periods with ``lax.scan``.
-
-    The episode statistics are reduced inside the scan; with ``config.record``
-    the frames of every period are stacked as well.
-
-    Returns:
-      ``(final_state, summary, frames)``; ``frames`` is None unless recording.
-    """
-    def body(s, _):
-        s1, frame = _step(key, s, config, params)
-        return s1, (frame if config.record else None)
-
-    final, frames = jax.lax.scan(body, state, None, length=config.horizon)
-    return final, summarize(final, config), frames

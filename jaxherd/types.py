@@ -62,7 +62,6 @@ class Config:
         ``"inverse"`` (the exact inversion of eps_dot = -K eps, which has the
         vanishing factor atanh(r)(1 - r^2)); ``None`` picks standard for the
         corrected controller and inverse for the printed one.
-      record: keep the full trajectory as well as the summary.
       assignment: ``"auto"`` (exact enumeration for N <= 6, Hungarian beyond),
         ``"exact"`` or ``"hungarian"``.
       ablate: ``""`` (the corrected controller) or one of :data:`ABLATIONS`: the
@@ -75,7 +74,6 @@ class Config:
     dt: float = 0.05
     controller: str = "corrected"
     ppc_law: str | None = None
-    record: bool = False
     assignment: str = "auto"
     ablate: str = ""
 

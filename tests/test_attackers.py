@@ -226,7 +226,7 @@ def test_strategy_weights_helper():
 @pytest.fixture(scope="module")
 def recorded():
     """Two recorded random-world episodes (25 s) per strategy, one compiled call."""
-    config = Config(horizon=500, record=True)
+    config = Config(horizon=500)
     names = [s for s in STRATEGIES for _ in range(2)]
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *[
         scenarios.scenario_params("random", **strategy_weights(s)) for s in names])
@@ -236,7 +236,8 @@ def recorded():
     def run(keys, params):
         def one(key, p):
             state = scenarios.scenario_state("random", key, config, p)
-            return state, sim.rollout(key, state, config, p)[2]
+            return state, jax.lax.scan(lambda s, _: sim.step_frame(key, s, config, p), state, None,
+                                       length=config.horizon)[1]
         return jax.vmap(one)(keys, params)
 
     states, frames = run(keys, stacked)

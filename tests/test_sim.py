@@ -22,7 +22,7 @@ from jaxherd.types import (
 
 from conftest import keys_for
 
-step_jit = jax.jit(sim._step, static_argnames="config")
+step_jit = jax.jit(sim.step_frame, static_argnames="config")
 
 
 def stack_params(*overrides):
@@ -143,7 +143,7 @@ def test_vmap_equals_loop(paper_config, paper_params):
     """
     keys = keys_for(8, seed=11)
     states = jax.vmap(lambda k: scenarios.paper_state(k, paper_config, paper_params))(keys)
-    vstep = jax.jit(jax.vmap(lambda k, s: sim._step(k, s, paper_config, paper_params)[0]))
+    vstep = jax.jit(jax.vmap(lambda k, s: sim.step(k, s, paper_config, paper_params)))
     for t in range(160):  # capture (events, assignments) and the start of the escort
         nxt = vstep(keys, states)
         if t % 8 == 0 or t in range(118, 128):
@@ -165,7 +165,7 @@ def test_jit_and_no_jit_agree(paper_config, paper_params):
     for start in (s0, s_escort):
         fast = run_steps(key, start, paper_config, paper_params, 8, step_jit)
         with jax.disable_jit():
-            slow = run_steps(key, start, paper_config, paper_params, 8, sim._step)
+            slow = run_steps(key, start, paper_config, paper_params, 8, sim.step_frame)
         for a, b in zip(jax.tree.leaves(fast), jax.tree.leaves(slow), strict=True):
             np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-5, atol=1e-5)
 
@@ -251,8 +251,8 @@ def test_escort_only_step_is_the_whole_step_in_the_escort_stage(paper_config, pa
     # any escort-stage state the two steps must agree (to rounding), discrete
     # leaves exactly, the next period's obstacle geometry included.
     keys = keys_for(16, seed=5)
-    vfull = jax.jit(jax.vmap(lambda k, s: sim._step(k, s, paper_config, paper_params)[0]))
-    vesc = jax.jit(jax.vmap(lambda k, s: sim._step(k, s, paper_config, paper_params, escort_only=True)[0]))
+    vfull = jax.jit(jax.vmap(lambda k, s: sim.step(k, s, paper_config, paper_params)))
+    vesc = jax.jit(jax.vmap(lambda k, s: sim.step(k, s, paper_config, paper_params, escort_only=True)))
     s = jax.vmap(lambda k: scenarios.paper_state(k, paper_config, paper_params))(keys)
     for _ in range(200):
         s = vfull(keys, s)

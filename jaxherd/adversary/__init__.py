@@ -8,7 +8,7 @@ over the searched window, each driven at exactly the speed bound V_A (an
 admissible attacker can be slower, but never faster), optionally overridden
 by the evasion of :func:`jaxherd.attackers.evasion` within the episode's R_e.
 The parameters are a ``[K]`` array of angles, so the escort rollout through
-the real step (:func:`jaxherd.sim._step` with its ``u_A`` input, in its
+the real step (:func:`jaxherd.sim.step_frame` with its ``u_A`` input, in its
 escort-only form) is a differentiable function of them.
 
 The search starts from the formed formation: the scenario's episode

@@ -102,7 +102,7 @@ def attack_rollout(theta, key, start: State, config: Config, params: Params, acf
 
     def body(s, k):
         u = attack_velocity(theta, k, s, acfg, params)
-        s1, frame = sim._step(key, s, config, params, u_A=u, escort_only=True)
+        s1, frame = sim.step_frame(key, s, config, params, u_A=u, escort_only=True)
         m = margins(s1, config, params, tau)
         # A period counts if the episode goes on or breaches in it: the attacker
         # meeting a defender on the fence line (contact) is no breach margin.

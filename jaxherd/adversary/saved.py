@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from functools import partial
 from pathlib import Path
 from typing import NamedTuple
@@ -75,7 +74,7 @@ def load_attack(path):
     params = scenario.params()
     key = episode_key(doc["seed"], doc["cell"], 0)
     start = _escort_start(scenario.name, key, config, params)
-    capture = _record_capture(scenario.name, key, dataclasses.replace(config, record=True), params,
+    capture = _record_capture(scenario.name, key, config, params,
                               int(start.step))
     rollout, final, frames = replay_attack(jnp.asarray(doc["theta"], params.V_A.dtype), key, start, config,
                                            params, acfg)
@@ -90,4 +89,4 @@ def load_attack(path):
 def _record_capture(scenario, key, config, params, steps: int):
     """The frames of the first ``steps`` periods of the scenario's episode (its capture stage)."""
     s0 = scenarios.scenario_state(scenario, key, config, params)
-    return jax.lax.scan(lambda s, _: sim._step(key, s, config, params), s0, None, length=steps)[1]
+    return jax.lax.scan(lambda s, _: sim.step_frame(key, s, config, params), s0, None, length=steps)[1]
