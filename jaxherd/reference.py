@@ -37,6 +37,18 @@ AVOID_WEIGHT = 0.3  # attackers: weight of obstacle avoidance
 EXACT_MAX_N = 6  # Config.exact_assignment: exact enumeration for N <= 6 under "auto"
 PAPER, VERTEX, OTP, DASH, FEINT, GOAL = range(6)  # types.STRATEGIES
 STATIC, SINE, BOUNCE, WAYPOINT = range(4)  # types.OBSTACLE_KINDS
+# scenarios: the paper layout (centre x, centre y, radius, amp x, amp y, omega, phase)
+PAPER_OBSTACLES = np.array([
+    [7.0, 11.5, 1.0, 0.0, 0.0, 0.0, 0.0],
+    [12.0, 12.0, 1.2, 0.0, 0.0, 0.0, 0.0],
+    [14.5, 18.5, 1.0, 0.0, 0.0, 0.0, 0.0],
+    [17.5, 13.0, 1.3, 0.0, 0.0, 0.0, 0.0],
+    [10.5, 15.0, 0.6, 2.0, -2.0, 0.12, 0.0],
+    [15.5, 15.5, 0.5, -2.0, 0.0, 0.15, 1.0],
+])
+PAPER_ATTACKER_START = (0.0, 0.0)
+PAPER_DEFENDER_RING = 4.0  # [m] from the protected-area centre
+PAPER_DEFENDER_BEARINGS = (-90.0, 30.0, 150.0)  # [deg], N = 3; other N spread evenly from -90
 
 PARAM_FIELDS = (
     "V_A", "V_D", "alpha_hat", "K_p", "eps_P", "kappa", "K_inf", "K_delta",
@@ -678,6 +690,121 @@ def swept_minima(state, start, end, centres1, s_end):
                                 - float(obs["radius"][j]))
     gap = min(closest_distance(x_A, x_A1, x_D[i], x_D1[i], s_end) for i in range(len(x_D)))
     return clearance, gap
+
+
+# --- initial state of a paper episode ---------------------------------------
+
+PAPER_DRAWS = {"jitter": (len(PAPER_OBSTACLES), 2), "phase": (len(PAPER_OBSTACLES),), "strategy": (),
+               "escape_range": (), "speed_fraction": (), "headings": (2,), "areas": (2,)}
+"""The random inputs of a paper episode's reset and their shapes: uniform draws in [0, 1)."""
+
+
+def strategy_weights(p: _P) -> np.ndarray:
+    """The strategy weights ``[6]`` in the order PAPER .. GOAL (not normalised)."""
+    return np.array([p.w_paper, p.w_vertex, p.w_otp, p.w_dash, p.w_feint, p.w_goal])
+
+
+def from_range(u, value):
+    """``lo + u (hi - lo)`` of a range parameter (a number, or a pair ``[lo, hi]``)."""
+    lo, hi = np.broadcast_to(value, (2,))
+    return lo + u * (hi - lo)
+
+
+def paper_defenders(x_P, n: int) -> np.ndarray:
+    """Defender starts ``[n, 2]`` on the 4 m ring around ``x_P``: the paper's bearings for
+    n = 3, else n bearings spread evenly from -90 deg."""
+    if n == 3:
+        bearings = np.deg2rad(np.array(PAPER_DEFENDER_BEARINGS))
+    else:
+        bearings = np.deg2rad(-90.0) + 2 * np.pi * np.arange(n) / n
+    return x_P + PAPER_DEFENDER_RING * np.stack([np.cos(bearings), np.sin(bearings)], axis=-1)
+
+
+def paper_obstacles(m: int, jitter, phase, p: _P) -> dict:
+    """The six paper obstacles in the first of ``m`` slots (the rest masked out).
+
+    Centres move by ``obstacle_jitter (2 jitter - 1)`` per axis; a moving
+    obstacle takes the phase ``2 pi phase`` when ``random_phase`` is on, else
+    the table's.
+    """
+    k = len(PAPER_OBSTACLES)
+    if m < k:
+        raise ValueError(f"the paper scenario needs M >= {k} obstacle slots, got M={m}")
+    table = PAPER_OBSTACLES
+    moving = table[:, 5] > 0
+    drawn = 2 * np.pi * np.asarray(phase, np.float64)
+    pad = m - k
+
+    def slots(x, fill=0.0):
+        return np.concatenate([x, np.full((pad,) + x.shape[1:], fill)])
+
+    omega = slots(table[:, 5])
+    return dict(
+        c0=slots(table[:, :2] + (2.0 * np.asarray(jitter, np.float64) - 1.0) * p.obstacle_jitter),
+        amp=slots(table[:, 3:5]), omega=omega,
+        phase=slots(np.where(moving & (p.random_phase > 0), drawn, table[:, 6])),
+        radius=slots(table[:, 2], 1.0), mask=np.arange(m) < k,
+        kind=np.where(omega > 0, SINE, STATIC).astype(np.int32),
+        vel=np.zeros((m, 2)), box_lo=np.zeros((m, 2)), box_hi=np.zeros((m, 2)),
+        waypoints=np.zeros((m, 0, 2)), arc=np.zeros((m, 1)), speed=np.zeros(m))
+
+
+def draw_strategy(u, p: _P) -> int:
+    """Strategy code at quantile ``u`` of the normalised weights (a zero weight is never drawn)."""
+    cum = np.cumsum(strategy_weights(p))
+    return min(int(np.sum(cum <= u * cum[-1])), len(cum) - 1)
+
+
+def paper_initial_state(config, params, draws: dict) -> dict:
+    """The state at t = 0 of a paper episode, from the layout and the reset's random draws.
+
+    Everything is derived here from the documented inputs: the attacker at the
+    origin, the defenders on their ring (:func:`paper_defenders`), the six
+    obstacles (:func:`paper_obstacles`), the attacker's traits and the area
+    radii from their ranges, the first pursuit circle on the attacker and its
+    formation slots (:func:`assign`), the obstacle geometry at t = 0.
+
+    Args:
+      config: a :class:`jaxherd.types.Config` (``N``, ``M``, ``assignment``).
+      params: a :class:`jaxherd.types.Params` (jax or numpy leaves).
+      draws: uniform draws in [0, 1) by the names and shapes of :data:`PAPER_DRAWS`:
+        ``jitter`` and ``phase`` of the obstacles, the attacker's ``strategy``,
+        ``escape_range``, ``speed_fraction`` and ``headings`` (times 2 pi), and
+        ``areas`` (the quantiles of ``r_P`` and ``r_T``).
+
+    Returns:
+      A state dict like :func:`state_from_jax`'s.
+    """
+    p = _as_params(params)
+    draws = {name: np.asarray(draws[name], np.float64) for name in PAPER_DRAWS}
+    for name, shape in PAPER_DRAWS.items():
+        if draws[name].shape != shape:
+            raise ValueError(f"draws[{name!r}]: shape {shape} expected, got {draws[name].shape}")
+    n = config.N
+    x_A = np.array(PAPER_ATTACKER_START, np.float64)
+    x_D = paper_defenders(p.x_P, n)
+    obs = paper_obstacles(config.M, draws["jitter"], draws["phase"], p)
+    targets = formation_targets(x_A, design(p, n)["eps_D"], n)
+    centres = obstacle_centres(obs, 0.0)
+    obs_dist, obs_unit = obstacle_distance(np.concatenate([x_A[None], x_D]), centres, obs)
+    zero, inf = np.float64(0.0), np.float64(np.inf)
+    return dict(
+        step=np.int32(0), x_A=x_A, x_D=x_D, stage=np.int32(CAPTURE), r_pc=x_A.copy(),
+        pc_events=np.int32(0), slot=assign(config, x_D, targets, p.V_D), c_F=x_A.copy(),
+        esc_steps=np.int32(0), xA_prev=x_A.copy(),
+        ellD_prev=np.zeros(n), g_prev=np.zeros(n), f_prev=np.zeros(n),
+        att_count=np.uint32(0), att_timer=zero, att_vertex=np.int32(-1), att_angle=zero,
+        strategy=np.int32(draw_strategy(draws["strategy"], p)),
+        escape_range=from_range(draws["escape_range"], p.R_e),
+        speed_fraction=from_range(draws["speed_fraction"], p.att_speed),
+        headings=2 * np.pi * draws["headings"],
+        x_P=p.x_P.copy(), r_P=from_range(draws["areas"][0], p.r_P),
+        x_T=p.x_T.copy(), r_T=from_range(draws["areas"][1], p.r_T),
+        obstacles=obs, centres=centres, obs_dist=obs_dist, obs_unit=obs_unit,
+        alive=np.bool_(True), outcome=np.int32(RUNNING),
+        capture_time=inf, min_J=inf, min_J_hat=inf, breaches=np.int32(0),
+        event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
+    )
 
 
 # --- step, rollout, summary -------------------------------------------------

@@ -84,19 +84,18 @@ def _jstep(key, state, config, params):
     return _jit_step(key, state, config, params)[0]
 
 
-def assert_agree(jax_state, ref_state, where=""):
-    """Floats to ATOL (absolute), everything discrete exactly."""
+def assert_agree(jax_state, ref_state, where="", atol=ATOL):
+    """Floats to ``atol`` (absolute), everything discrete exactly."""
     got = reference.state_from_jax(jax_state)
     assert set(got) == set(ref_state)
-    for name, value in got.items():
-        if name == "obstacles":
-            for k, v in value.items():
-                np.testing.assert_array_equal(v, ref_state[name][k], err_msg=f"obstacles.{k} {where}")
-            continue
-        want = ref_state[name]
+    assert set(got["obstacles"]) == set(ref_state["obstacles"])
+    leaves = [(name, value, ref_state[name]) for name, value in got.items() if name != "obstacles"]
+    leaves += [(f"obstacles.{k}", v, ref_state["obstacles"][k]) for k, v in got["obstacles"].items()]
+    for name, value, want in leaves:
         assert np.shape(value) == np.shape(want), f"{name} {where}"
+        assert value.dtype == np.asarray(want).dtype, f"{name} {where}"
         if value.dtype.kind == "f":
-            np.testing.assert_allclose(value, want, rtol=0, atol=ATOL, err_msg=f"{name} {where}")
+            np.testing.assert_allclose(value, want, rtol=0, atol=atol, err_msg=f"{name} {where}")
         else:
             np.testing.assert_array_equal(value, want, err_msg=f"{name} {where}")
 
@@ -130,6 +129,10 @@ def test_constants_match_the_jax_modules():
     assert reference.PARAM_FIELDS == types.Params._fields
     assert reference.OBSTACLE_FIELDS == types.Obstacles._fields
     assert reference.SUMMARY_FIELDS == types.Summary._fields
+    np.testing.assert_array_equal(reference.PAPER_OBSTACLES, scenarios.PAPER_OBSTACLES)
+    assert reference.PAPER_ATTACKER_START == scenarios.PAPER_ATTACKER_START
+    assert reference.PAPER_DEFENDER_RING == scenarios.PAPER_DEFENDER_RING
+    assert reference.PAPER_DEFENDER_BEARINGS == scenarios.PAPER_DEFENDER_BEARINGS
     for n in range(3, 9):
         assert reference._exact_assignment(Config(N=n)) == Config(N=n).exact_assignment
 
@@ -279,3 +282,93 @@ def test_random_world_every_strategy(strategy, key, key_words, random_params, ra
         ref_state = reference.step(key_words, ref_state, config, random_params)
         assert_agree(state, ref_state, f"{strategy}, after step {k + 1}")
     assert int(state.stage) == ESCORT and int(state.esc_steps) > 50
+
+
+# --- The oracle's own initial states ------------------------------------------------------
+# The reset draws its random parts with jax.random; the oracle takes those draws (uniforms in
+# [0, 1)) as inputs and derives everything else itself: layout, traits, areas, slots, geometry.
+
+def paper_draws(key, dtype):
+    """The uniform draws behind :func:`jaxherd.scenarios.paper_state` (its use of ``key``, repeated)."""
+    k_jitter, k_phase = jax.random.split(key)
+    k_s, k_r, k_v, k_h = jax.random.split(jax.random.fold_in(key, 1), 4)
+
+    def u(k, shape=()):
+        return np.asarray(jax.random.uniform(k, shape, dtype))
+
+    return dict(jitter=u(k_jitter, (len(scenarios.PAPER_OBSTACLES), 2)),
+                phase=u(k_phase, (len(scenarios.PAPER_OBSTACLES),)), strategy=u(k_s),
+                escape_range=u(k_r), speed_fraction=u(k_v), headings=u(k_h, (2,)),
+                areas=u(jax.random.fold_in(key, 2), (2,)))
+
+
+INIT_ATOL = 1e-12  # float64 on both sides: only the order of a few operations differs
+ROLLOUT_STEPS = 200  # the capture stage (122-127 periods) and the first escort periods
+RANGED = dict(R_e=[0.4, 1.6], att_speed=[0.6, 1.0], r_P=[2.0, 3.0], r_T=[2.0, 2.5],
+              obstacle_jitter=0.3, random_phase=0.0, **dict.fromkeys(types.WEIGHT_PARAMS, 1.0))
+
+
+@pytest.mark.parametrize("config", [Config(), Config(N=4), Config(N=5, M=6), Config(N=7, M=10)],
+                         ids=["N3", "N4", "N5-M6", "N7-M10-hungarian"])
+def test_oracle_initial_state_equals_the_reset(x64, params, config):
+    states = {}
+    for seed in range(3):
+        key = jax.random.key(seed)
+        ref = reference.paper_initial_state(config, params, paper_draws(key, jnp.float64))
+        assert_agree(_jit_paper_state(key, config, params), ref, f"seed {seed}", atol=INIT_ATOL)
+        states[seed] = ref
+    # the draws matter: the obstacles differ from episode to episode
+    assert np.abs(states[0]["obstacles"]["c0"][:6] - states[1]["obstacles"]["c0"][:6]).min() > 1e-4
+
+
+def test_oracle_initial_state_with_ranged_traits(x64):
+    """Ranges for every trait and area radius, all six strategies weighted, fixed phases."""
+    params = make_params(dtype=jnp.float64, **RANGED)
+    config = Config()
+    strategies = set()
+    for seed in range(12):
+        key = jax.random.key(seed)
+        ref = reference.paper_initial_state(config, params, paper_draws(key, jnp.float64))
+        assert_agree(_jit_paper_state(key, config, params), ref, f"seed {seed}", atol=INIT_ATOL)
+        strategies.add(int(ref["strategy"]))
+        np.testing.assert_array_equal(ref["obstacles"]["phase"][:6], scenarios.PAPER_OBSTACLES[:, 6])
+    assert len(strategies) >= 4, strategies
+
+
+def test_oracle_initial_state_checks_its_draws(x64, params):
+    draws = paper_draws(jax.random.key(0), jnp.float64)
+    with pytest.raises(ValueError, match="jitter"):
+        reference.paper_initial_state(Config(), params, {**draws, "jitter": draws["jitter"][:5]})
+    with pytest.raises(ValueError, match="M >= 6"):
+        reference.paper_initial_state(Config(M=5), params, draws)
+
+
+@pytest.mark.parametrize("config", [Config(N=4), Config(N=5), Config(N=4, assignment="hungarian")],
+                         ids=["N4", "N5", "N4-hungarian"])
+def test_rollout_from_the_oracles_own_state(x64, params, key, key_words, config):
+    """200 periods from t = 0, each side from its own initial state: every leaf after every step."""
+    state = _jit_paper_state(key, config, params)
+    ref_state = reference.paper_initial_state(config, params, paper_draws(key, jnp.float64))
+    _, ref_states = reference.rollout(key_words, ref_state, config, params, ROLLOUT_STEPS)
+    for k in range(ROLLOUT_STEPS):
+        state = _jstep(key, state, config, params)
+        assert_agree(state, ref_states[k], f"after step {k + 1}")
+    assert int(state.pc_events) > 1 and int(state.stage) == ESCORT and int(state.esc_steps) > 50
+
+
+def test_assign_hungarian_matches(x64):
+    """The oracle's SciPy assignment against the JAX (optax) one on random instances.
+
+    (A minimum-length matching never has two crossing paths, so on instances
+    without ties it is also the exact assignment's answer: the paper episodes
+    cannot tell the two paths apart, this comparison can.)
+    """
+    rng = np.random.default_rng(5)
+    n = 5
+    x_D = rng.uniform(-5.0, 5.0, (150, n, 2))
+    targets = rng.uniform(-5.0, 5.0, (150, n, 2))
+    want = np.asarray(jax.jit(jax.vmap(assignment.assign_hungarian, in_axes=(0, 0, None)))(x_D, targets, 3.0))
+    got = np.stack([reference.assign(Config(N=n, assignment="hungarian"), x_D[b], targets[b], 3.0)
+                    for b in range(len(x_D))])
+    np.testing.assert_array_equal(got, want)
+    assert len({tuple(row) for row in got.tolist()}) > 50  # not one permutation for all
