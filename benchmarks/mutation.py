@@ -88,7 +88,7 @@ MUTANTS = [
     Mutant("tie_to_the_last", SIM, "earlier = s_k <= first", "earlier = s_k < first", T_EVT),
     Mutant("breach_dropped", SIM, "EVENT_PRIORITY = (COLLISION, CONTACT, INTRUSION, BREACH, SUCCESS)",
            "EVENT_PRIORITY = (COLLISION, CONTACT, INTRUSION, SUCCESS, SUCCESS)",
-           f"{T_EVT} tests/test_sim.py::test_printed_controller_fails"),
+           f"{T_EVT} tests/test_sim.py::test_outcome_codes tests/test_sim.py::test_printed_controller_fails"),
     Mutant("swept_minimum_to_the_end", SIM, "dist = events.min_distance(rel0, rel1, s_end)",
            "dist = events.min_distance(rel0, rel1, 1.0)", T_EVT),
 ]

@@ -110,11 +110,12 @@ def test_outcome_codes(paper_config):
         dict(beacon_speed=0.0),  # the fence never moves
         dict(alpha_hat=0.41),  # alpha_hat ~ alpha_V: bound ~ 0, fence ~ still
         dict(beacon_speed=2.0),
-        dict(R_e=0.01),
+        dict(beacon_speed_abs=6.0),  # the fence flees at twice the defenders' speed: left behind
     )
     s = batch.run_batch(keys_for(8), paper_config, params)
     got = [OUTCOMES[i] for i in np.asarray(s.outcome)]
     assert got[:6] == ["success", "contact", "intrusion", "collision", "timeout", "timeout"]
+    assert got[7] == "breach" and np.asarray(s.breaches)[7] == 1
     assert np.asarray(s.steps)[4] == paper_config.horizon
     assert np.asarray(s.outcome)[2] == INTRUSION and np.asarray(s.capture_time)[2] == np.inf
     assert COLLISION in np.asarray(s.outcome) and CONTACT in np.asarray(s.outcome)
