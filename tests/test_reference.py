@@ -3,6 +3,11 @@
 Positions and the pursuit-circle centre must agree to 1e-5 (absolute) after
 every step, every other float leaf too, and every discrete leaf (stage, slot,
 event and segment counters, outcome, aimed vertex, ...) exactly.
+
+From t = 0 each side starts from its own initial state: the oracle builds
+the paper episode's from the layout and the reset's uniform draws
+(:func:`jaxherd.reference.paper_initial_state`), at N = 3, 4 and 5 and with
+the Hungarian assignment.
 """
 
 from __future__ import annotations
@@ -78,6 +83,24 @@ def start_states(key, params, initial):
             state, _ = _jit_step(key, state, config, params)
         out[controller] = state
     return out
+
+
+# --- The oracle's own initial states ------------------------------------------------------
+# The reset draws its random parts with jax.random; the oracle takes those draws (uniforms in
+# [0, 1)) as inputs and derives everything else itself: layout, traits, areas, slots, geometry.
+
+def paper_draws(key, dtype):
+    """The uniform draws behind :func:`jaxherd.scenarios.paper_state` (its use of ``key``, repeated)."""
+    k_jitter, k_phase = jax.random.split(key)
+    k_s, k_r, k_v, k_h = jax.random.split(jax.random.fold_in(key, 1), 4)
+
+    def u(k, shape=()):
+        return np.asarray(jax.random.uniform(k, shape, dtype))
+
+    return dict(jitter=u(k_jitter, (len(scenarios.PAPER_OBSTACLES), 2)),
+                phase=u(k_phase, (len(scenarios.PAPER_OBSTACLES),)), strategy=u(k_s),
+                escape_range=u(k_r), speed_fraction=u(k_v), headings=u(k_h, (2,)),
+                areas=u(jax.random.fold_in(key, 2), (2,)))
 
 
 def _jstep(key, state, config, params):
@@ -183,9 +206,11 @@ def test_assign_exact_matches(x64, n):
 
 
 def test_paper_scenario_from_start(key, key_words, params, initial):
-    """100 steps of the capture stage from t = 0 (events and reassignment)."""
+    """100 steps of the capture stage from t = 0 (events and reassignment), the oracle from its
+    own initial state."""
     config = Config()
-    _, ref_states = reference.rollout(key_words, reference.state_from_jax(initial), config, params, STEPS)
+    ref_initial = reference.paper_initial_state(config, params, paper_draws(key, jnp.float64))
+    _, ref_states = reference.rollout(key_words, ref_initial, config, params, STEPS)
     state = initial
     for k in range(STEPS):
         state = _jstep(key, state, config, params)
@@ -284,23 +309,7 @@ def test_random_world_every_strategy(strategy, key, key_words, random_params, ra
     assert int(state.stage) == ESCORT and int(state.esc_steps) > 50
 
 
-# --- The oracle's own initial states ------------------------------------------------------
-# The reset draws its random parts with jax.random; the oracle takes those draws (uniforms in
-# [0, 1)) as inputs and derives everything else itself: layout, traits, areas, slots, geometry.
-
-def paper_draws(key, dtype):
-    """The uniform draws behind :func:`jaxherd.scenarios.paper_state` (its use of ``key``, repeated)."""
-    k_jitter, k_phase = jax.random.split(key)
-    k_s, k_r, k_v, k_h = jax.random.split(jax.random.fold_in(key, 1), 4)
-
-    def u(k, shape=()):
-        return np.asarray(jax.random.uniform(k, shape, dtype))
-
-    return dict(jitter=u(k_jitter, (len(scenarios.PAPER_OBSTACLES), 2)),
-                phase=u(k_phase, (len(scenarios.PAPER_OBSTACLES),)), strategy=u(k_s),
-                escape_range=u(k_r), speed_fraction=u(k_v), headings=u(k_h, (2,)),
-                areas=u(jax.random.fold_in(key, 2), (2,)))
-
+# --- The oracle's initial states against the reset, and rollouts at N = 4, 5, Hungarian ---
 
 INIT_ATOL = 1e-12  # float64 on both sides: only the order of a few operations differs
 ROLLOUT_STEPS = 200  # the capture stage (122-127 periods) and the first escort periods

@@ -54,7 +54,12 @@ def test_corrected_controller_herds_randomised_paper_episodes(batch256):
     oc = np.asarray(batch256["corrected"].outcome)
     assert (oc == SUCCESS).mean() >= 0.95, {OUTCOMES[i]: int((oc == i).sum()) for i in set(oc)}
     ok = oc == SUCCESS
-    assert np.all(np.asarray(batch256["corrected"].min_J)[ok] > 0)
+    min_J = np.asarray(batch256["corrected"].min_J)[ok]
+    assert np.all(min_J > 0)
+    # The margin, not only the outcome: min_J's 5 % quantile is 0.130 m here (0.131 m over 1,000
+    # paper episodes); without either normal feed-forward (+l_D_dot, v_Fc . n_out) it is 0.055 or
+    # 0.083 m (the ablation: analysis/ablation.py), though those episodes still succeed.
+    assert np.quantile(min_J, 0.05) > 0.115, np.quantile(min_J, [0.05, 0.5])
     # the worlds really differ: escort times spread over several seconds
     assert np.ptp(np.asarray(batch256["corrected"].escort_time)[ok]) > 5.0
 
