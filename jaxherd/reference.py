@@ -8,7 +8,9 @@ with Python control flow where the JAX code selects with ``where``.
 
 It imports numpy only (no jax), so it can serve as an independent baseline:
 the constants it shares with the JAX code are repeated here and the tests
-check that they agree.
+check that they agree. It builds a paper episode's initial state itself
+(:func:`paper_initial_state`), from the layout and the uniform draws the
+reset makes with ``jax.random``, given as inputs.
 
 A state is a ``dict`` with the fields of :class:`jaxherd.types.State`, floats
 as float64 arrays, counters as int32 (``att_count`` uint32), flags as bool;
