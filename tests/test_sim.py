@@ -54,7 +54,12 @@ def test_corrected_controller_herds_randomised_paper_episodes(batch256):
     oc = np.asarray(batch256["corrected"].outcome)
     assert (oc == SUCCESS).mean() >= 0.95, {OUTCOMES[i]: int((oc == i).sum()) for i in set(oc)}
     ok = oc == SUCCESS
-    assert np.all(np.asarray(batch256["corrected"].min_J)[ok] > 0)
+    min_J = np.asarray(batch256["corrected"].min_J)[ok]
+    assert np.all(min_J > 0)
+    # The margin, not only the outcome: min_J's 5 % quantile is 0.130 m here (0.131 m over 1,000
+    # paper episodes); without either normal feed-forward (+l_D_dot, v_Fc . n_out) it is 0.055 or
+    # 0.083 m (the ablation: analysis/ablation.py), though those episodes still succeed.
+    assert np.quantile(min_J, 0.05) > 0.115, np.quantile(min_J, [0.05, 0.5])
     # the worlds really differ: escort times spread over several seconds
     assert np.ptp(np.asarray(batch256["corrected"].escort_time)[ok]) > 5.0
 
@@ -110,11 +115,12 @@ def test_outcome_codes(paper_config):
         dict(beacon_speed=0.0),  # the fence never moves
         dict(alpha_hat=0.41),  # alpha_hat ~ alpha_V: bound ~ 0, fence ~ still
         dict(beacon_speed=2.0),
-        dict(R_e=0.01),
+        dict(beacon_speed_abs=6.0),  # the fence flees at twice the defenders' speed: left behind
     )
     s = batch.run_batch(keys_for(8), paper_config, params)
     got = [OUTCOMES[i] for i in np.asarray(s.outcome)]
     assert got[:6] == ["success", "contact", "intrusion", "collision", "timeout", "timeout"]
+    assert got[7] == "breach" and np.asarray(s.breaches)[7] == 1
     assert np.asarray(s.steps)[4] == paper_config.horizon
     assert np.asarray(s.outcome)[2] == INTRUSION and np.asarray(s.capture_time)[2] == np.inf
     assert COLLISION in np.asarray(s.outcome) and CONTACT in np.asarray(s.outcome)
