@@ -1,4 +1,4 @@
-"""README table: the printed against the corrected controller, from a sweep
+"""docs/controller.md table: the printed against the corrected controller, from a sweep
 with ``controller`` among its axes (e.g. ``controller = ["corrected", "printed"]``
 beside ``alpha_hat``).
 

@@ -1,4 +1,4 @@
-"""README table: does the control period change the outcome rates?
+"""docs/findings.md table: does the control period change the outcome rates?
 
     jaxherd sweep sweeps/dt_convergence.toml --out runs/dt_convergence
     python analysis/dt_convergence.py runs/dt_convergence

@@ -1,4 +1,4 @@
-"""README figure: success rate over alpha_hat x beacon speed (a fraction of the
+"""docs/findings.md figure: success rate over alpha_hat x beacon speed (a fraction of the
 Theorem-3 bound; 1.0 is the bound), from a beacon_speed sweep.
 
     jaxherd sweep sweeps/beacon_speed.toml --out runs/beacon_speed

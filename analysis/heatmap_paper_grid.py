@@ -1,9 +1,9 @@
-"""README figure: success rate over alpha_hat x K_p, from a paper_grid sweep.
+"""docs/findings.md figure: success rate over alpha_hat x K_p, from a paper_grid sweep.
 
     jaxherd sweep sweeps/paper_grid.toml --out runs/paper_grid
     python analysis/heatmap_paper_grid.py runs/paper_grid docs/figures/heatmap_paper_grid.png
 
-Also prints the numbers behind the README's findings: the pooled success rate
+Also prints the numbers behind docs/findings.md: the pooled success rate
 where the theory guarantees success and where it does not, the smallest
 alpha_hat reaching 95 % for each K_p, and the commonest failures.
 """
@@ -17,7 +17,7 @@ from jaxherd.stats import RATE_METRICS, aggregate_cells, load_cells
 
 
 def findings(run_dir) -> str:
-    """The paper_grid numbers quoted in the README, as text."""
+    """The paper_grid numbers quoted in docs/findings.md, as text."""
     cells, _, _ = load_cells(run_dir)
     lines = []
     for guaranteed, part in cells.groupby("theory_guarantee"):

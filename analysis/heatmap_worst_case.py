@@ -1,4 +1,4 @@
-"""README figure: the worst case beside the random attackers over alpha_hat x
+"""docs/adversary.md figure: the worst case beside the random attackers over alpha_hat x
 beacon speed, from a worst_case sweep (a spec with ``[sweep] adversary``).
 
     jaxherd sweep sweeps/worst_case.toml --out runs/worst_case

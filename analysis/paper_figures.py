@@ -1,4 +1,4 @@
-"""README figures: the paper's Section V figures of one recorded episode.
+"""docs/figures.md figures: the paper's Section V figures of one recorded episode.
 
     python analysis/paper_figures.py docs/figures
 

@@ -1,4 +1,4 @@
-"""README table and figure: outcomes per attacker strategy, from a strategies sweep.
+"""docs/findings.md table and figure: outcomes per attacker strategy, from a strategies sweep.
 
     jaxherd sweep sweeps/strategies.toml --out runs/strategies
     python analysis/strategy_table.py runs/strategies docs/figures/heatmap_strategies.png

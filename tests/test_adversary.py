@@ -96,7 +96,7 @@ def test_search_finds_a_breach_on_the_weak_design_deeper_than_random_headings(se
 
 def test_search_finds_no_breach_on_the_paper_design(searches):
     # The risk-averse attacker of Section V (evasion within R_e) with searched headings; it keeps a
-    # positive margin. (Without evasion, the README's larger searches end in contact, not breach.)
+    # positive margin. (Without evasion, the larger searches of docs/adversary.md end in contact, not breach.)
     found, replayed = searches["cem", "paper"]
     assert int(found.breaches) == 0 and int(replayed.outcome) != BREACH
     assert float(replayed.margin) > 0

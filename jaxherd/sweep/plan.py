@@ -55,7 +55,7 @@ class Plan:
       chunk_size: episodes per chunk (a multiple of ``num_devices``).
       num_devices: devices the batch axis is sharded over.
       cells: one row per cell: the spec values, the replay statics, the
-        derived design and the theory flags (see the README, "Parameter sweeps").
+        derived design and the theory flags (see docs/sweeps.md, "Output directory").
       params: ``Params`` field -> ``[n_cells, ...]`` float32 values.
       notes: remarks for the user (e.g. a rounded chunk size).
       lanes: episodes stepped together on each device
