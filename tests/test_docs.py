@@ -1,6 +1,7 @@
 """The repository reads on its own: no tracked file points outside it, and
 every relative link of the README and of ``docs/`` reaches a file (and, for
-``#anchor``, a heading) that exists. Files only: no JAX, well under a second.
+``#anchor``, a heading) that exists; the README's test command is what CI
+runs and its list of names is the package API. Files only: no JAX.
 """
 
 import re
@@ -149,6 +150,14 @@ def test_the_readme_test_command_is_what_ci_runs():
     readme = command((ROOT / "README.md").read_text(encoding="utf-8"))
     assert readme == 'pip install -e ".[test,ray]" && ruff check . && python -m pytest -q'
     assert command((ROOT / ".ci" / "run").read_text(encoding="utf-8")) == readme
+
+
+def test_the_readme_names_the_whole_package_api():
+    import jaxherd  # lazy: no JAX
+
+    text = re.sub(r"\s+", " ", (ROOT / "README.md").read_text(encoding="utf-8"))
+    listed = text.split("The names: ", 1)[1].split("`jaxherd.simulate is", 1)[0]
+    assert sorted(re.findall(r"`(\w+)`", listed)) == sorted(jaxherd.__all__)
 
 
 def test_slug_follows_githubs_rules():
