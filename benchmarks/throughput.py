@@ -41,6 +41,7 @@ if ARGS is not None:
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from profile_step import kernel_profile  # noqa: E402  (benchmarks/ is the script's directory)
 
 from jaxherd import batch, reference, scenarios, sim  # noqa: E402
 from jaxherd.types import ESCORT, Config, make_params  # noqa: E402
@@ -193,6 +194,7 @@ def main():
     base = numpy_baseline(Config(), ARGS.baseline_episodes)
     saving = early_exit_saving(Config())
     sweep_row = sweep_command_rate()
+    kernels, kernel_us, kernel_count = kernel_profile()
     ref_row = next(r for r in rows if r["batch"] == 4096 and r["N"] == 3 and r["M"] == 8)
     result = dict(
         machine=dict(platform=platform.platform(), processor=platform.processor(),
@@ -200,6 +202,9 @@ def main():
                      jax=jax.__version__, numpy=np.__version__),
         rollouts=rows, stage_costs=stages, numpy_baseline_steps_per_s=base,
         ratio_vs_numpy=ref_row["alive_steps_per_s"] / base, early_exit=saving, sweep_command=sweep_row,
+        kernel_profile=dict(kernels=kernel_count, us_per_period=kernel_us,
+                            top=[dict(kernel=k, us_per_period=us, computes=op)
+                                 for k, us, _, op in kernels[:8]]),
         peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     )
     with open(ARGS.json, "w") as fh:
@@ -246,6 +251,24 @@ def markdown(r):
                  f"{100 * e['alive_fraction']:.0f} % of computed env-steps are alive")
     lines.append(f"- peak RSS {r['peak_rss_mib']:.0f} MiB; devices: {len(r['machine']['devices'])}, "
                  f"{r['machine']['cpus']} CPUs, {r['machine']['processor'] or r['machine']['platform']}")
+    k = r["kernel_profile"]
+    lines += ["", f"Escort-only step, one 64-lane block on one device: {k['kernels']} fused kernels, "
+              f"{k['us_per_period']:.0f} us per period (`python benchmarks/profile_step.py`); "
+              "the slowest:", "",
+              "| kernel | us per period | computes |", "|---|---|---|"]
+    lines += [f"| {t['kernel']} | {t['us_per_period']:.1f} | {t['computes']} |" for t in k["top"]]
+    ref = next(x for x in r["rollouts"] if x["batch"] == 4096 and x["N"] == 3 and x["M"] == 8)
+    targets = [
+        ("rollout >= 3 M alive env-steps/s", f"{ref['alive_steps_per_s'] / 1e6:.2f} M",
+         ref["alive_steps_per_s"] >= 3e6),
+        ("whole `jaxherd sweep` >= 1 M (cold / warm cache)",
+         f"{w['cold']['alive_steps_per_s'] / 1e6:.2f} / {w['warm']['alive_steps_per_s'] / 1e6:.2f} M",
+         w["cold"]["alive_steps_per_s"] >= 1e6),
+        (">= 2,000x the NumPy baseline", f"{r['ratio_vs_numpy']:.0f}x", r["ratio_vs_numpy"] >= 2000),
+        ("compile <= 10 s", f"{ref['compile_s']:.1f} s", ref["compile_s"] <= 10),
+    ]
+    lines += ["", "| target (paper, N = 3, M = 8, batch 4,096) | measured | met |", "|---|---|---|"]
+    lines += [f"| {name} | {value} | {'yes' if ok else 'no'} |" for name, value, ok in targets]
     return "\n".join(lines)
 
 

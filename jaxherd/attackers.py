@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxherd import geometry, numerics, world
-from jaxherd.types import STRATEGIES, WEIGHT_PARAMS, Params
+from jaxherd.types import STRATEGIES, Params
 
 AVOID_WEIGHT = 0.3  # weight of obstacle avoidance against the drive ("mild")
 
@@ -46,7 +46,7 @@ class Traits(NamedTuple):
 
 def weights(params: Params):
     """Strategy weights ``[len(STRATEGIES)]`` in the order of STRATEGIES (not normalised)."""
-    return jnp.stack([getattr(params, w) for w in WEIGHT_PARAMS])
+    return params.weights
 
 
 def draw_strategy(u, params: Params):

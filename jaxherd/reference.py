@@ -59,7 +59,7 @@ PARAM_FIELDS = (
     "R_e", "att_speed", "hold_min", "hold_max", "vertex_prob", "att_avoid_range",
     "x_P", "r_P", "x_T", "r_T", "beacon_speed", "beacon_speed_abs",
     "obstacle_jitter", "random_phase",
-    "w_paper", "w_vertex", "w_otp", "w_dash", "w_feint", "w_goal",
+    "weights",
     "arena_lo", "arena_hi", "P_dist", "P_bearing", "T_dist", "T_bearing", "A_dist", "A_bearing",
     "D_ring", "D_jitter", "D_box_prob", "D_box",
     "n_static", "n_sine", "n_bounce", "n_waypoint", "r_static", "r_moving", "sine_amp",
@@ -703,7 +703,7 @@ PAPER_DRAWS = {"jitter": (len(PAPER_OBSTACLES), 2), "phase": (len(PAPER_OBSTACLE
 
 def strategy_weights(p: _P) -> np.ndarray:
     """The strategy weights ``[6]`` in the order PAPER .. GOAL (not normalised)."""
-    return np.array([p.w_paper, p.w_vertex, p.w_otp, p.w_dash, p.w_feint, p.w_goal])
+    return p.weights
 
 
 def from_range(u, value):
@@ -802,7 +802,8 @@ def paper_initial_state(config, params, draws: dict) -> dict:
         headings=2 * np.pi * draws["headings"],
         x_P=p.x_P.copy(), r_P=from_range(draws["areas"][0], p.r_P),
         x_T=p.x_T.copy(), r_T=from_range(draws["areas"][1], p.r_T),
-        obstacles=obs, centres=centres, obs_dist=obs_dist, obs_unit=obs_unit,
+        obstacles=obs, centres=centres, centres_next=obstacle_centres(obs, np.float64(config.dt)),
+        obs_dist=obs_dist, obs_unit=obs_unit,
         alive=np.bool_(True), outcome=np.int32(RUNNING),
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=np.int32(0),
         event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,

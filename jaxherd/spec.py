@@ -41,7 +41,7 @@ import numpy as np
 from jaxherd import scenarios, types, validate
 from jaxherd.adversary import ATTACK_KEYS, AttackConfig, check_window
 from jaxherd.scenarios import SCENARIOS
-from jaxherd.types import Config, Params
+from jaxherd.types import PARAM_NAMES, Config
 
 # ``record`` is for single-episode figures; ``M`` is set by the scenario.
 STATIC_KEYS = tuple(f.name for f in dataclasses.fields(Config) if f.name not in ("record", "M"))
@@ -50,7 +50,7 @@ STATIC_KEYS = tuple(f.name for f in dataclasses.fields(Config) if f.name not in 
 STRATEGIES = types.STRATEGIES
 """Attacker strategies the ``strategy`` key may name (one-hot strategy weights)."""
 
-PARAM_KEYS = (*Params._fields, *STATIC_KEYS, "strategy")
+PARAM_KEYS = (*PARAM_NAMES, *STATIC_KEYS, "strategy")
 """Every key allowed in ``[axes]`` and ``[fixed]``."""
 
 SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "duration", "adversary",
@@ -157,7 +157,7 @@ def traced_overrides(values: dict, scenario: str = "paper", fixed: dict | None =
     out = dict(scenarios.load_scenario(scenario)[1] if fixed is None else fixed)
     if "strategy" in values:
         out.update(types.strategy_weights(values["strategy"]))
-    out.update({k: v for k, v in values.items() if k in Params._fields})
+    out.update({k: v for k, v in values.items() if k in PARAM_NAMES})
     return out
 
 

@@ -154,13 +154,7 @@ class Params(NamedTuple):
     beacon_speed_abs: jax.Array  # beacon speed in m/s; used instead when > 0
     obstacle_jitter: jax.Array  # paper world: obstacle centres jittered by +- this per axis
     random_phase: jax.Array  # paper world: 1.0 draws moving-obstacle phases, 0.0 keeps them
-    # Attacker strategy weights (normalised at reset; see STRATEGIES).
-    w_paper: jax.Array
-    w_vertex: jax.Array
-    w_otp: jax.Array
-    w_dash: jax.Array
-    w_feint: jax.Array
-    w_goal: jax.Array
+    weights: jax.Array  # [S] attacker strategy weights in STRATEGIES order (w_<name>; normalised at reset)
     # Random world (jaxherd.worlds.sample_world); bearings in radians.
     arena_lo: jax.Array  # [2] lower-left corner of the arena
     arena_hi: jax.Array  # [2] upper-right corner of the arena
@@ -199,7 +193,7 @@ PARAM_DEFAULTS = dict(
     x_P=(5.0, 20.0), r_P=3.0, x_T=(20.0, 20.0), r_T=2.5,
     beacon_speed=1.0, beacon_speed_abs=0.0,
     obstacle_jitter=0.5, random_phase=1.0,
-    w_paper=1.0, w_vertex=0.0, w_otp=0.0, w_dash=0.0, w_feint=0.0, w_goal=0.0,
+    **{f"w_{name}": float(name == "paper") for name in STRATEGIES},  # the paper's attacker
     arena_lo=(-5.0, -5.0), arena_hi=(30.0, 30.0),
     P_dist=(0.0, 5.0), P_bearing=(0.0, 6.283185307179586),
     T_dist=(12.0, 16.0), T_bearing=(-0.7853981633974483, 0.7853981633974483),
@@ -227,7 +221,12 @@ COUNT_PARAMS = ("n_static", "n_sine", "n_bounce", "n_waypoint")
 """Range fields whose values must be whole numbers."""
 
 WEIGHT_PARAMS = tuple(f"w_{name}" for name in STRATEGIES)
-"""Strategy weight fields, in the order of STRATEGIES."""
+"""Strategy weight names, in the order of STRATEGIES: ``Params.weights`` by name."""
+
+PARAM_NAMES = tuple(PARAM_DEFAULTS)
+"""The parameters by name, as specs, ``--set``, ``make_params`` and the tables
+give them: every :class:`Params` field but ``weights``, which is given as
+its :data:`WEIGHT_PARAMS` entries."""
 
 
 def strategy_weights(name: str) -> dict:
@@ -241,17 +240,24 @@ def strategy_weights(name: str) -> dict:
     return {w: float(w == f"w_{name}") for w in WEIGHT_PARAMS}
 
 
+def pack_params(values: dict) -> Params:
+    """:class:`Params` from a value for every name of :data:`PARAM_NAMES` (arrays,
+    with any leading batch axes); the strategy weights are stacked on the last axis."""
+    weights = jnp.stack([jnp.asarray(values[w]) for w in WEIGHT_PARAMS], axis=-1)
+    return Params(**{k: values[k] for k in Params._fields if k != "weights"}, weights=weights)
+
+
 def make_params(dtype=jnp.float32, **overrides) -> Params:
-    """Build ``Params`` from the defaults, with ``overrides`` by field name.
+    """Build ``Params`` from the defaults, with ``overrides`` by name (:data:`PARAM_NAMES`).
 
     Raises:
-      TypeError: on an unknown field name.
+      TypeError: on an unknown name.
     """
-    unknown = set(overrides) - set(Params._fields)
+    unknown = set(overrides) - set(PARAM_NAMES)
     if unknown:
         raise TypeError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
     values = {**PARAM_DEFAULTS, **overrides}
-    return Params(**{k: jnp.asarray(values[k], dtype) for k in Params._fields})
+    return pack_params({k: jnp.asarray(v, dtype) for k, v in values.items()})
 
 
 class Obstacles(NamedTuple):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from jaxherd import geometry, numerics
-from jaxherd.types import BOUNCE, SINE, STATIC, WAYPOINT, Obstacles
+from jaxherd.types import SINE, STATIC, Obstacles
 
 WAYPOINTS = 4  # waypoints per waypoint obstacle (the cycle has as many legs)
 
@@ -86,20 +86,37 @@ def waypoint_position(waypoints, arc, speed, t):
     return jnp.sum(jnp.where(on[..., None], point, 0.0), axis=-2)
 
 
+def _sine(obs: Obstacles, t):
+    return obs.c0 + obs.amp * jnp.sin(obs.omega * t + obs.phase)[:, None]
+
+
+def _bounce(obs: Obstacles, t):
+    return fold(obs.c0 + obs.vel * t, obs.box_lo, obs.box_hi)
+
+
+def _waypoint(obs: Obstacles, t):
+    return waypoint_position(obs.waypoints, obs.arc, obs.speed, t)
+
+
+MOTIONS = {"static": None, "sine": _sine, "bounce": _bounce, "waypoint": _waypoint}
+"""The motion table: kind name -> centres ``[M, 2]`` of every slot at time t as
+that kind (None: the slot stays at ``c0``), in the order of OBSTACLE_KINDS (a
+kind code indexes both)."""
+
+
 def obstacle_centres(obs: Obstacles, t):
-    """Obstacle centres at time ``t`` ``[M, 2]``, each by its kind.
+    """Obstacle centres at time ``t`` ``[M, 2]``, each by its kind (:data:`MOTIONS`).
 
     Slots with no waypoints (``waypoints [M, 0, 2]``, as :func:`obstacles`
     makes them for worlds without waypoint obstacles) skip that evaluation:
     the shape is static, so the choice is made at trace time.
     """
     kind = obs.kind[:, None]
-    sine = obs.c0 + obs.amp * jnp.sin(obs.omega * t + obs.phase)[:, None]
-    centres = jnp.where(kind == SINE, sine, obs.c0)
-    centres = jnp.where(kind == BOUNCE, fold(obs.c0 + obs.vel * t, obs.box_lo, obs.box_hi), centres)
-    if obs.waypoints.shape[-2]:
-        way = waypoint_position(obs.waypoints, obs.arc, obs.speed, t)
-        centres = jnp.where(kind == WAYPOINT, way, centres)
+    centres = obs.c0
+    for code, (name, motion) in enumerate(MOTIONS.items()):
+        if motion is None or (name == "waypoint" and not obs.waypoints.shape[-2]):
+            continue
+        centres = jnp.where(kind == code, motion(obs, t), centres)
     return centres
 
 

@@ -15,6 +15,7 @@ from jaxherd.batch import episode_key
 from jaxherd.cli import main
 from jaxherd.spec import SpecError, parse_spec
 from jaxherd.types import BREACH, CONTACT, ESCORT, RUNNING, Config, make_params
+from jaxherd.validate import ConfigError
 
 CONFIG = Config()
 KEY = episode_key(0, 0, 0)
@@ -215,6 +216,25 @@ def test_sweep_adversary_columns(tmp_path, searches):
     for bad in ({"method": "sgd"}, {"restart": 3}, 5):
         with pytest.raises(SpecError, match="adversary"):
             parse_spec({"sweep": {"episodes_per_cell": 1, "adversary": bad}})
+
+
+def test_sweep_records_no_escort_and_raises_a_bad_setting(tmp_path, starts, monkeypatch):
+    from jaxherd.adversary import worst_case
+
+    _, start = starts["paper"]
+    spec = parse_spec({"sweep": {"episodes_per_cell": 1, "horizon": int(start.step) + 20,
+                                 "adversary": {"method": "cem", "restarts": 2, "steps": 1, "segments": 1,
+                                               "window": 15}}})
+    plan = sweep.plan_sweep(spec)
+    monkeypatch.setattr(worst_case, "_escort_start", lambda *args: start)  # the window ends too late
+    with pytest.raises(ConfigError, match=r"^horizon: capture took"):
+        sweep.adversary_columns(plan, plan.cells, tmp_path / "late")
+    assert not list((tmp_path / "late").glob("cell-*.json"))  # an error is not saved as a result
+    ended = start._replace(alive=jnp.asarray(False), outcome=jnp.asarray(CONTACT, jnp.int32))
+    monkeypatch.setattr(worst_case, "_escort_start", lambda *args: ended)
+    table = sweep.adversary_columns(plan, plan.cells, tmp_path / "ended")
+    assert table["attack_outcome"][0].startswith("no escort: the episode")
+    assert len(list((tmp_path / "ended").glob("cell-*.json"))) == 1
 
 
 def test_heatmap_of_worst_case_columns(tmp_path):

@@ -19,7 +19,7 @@ from jaxherd.adversary import worst_case
 from jaxherd.adversary.rollout import _escort_start
 from jaxherd.scenarios import Scenario, episode_params
 from jaxherd.spec import SpecError, parse_spec
-from jaxherd.types import ESCORT, Config
+from jaxherd.types import ESCORT, STRATEGIES, Config
 
 CONFIG = Config(horizon=300)
 OVERRIDES = {"alpha_hat": 0.7, "R_e": [0.6, 0.9]}
@@ -46,7 +46,8 @@ def _same_params(a, b):
 def test_every_entry_point_runs_the_scenario_values_with_the_overrides(monkeypatch, tmp_path):
     expected = Scenario.resolve("random", OVERRIDES).params()
     # random.toml's values, not the Params defaults (w_goal 0, r_P 3): the bug simulate() had.
-    assert float(expected.w_goal) == 1.0 and np.asarray(expected.r_P).tolist() == [2.0, 3.5]
+    assert float(expected.weights[STRATEGIES.index("goal")]) == 1.0
+    assert np.asarray(expected.r_P).tolist() == [2.0, 3.5]
     assert float(expected.alpha_hat) == pytest.approx(0.7) and np.asarray(expected.R_e).shape == (2,)
     seen = []
     _spy(monkeypatch, batch, "run_batch", seen)

@@ -9,7 +9,7 @@ import pytest
 
 from jaxherd import cli
 from jaxherd.spec import PARAM_KEYS, STATIC_KEYS, SpecError, load_spec, parse_spec
-from jaxherd.types import PARAM_DEFAULTS, Config, Params
+from jaxherd.types import PARAM_DEFAULTS, PARAM_NAMES, WEIGHT_PARAMS, Config, Params
 
 SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"
 
@@ -50,9 +50,11 @@ def test_defaults_and_no_axes_is_one_cell():
 
 
 def test_every_params_field_and_static_key_is_allowed():
-    # The allowed keys follow the dataclasses: a new Params field is a valid axis with no edit here.
-    assert set(Params._fields) < set(PARAM_KEYS) and "N" in STATIC_KEYS and "controller" in STATIC_KEYS
-    for name in Params._fields:
+    # The allowed keys follow the parameter names: a new Params field (or a strategy's weight) is a
+    # valid axis with no edit here; Params.weights is given by its w_* names.
+    assert set(Params._fields) - {"weights"} | set(WEIGHT_PARAMS) == set(PARAM_NAMES)
+    assert set(PARAM_NAMES) < set(PARAM_KEYS) and "N" in STATIC_KEYS and "controller" in STATIC_KEYS
+    for name in PARAM_NAMES:
         spec = parse_spec({"sweep": {"episodes_per_cell": 1}, "fixed": {name: PARAM_DEFAULTS[name]}})
         assert name in spec.fixed
     spec = parse_spec({"sweep": {"episodes_per_cell": 1},

@@ -97,6 +97,10 @@ def test_bad_spec_is_one_line_naming_the_key(tmp_path, body, key):
     assert len(msg.splitlines()) == 1 and key in msg and str(path) in msg
 
 
+def test_the_motion_table_is_in_code_order():
+    assert tuple(world.MOTIONS) == OBSTACLE_KINDS
+
+
 def test_unknown_scenario():
     with pytest.raises(ValueError, match="neither a name"):
         scenarios.load_scenario("nowhere")
@@ -228,7 +232,7 @@ def test_defender_layouts(sampled, random_params):
 
 def test_strategy_frequencies_of_10000_worlds_match_the_weights(sampled, random_params):
     counts = np.bincount(sampled.strategy, minlength=len(STRATEGIES))
-    w = np.array([float(getattr(random_params, f"w_{s}")) for s in STRATEGIES])
+    w = np.asarray(random_params.weights, np.float64)
     expected = WORLDS * w / w.sum()
     stat = np.sum((counts - expected) ** 2 / expected)
     assert stat < CHI2_999[len(STRATEGIES) - 1], (counts, expected)
@@ -250,7 +254,8 @@ def test_a_mixed_batch_is_one_compiled_call_and_new_weights_do_not_recompile(ran
     kinds = np.asarray(states.obstacles.kind)[np.asarray(states.obstacles.mask)]
     assert set(kinds.tolist()) == set(range(len(OBSTACLE_KINDS)))
     np.testing.assert_array_equal(np.asarray(first.strategy), np.asarray(states.strategy))
-    heavier = random_params._replace(w_goal=jnp.float32(10.0), w_paper=jnp.float32(0.0))
+    heavier = random_params._replace(weights=random_params.weights.at[STRATEGIES.index("goal")].set(10.0)
+                                     .at[STRATEGIES.index("paper")].set(0.0))
     second = batch.run_batch(keys, cfg, batch.broadcast_params(heavier, 4096), "random")
     assert batch.run_batch._cache_size() == size
     counts = np.bincount(np.asarray(second.strategy), minlength=len(STRATEGIES))

@@ -20,7 +20,7 @@ from jaxherd import io
 from jaxherd.batch import episode_key, run_batch
 from jaxherd.sweep.plan import Group, Plan, chunk_name
 from jaxherd.sweep.tables import episode_rows
-from jaxherd.types import Config, Params, Summary
+from jaxherd.types import Config, Summary, pack_params
 
 _keys = jax.jit(jax.vmap(episode_key, in_axes=(None, 0, 0)))
 
@@ -34,7 +34,7 @@ def batch_sharding(devices=None) -> NamedSharding:
 def run_chunk(plan: Plan, config: Config, cells, episodes, sharding) -> Summary:
     """Dispatch one chunk (asynchronously) on the sharded batch axis."""
     keys = jax.device_put(_keys(np.uint32(plan.spec.seed), cells, episodes), sharding)
-    params = jax.device_put(Params(**{f: v[cells] for f, v in plan.params.items()}), sharding)
+    params = jax.device_put(pack_params({f: v[cells] for f, v in plan.params.items()}), sharding)
     return run_batch(keys, config, params, plan.spec.scenario, lanes=plan.lanes)
 
 

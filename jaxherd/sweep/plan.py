@@ -21,7 +21,7 @@ from jaxherd import scenarios, sim, validate
 from jaxherd.batch import default_lanes
 from jaxherd.design import design
 from jaxherd.spec import DEFAULT_CHUNK_SIZE, Spec, traced_overrides
-from jaxherd.types import PARAM_DEFAULTS, Config, Params
+from jaxherd.types import PARAM_DEFAULTS, PARAM_NAMES, Config, pack_params
 
 REPLAY_STATICS = ("N", "controller", "horizon", "dt")
 """Static settings written in every row, so any row can be replayed (and the
@@ -56,7 +56,8 @@ class Plan:
       num_devices: devices the batch axis is sharded over.
       cells: one row per cell: the spec values, the replay statics, the
         derived design and the theory flags (see docs/sweeps.md, "Output directory").
-      params: ``Params`` field -> ``[n_cells, ...]`` float32 values.
+      params: parameter name (:data:`jaxherd.types.PARAM_NAMES`) -> ``[n_cells, ...]`` float32
+        values (:func:`jaxherd.types.pack_params` makes them a ``Params``).
       notes: remarks for the user (e.g. a rounded chunk size).
       lanes: episodes stepped together on each device
         (:func:`jaxherd.batch.run_batch`'s ``lanes``); the tables are
@@ -148,7 +149,7 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | No
     fixed = scenarios.Scenario.load(spec.scenario).fixed
     overrides = [traced_overrides(v, fixed=fixed) for v in cells]
     params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
-              for f in Params._fields}
+              for f in PARAM_NAMES}
     table = _cell_table(spec, cells, groups, params)
     return Plan(spec, groups, rounded, devices, table,
                 {f: v.astype(np.float32) for f, v in params.items()}, notes, lanes)
@@ -171,7 +172,7 @@ def _cell_table(spec: Spec, cells: list, groups: list, params: dict) -> pd.DataF
             table[name] = [getattr(cfg, name) for cfg in configs]
     derived = {k: np.zeros(len(cells), np.float32) for k in (*DERIVED, "V_beacon")}
     for g in groups:
-        p = Params(**{f: jnp.asarray(v[g.cells], jnp.float32) for f, v in params.items()})
+        p = pack_params({f: jnp.asarray(v[g.cells], jnp.float32) for f, v in params.items()})
         d = design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, g.config.N)
         for k in DERIVED:
             derived[k][g.cells] = np.asarray(getattr(d, k))

@@ -7,7 +7,7 @@ import numpy as np
 from jaxherd.batch import broadcast_params, episode_key, run_batch
 from jaxherd.spec import STATIC_KEYS, traced_overrides
 from jaxherd.sweep.plan import REPLAY_STATICS
-from jaxherd.types import OUTCOMES, STRATEGIES, Config, Params, Summary, make_params
+from jaxherd.types import OUTCOMES, PARAM_NAMES, STRATEGIES, Config, Summary, make_params
 
 
 def replay(row, lanes: int | None = None) -> dict:
@@ -27,7 +27,7 @@ def replay(row, lanes: int | None = None) -> dict:
       ``{summary field: numpy scalar}`` with ``outcome`` and ``strategy`` as names.
     """
     config = Config(**{k: getattr(row[k], "item", lambda v=row[k]: v)() for k in STATIC_KEYS if k in row})
-    values = {k: row[k] for k in Params._fields if k in row}
+    values = {k: row[k] for k in PARAM_NAMES if k in row}
     if not any(k.startswith("w_") for k in values):  # the drawn strategy, one-hot: the same draw
         values["strategy"] = row["strategy"]
     params = make_params(**traced_overrides(values, row["scenario"]))
@@ -64,7 +64,7 @@ def replay_command(row) -> str:
         parts.append(f"--horizon {row['horizon']}")
     if row["dt"] != default.dt:
         parts.append(f"--dt {row['dt']!r}")
-    for name in Params._fields:
+    for name in PARAM_NAMES:
         if name in row:
             value = row[name]
             if np.ndim(value):

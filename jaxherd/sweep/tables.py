@@ -18,7 +18,7 @@ import pandas as pd
 
 from jaxherd import adversary, io
 from jaxherd.stats import wilson_interval
-from jaxherd.types import OUTCOMES, STRATEGIES, SUCCESS, Params, Summary
+from jaxherd.types import OUTCOMES, STRATEGIES, SUCCESS, Summary, pack_params
 
 CELL_ONLY = ("alpha_V", "V_beacon", "theory_guarantee")
 """Columns of :attr:`jaxherd.sweep.Plan.cells` kept out of the episodes table."""
@@ -108,7 +108,7 @@ def adversary_columns(plan, table: pd.DataFrame, attack_dir: Path, bar=None) -> 
         for c in g.cells:
             path = attack_dir / f"cell-{c:06d}.json"
             if not path.exists():
-                params = Params(**{f: jnp.asarray(v[c]) for f, v in plan.params.items()})
+                params = pack_params({f: jnp.asarray(v[c]) for f, v in plan.params.items()})
                 try:
                     s = adversary.attack_design(plan.spec.scenario, params, plan.spec.adversary, g.config,
                                                 plan.spec.seed, int(c)).summary
