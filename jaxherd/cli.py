@@ -222,10 +222,8 @@ def cmd_sweep(args) -> int:
     report = run_sweep(args.spec, args.out, chunk_size=args.chunk_size, overwrite=args.overwrite,
                        dry_run=args.dry_run, progress=not args.quiet, executor=args.executor,
                        address=args.address, lanes=args.lanes)
-    if args.dry_run or args.quiet:
-        print("\n".join(report.lines()))
-    else:
-        print("\n".join(report.lines()[-2:]))
+    # With progress on, the header was printed before the run.
+    print("\n".join(report.lines() if args.dry_run or args.quiet else report.results()))
     return 0
 
 

@@ -3,7 +3,7 @@
 A spec has three tables::
 
     [sweep]                       # name, episodes_per_cell, seed, scenario, horizon, dt, duration,
-                                  # adversary, lanes
+                                  # adversary, lanes, adaptive
     [axes]                        # name = [values...] or {start, stop, num}
     [fixed]                       # name = value
 
@@ -15,6 +15,12 @@ allowed. Parsing touches no file but the spec itself.
 ``[sweep] adversary = {method = "adam", restarts = 64, steps = 200}`` (any
 field of :class:`jaxherd.adversary.AttackConfig`) also searches every cell's
 worst-case attacker (``worst_min_J``, ``breach_found`` columns).
+
+``[sweep] adaptive = {threshold = 0.95, confidence = 0.95, round = 64,
+max_episodes = 4096, refine = 2}`` runs every cell in rounds until a
+confidence interval valid under repeated looks decides it above or below the
+threshold, then refines the grid where the decisions change
+(:class:`Adaptive`, :mod:`jaxherd.sweep.adaptive`; docs/adaptive.md).
 
 ``[sweep] lanes = 4096`` sets the episodes stepped together on each device
 (:func:`jaxherd.batch.run_batch`'s ``lanes``; default
@@ -54,11 +60,17 @@ PARAM_KEYS = (*Params._fields, *STATIC_KEYS, "strategy")
 """Every key allowed in ``[axes]`` and ``[fixed]``."""
 
 SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "duration", "adversary",
-              "lanes")
+              "lanes", "adaptive")
 """Keys allowed in ``[sweep]``."""
 
 DEFAULT_CHUNK_SIZE = 512
 """Episodes per compiled batch unless ``--chunk-size`` says otherwise."""
+
+ADAPTIVE_KEYS = ("threshold", "confidence", "round", "max_episodes", "refine")
+"""Keys of the ``[sweep] adaptive`` table (only ``threshold`` is required)."""
+
+MAX_REFINE = 8
+"""Most refinement levels: each level can double the cells along every refined axis."""
 
 SECTIONS = ("sweep", "axes", "fixed")
 RANGE_KEYS = ("start", "stop", "num")
@@ -68,6 +80,31 @@ _STATIC_TYPES = typing.get_type_hints(Config)
 
 class SpecError(validate.ConfigError):
     """A bad sweep spec; the message is one line naming the key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Adaptive:
+    """The ``[sweep] adaptive`` table: sequential cells and refinement.
+
+    Attributes:
+      threshold: the success rate a cell is decided against, in (0, 1).
+      confidence: the probability that a cell's decision is right, in (0, 1).
+      round: episodes a cell runs between two looks at its interval.
+      max_episodes: episodes after which an undecided cell stops (default
+        ``episodes_per_cell``).
+      refine: refinement levels after the base grid is decided.
+    """
+
+    threshold: float
+    confidence: float = 0.95
+    round: int = 64
+    max_episodes: int = 1
+    refine: int = 0
+
+    @property
+    def looks(self) -> int:
+        """The most rounds (looks at the interval) a cell can run."""
+        return -(-self.max_episodes // self.round)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +127,7 @@ class Spec:
       origin: where the spec came from (a path, or ``"<dict>"``), for messages.
       adversary: the worst-case search run in every cell, or None.
       lanes: the ``[sweep] lanes`` setting (None: the platform default).
+      adaptive: the sequential design (:class:`Adaptive`), or None for a uniform sweep.
     """
 
     name: str
@@ -105,6 +143,7 @@ class Spec:
     adversary: AttackConfig | None = None
     duration: float | None = None
     lanes: int | None = None
+    adaptive: Adaptive | None = None
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -138,12 +177,42 @@ class Spec:
                     scenario=self.scenario, horizon=self.horizon, dt=self.dt,
                     axes=[[n, list(v)] for n, v in self.axes], fixed=dict(sorted(self.fixed.items())),
                     **({} if self.adversary is None else {"adversary": dataclasses.asdict(self.adversary)}),
-                    **({} if self.duration is None else {"duration": self.duration}))
+                    **({} if self.duration is None else {"duration": self.duration}),
+                    **({} if self.adaptive is None else {"adaptive": dataclasses.asdict(self.adaptive)}))
 
     @property
     def hash(self) -> str:
         """SHA-256 of :meth:`canonical`: equal for the same sweep whatever the comments or layout."""
         return hashlib.sha256(json.dumps(self.canonical()).encode()).hexdigest()
+
+
+def refinable_axes(spec: Spec) -> tuple[str, ...]:
+    """The axes an adaptive sweep refines: traced parameters whose values are numbers.
+
+    Static settings (N, dt, horizon, ...: a value halfway would compile anew or
+    not be an integer), ``strategy``, the obstacle counts (whole numbers) and
+    vector values are never refined.
+    """
+    return tuple(name for name, values in spec.axes
+                 if name in Params._fields and name not in types.COUNT_PARAMS
+                 and all(isinstance(v, float) for v in values))
+
+
+def worst_case_cells(spec: Spec) -> list[int]:
+    """The most cells each level of an adaptive sweep can run (level 0: the grid).
+
+    Level ``L`` inserts cells halfway between neighbours one level-``(L-1)``
+    step apart along a refined axis, and every cell lies on a line of the grid
+    (all its axes but one at grid values), so level ``L`` adds at most
+    ``(n_a - 1) 2^(L-1)`` cells on each line along each refined axis ``a``.
+    """
+    sizes = {name: len(values) for name, values in spec.axes}
+    refine = spec.adaptive.refine if spec.adaptive is not None else 0
+    out = [spec.num_cells]
+    for level in range(1, refine + 1):
+        out.append(sum((sizes[a] - 1) * 2 ** (level - 1) * spec.num_cells // sizes[a]
+                       for a in refinable_axes(spec)))
+    return out
 
 
 def traced_overrides(values: dict, scenario: str = "paper", fixed: dict | None = None) -> dict:
@@ -230,6 +299,7 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
         fail(f"[sweep] name: must be a non-empty string, got {_show(name)}")
     scenario = _scenario(sweep.get("scenario", "paper"), fail)
     adversary = _adversary(sweep["adversary"], fail) if "adversary" in sweep else None
+    adaptive = _adaptive(sweep["adaptive"], episodes, fail) if "adaptive" in sweep else None
 
     for section, table in (("axes", axes_raw), ("fixed", fixed_raw)):
         for key in table:
@@ -256,7 +326,8 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
         if not isinstance(duration, float) or not math.isfinite(duration) or not duration > 0:
             fail(f"[sweep] duration: must be a number of seconds > 0, got {_show(sweep['duration'])}")
 
-    _check_size(axes_raw, episodes, fail)
+    _check_size(axes_raw, episodes if adaptive is None else adaptive.max_episodes, fail,
+                "episodes_per_cell" if adaptive is None else "adaptive.max_episodes")
     axes = []
     for key, spec_value in axes_raw.items():
         values = _axis_values(key, spec_value, fail)
@@ -269,7 +340,15 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
     spec = Spec(name=name, episodes_per_cell=episodes, seed=seed, scenario=scenario,
                 horizon=statics.get("horizon"), dt=statics.get("dt"), axes=tuple(axes), fixed=fixed,
                 source=source if source is not None else to_toml(raw).encode(), origin=origin,
-                adversary=adversary, duration=duration, lanes=lanes)
+                adversary=adversary, duration=duration, lanes=lanes, adaptive=adaptive)
+    if adaptive is not None:
+        cells = sum(worst_case_cells(spec))
+        if cells > validate.MAX_CELLS:
+            fail(f"[sweep] adaptive.refine: up to {cells} cells after {adaptive.refine} levels; at most "
+                 f"{validate.MAX_CELLS} (planning tabulates every cell): fewer levels or grid values")
+        if cells * adaptive.max_episodes > validate.MAX_EPISODES:
+            fail(f"[sweep] adaptive.max_episodes: up to {cells} cells x {adaptive.max_episodes} = "
+                 f"{cells * adaptive.max_episodes} episodes; at most {validate.MAX_EPISODES}")
     sections = {**{k: "[sweep]" for k in statics}, **{k: "[fixed]" for k in fixed},
                 **{k: "[axes]" for k in axes_raw}}
     world = scenarios.Scenario.load(scenario)
@@ -328,7 +407,35 @@ def _adversary(value, fail) -> AttackConfig:
         fail(f"[sweep] adversary.{err}")
 
 
-def _check_size(axes_raw: dict, episodes: int, fail) -> None:
+def _adaptive(value, episodes: int, fail) -> Adaptive:
+    """The ``[sweep] adaptive`` table as an :class:`Adaptive` (``max_episodes`` defaults to ``episodes``)."""
+    example = "{threshold = 0.95, confidence = 0.95, round = 64, max_episodes = 4096, refine = 0}"
+    if not isinstance(value, dict):
+        fail(f"[sweep] adaptive: must be a table such as {example}, got {_show(value)}")
+    for key in value:
+        if key not in ADAPTIVE_KEYS:
+            fail(f"[sweep] adaptive.{key}: unknown key{_suggest(key, ADAPTIVE_KEYS)}; allowed: "
+                 f"{', '.join(ADAPTIVE_KEYS)}")
+    if "threshold" not in value:
+        fail(f"[sweep] adaptive.threshold: missing; give the success rate to decide against, e.g. {example}")
+    out = {}
+    for key in ("threshold", "confidence"):
+        v = value.get(key, Adaptive.confidence)
+        if not _is_number(v) or not 0 < v < 1:
+            fail(f"[sweep] adaptive.{key}: must be a number in (0, 1), got {_show(v)}")
+        out[key] = float(v)
+    limits = {"round": (1, validate.INTEGERS["episodes_per_cell"][1]),
+              "max_episodes": (1, validate.INTEGERS["episodes_per_cell"][1]), "refine": (0, MAX_REFINE)}
+    defaults = {"round": Adaptive.round, "max_episodes": episodes, "refine": Adaptive.refine}
+    for key, (lo, hi) in limits.items():
+        v = value.get(key, defaults[key])
+        if not _is_int(v) or not lo <= v <= hi:
+            fail(f"[sweep] adaptive.{key}: must be an integer in [{lo}, {hi}], got {_show(v)}")
+        out[key] = v
+    return Adaptive(**out)
+
+
+def _check_size(axes_raw: dict, episodes: int, fail, key: str = "episodes_per_cell") -> None:
     """Refuse a grid too large to tabulate, or too many episodes, before any axis is expanded."""
     lengths = [len(v) if isinstance(v, (list, tuple)) else v.get("num") if isinstance(v, dict) else 1
                for v in axes_raw.values()]
@@ -339,7 +446,7 @@ def _check_size(axes_raw: dict, episodes: int, fail) -> None:
         fail(f"[axes] {' x '.join(axes_raw)}: {' x '.join(map(str, lengths))} = {cells} cells; at most "
              f"{validate.MAX_CELLS} (planning tabulates every cell): split the sweep")
     if cells * episodes > validate.MAX_EPISODES:
-        fail(f"[sweep] episodes_per_cell: {cells} cells x {episodes} = {cells * episodes} episodes; at most "
+        fail(f"[sweep] {key}: {cells} cells x {episodes} = {cells * episodes} episodes; at most "
              f"{validate.MAX_EPISODES}")
 
 

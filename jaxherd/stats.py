@@ -5,8 +5,10 @@ counts and rates; this module pools cells n-weighted (:func:`aggregate_cells`:
 counts are summed, never rates averaged), gives the Wilson 95 % interval of a
 success count (:func:`wilson_interval`, the one used by the sweep's tables too),
 reads a sweep directory's table (:func:`load_cells`) and prints an outcome
-table in markdown (:func:`outcome_table`). NumPy and pandas only: the drawing
-is :mod:`jaxherd.plots`.
+table in markdown (:func:`outcome_table`). For adaptive sweeps it gives the
+interval that stays valid when it is looked at after every round
+(:func:`sequential_interval`) and the decision it makes (:func:`decide`).
+NumPy, SciPy (a dependency of JAX) and pandas only: the drawing is :mod:`jaxherd.plots`.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.special import betaincinv
 
 from jaxherd.spec import load_spec
 from jaxherd.types import OUTCOMES
@@ -31,8 +34,12 @@ MARGIN_METRICS = ("worst_min_J", "worst_margin")
 """Worst-case margins [m], drawn on a diverging scale centred at 0, pooled as minima."""
 METRICS = RATE_METRICS + TIME_METRICS + SHARE_METRICS + MARGIN_METRICS
 """Metrics of a cells table (:func:`metric_name` also takes ``rate_<outcome>`` and ``median_<x>_time``)."""
+DECISIONS = ("above", "below", "undecided")
+"""The ``decision`` of an adaptive sweep's cell (:func:`decide`)."""
+ADAPTIVE_COLUMNS = ("level", "decision", "valid_low", "valid_high")
+"""Cells-table columns of an adaptive sweep."""
 RESULT_COLUMNS = frozenset({"cell", "n", "successes", "ci_low", "ci_high", "theory_guarantee",
-                            "eps_D", "eps_B", "V_B", "alpha_V", "V_beacon", *METRICS})
+                            "eps_D", "eps_B", "V_B", "alpha_V", "V_beacon", *METRICS, *ADAPTIVE_COLUMNS})
 """Columns of a cells table that are results or derived values, never axes."""
 
 
@@ -55,6 +62,43 @@ def wilson_interval(successes, n, z: float = Z95):
         centre = (p + z2n / 2) / (1 + z2n)
         half = z * np.sqrt(p * (1 - p) / n + z2n / (4 * n)) / (1 + z2n)
     return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
+
+
+def sequential_interval(successes, n, confidence: float, looks: int):
+    """A success-rate interval that stays valid when it is checked after each of ``looks`` rounds.
+
+    The Clopper-Pearson (exact binomial) interval at level ``1 - (1 - confidence) / looks``:
+    Bonferroni's alpha spending, the same share of the error at every look. Each
+    look's interval misses the true rate with probability at most
+    ``(1 - confidence) / looks`` whatever the rate, so by the union bound all
+    ``looks`` of them cover it with probability at least ``confidence``, however
+    the looks decide when to stop (docs/adaptive.md).
+
+    Args:
+      successes: ``[...]`` success counts.
+      n: ``[...]`` episode counts (NaN bounds where 0).
+      confidence: the simultaneous coverage, in (0, 1).
+      looks: the most rounds a cell runs (:attr:`jaxherd.spec.Adaptive.looks`).
+
+    Returns:
+      ``(low, high)``, float64 arrays of the broadcast shape.
+    """
+    k = np.asarray(successes, np.float64)
+    n = np.asarray(n, np.float64)
+    tail = (1.0 - confidence) / looks / 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # Beta quantiles (Clopper & Pearson 1934); k = 0 and k = n give the ends 0 and 1.
+        low = np.where(k > 0, betaincinv(np.maximum(k, 1), n - k + 1, tail), 0.0)
+        high = np.where(k < n, betaincinv(k + 1, np.maximum(n - k, 1), 1 - tail), 1.0)
+    empty = ~(n > 0)
+    return np.where(empty, np.nan, low), np.where(empty, np.nan, high)
+
+
+def decide(low, high, threshold: float) -> np.ndarray:
+    """``above`` where the interval ``[low, high]`` lies wholly above ``threshold``,
+    ``below`` where wholly below, else ``undecided`` (:data:`DECISIONS`)."""
+    low, high = np.asarray(low), np.asarray(high)
+    return np.where(low > threshold, DECISIONS[0], np.where(high < threshold, DECISIONS[1], DECISIONS[2]))
 
 
 def metric_name(metric: str) -> str:

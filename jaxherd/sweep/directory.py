@@ -28,7 +28,7 @@ import pyarrow.fs as pafs
 import jaxherd
 from jaxherd import io
 from jaxherd.batch import CPU_LANES
-from jaxherd.sweep.plan import Plan, parse_chunk_name
+from jaxherd.sweep.plan import Plan, parse_chunk_name, parse_round_chunk_name
 from jaxherd.validate import ConfigError
 
 LOCK_NAME = ".lock"
@@ -75,7 +75,8 @@ def existing_chunks(out, plan: Plan, overwrite: bool) -> set:
     if lanes != plan.lanes:
         raise SweepDirError(f"--out {out}: was run with {lanes} lanes, this run uses {plan.lanes}; "
                             f"resume with --lanes {lanes} or pass --overwrite")
-    return {p.name for p in (out / "episodes").glob("part-*.parquet") if parse_chunk_name(plan, p.name)}
+    parse = parse_chunk_name if plan.spec.adaptive is None else parse_round_chunk_name
+    return {p.name for p in (out / "episodes").glob("part-*.parquet") if parse(plan, p.name)}
 
 
 def episodes_in(plan: Plan, names) -> int:
@@ -92,7 +93,10 @@ def clear(out) -> None:
 
 
 def start_manifest(out, plan: Plan, chunks_done: int, executor: str) -> dict:
-    """Start (or continue) ``manifest.json``: versions, devices, spec hash, chunks, lanes."""
+    """Start (or continue) ``manifest.json``: versions, devices, spec hash, chunks, lanes.
+
+    An adaptive sweep's episode and chunk totals depend on its decisions: null."""
+    uniform = plan.spec.adaptive is None
     path = out / "manifest.json"
     old = io.read_json(path) if path.exists() else {}
     dev = jax.devices()[0]
@@ -105,7 +109,8 @@ def start_manifest(out, plan: Plan, chunks_done: int, executor: str) -> dict:
         jaxlib=jaxlib.__version__,
         platform=dev.platform, device_kind=dev.device_kind, platform_version=dev.client.platform_version,
         devices=jax.device_count(), chunk_size=plan.chunk_size, lanes=plan.lanes, cells=plan.spec.num_cells,
-        episodes=plan.spec.num_episodes, chunks_total=plan.num_tasks(), chunks_done=chunks_done,
+        episodes=plan.spec.num_episodes if uniform else None,
+        chunks_total=plan.num_tasks() if uniform else None, chunks_done=chunks_done,
         started=old.get("started", run["started"]), ended=None, runs=[*old.get("runs", []), run],
     )
     io.write_json(path, manifest)

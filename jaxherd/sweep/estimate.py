@@ -23,12 +23,18 @@ WEEK_S = 7 * 24 * 3600.0
 """A dry run's estimate above this is printed with a warning."""
 
 
-def estimate(plan: Plan, done: set) -> float:
+def estimate(plan: Plan, done: set, chunks: dict | None = None) -> float:
     """Seconds to run every chunk not in ``done``: one compile per group plus
     chunks scaled from a short-horizon calibration of the first chunk to run.
-    O(groups + done), whatever the number of chunks."""
-    done_in = collections.Counter(parse_chunk_name(plan, name)[0].index for name in done)
-    left = {g.index: plan.num_chunks(g) - done_in[g.index] for g in plan.groups}
+    O(groups + done), whatever the number of chunks.
+
+    ``chunks`` (group index -> chunks to run) replaces the plan's count, e.g. an
+    adaptive sweep's worst case (:func:`jaxherd.sweep.adaptive.worst_case_chunks`)."""
+    if chunks is not None:
+        left = chunks
+    else:
+        done_in = collections.Counter(parse_chunk_name(plan, name)[0].index for name in done)
+        left = {g.index: plan.num_chunks(g) - done_in[g.index] for g in plan.groups}
     groups = [g for g in plan.groups if left[g.index]]
     if not groups:
         return 0.0

@@ -18,7 +18,7 @@ from jax.sharding import PartitionSpec as P
 
 from jaxherd import io
 from jaxherd.batch import episode_key, run_batch
-from jaxherd.sweep.plan import Group, Plan, chunk_name
+from jaxherd.sweep.plan import Group, Plan
 from jaxherd.sweep.tables import episode_rows
 from jaxherd.types import Config, Params, Summary
 
@@ -47,7 +47,7 @@ def _launch(plan: Plan, group: Group, k: int, sharding):
 def _finish(plan: Plan, pending, episodes_dir) -> int:
     """Wait for a launched chunk, write its rows; returns the number of episodes."""
     group, k, cells, episodes, summary = pending
-    io.write_parquet(episodes_dir / chunk_name(group.index, k), episode_rows(plan, cells, episodes, summary))
+    io.write_parquet(episodes_dir / plan.chunk_name(group, k), episode_rows(plan, cells, episodes, summary))
     return len(cells)
 
 

@@ -5,6 +5,12 @@ The cells (the Cartesian product of the spec's axes) are grouped by static
 (cell-major) into chunks of one fixed size, the last one padded, so each group
 compiles :func:`jaxherd.batch.run_batch` once. Every chunk runs with the same
 lane count (:attr:`Plan.lanes`).
+
+An adaptive sweep (``[sweep] adaptive``) runs in rounds: :meth:`Plan.for_round`
+gives the plan of one :class:`Round` (the next episodes of the cells still
+undecided, chunked the same way, their files named by level and round), and
+:meth:`Plan.extend` appends the cells of a refinement level
+(:mod:`jaxherd.sweep.adaptive`).
 """
 
 from __future__ import annotations
@@ -45,6 +51,22 @@ class Group:
     cells: np.ndarray  # [n_cells] int64 cell indices, ascending
 
 
+@dataclasses.dataclass(frozen=True)
+class Round:
+    """One round of an adaptive sweep: the episodes the active cells run next.
+
+    Attributes:
+      level: the refinement level of the cells (0: the spec's grid).
+      index: the round within the level (round ``r`` runs episodes
+        ``r * round ...`` of each active cell).
+      episodes: static group index -> ``(cells [m], episodes [m])`` int64, cell-major.
+    """
+
+    level: int
+    index: int
+    episodes: dict
+
+
 @dataclasses.dataclass
 class Plan:
     """How a spec is executed: groups, chunking and the per-cell tables.
@@ -61,6 +83,9 @@ class Plan:
       lanes: episodes stepped together on each device
         (:func:`jaxherd.batch.run_batch`'s ``lanes``); the tables are
         bit-identical for one lane count on one platform.
+      values: each cell's spec values (list index = cell index).
+      round: the adaptive round this plan runs (None: every cell's
+        ``episodes_per_cell`` episodes, a uniform sweep).
     """
 
     spec: Spec
@@ -71,9 +96,16 @@ class Plan:
     params: dict
     notes: list
     lanes: int
+    values: list = dataclasses.field(default_factory=list)
+    round: Round | None = None
+
+    def _episodes(self, group: Group) -> int:
+        if self.round is None:
+            return len(group.cells) * self.spec.episodes_per_cell
+        return len(self.round.episodes[group.index][0]) if group.index in self.round.episodes else 0
 
     def num_chunks(self, group: Group) -> int:
-        return -(-len(group.cells) * self.spec.episodes_per_cell // self.chunk_size)
+        return -(-self._episodes(group) // self.chunk_size)
 
     def num_tasks(self) -> int:
         """``len(tasks())``, without listing them."""
@@ -90,16 +122,63 @@ class Plan:
           ``(cells [chunk_size] int32, episodes [chunk_size] int32, valid)``;
           rows ``valid:`` are padding.
         """
-        per_cell = self.spec.episodes_per_cell
-        flat = np.arange(k * self.chunk_size, min((k + 1) * self.chunk_size, len(group.cells) * per_cell))
+        flat = np.arange(k * self.chunk_size, min((k + 1) * self.chunk_size, self._episodes(group)))
         valid = len(flat)
         flat = np.concatenate([flat, np.full(self.chunk_size - valid, flat[-1])])
+        if self.round is not None:
+            cells, episodes = self.round.episodes[group.index]
+            return cells[flat].astype(np.int32), episodes[flat].astype(np.int32), valid
+        per_cell = self.spec.episodes_per_cell
         return group.cells[flat // per_cell].astype(np.int32), (flat % per_cell).astype(np.int32), valid
+
+    def chunk_name(self, group: Group, k: int) -> str:
+        """The file name of chunk ``k`` of ``group`` (:func:`chunk_name`, or
+        :func:`round_chunk_name` in an adaptive round)."""
+        if self.round is None:
+            return chunk_name(group.index, k)
+        return round_chunk_name(self.round.level, self.round.index, group.index, k)
+
+    def for_round(self, level: int, index: int, cells) -> Plan:
+        """The plan of round ``index`` of ``level``: episodes ``index * round`` up to
+        ``min((index + 1) * round, max_episodes)`` of each of ``cells`` (ascending),
+        with the keys of a uniform sweep."""
+        adaptive = self.spec.adaptive
+        first = index * adaptive.round
+        episodes = np.arange(first, min(first + adaptive.round, adaptive.max_episodes), dtype=np.int64)
+        chosen = np.zeros(len(self.values), bool)
+        chosen[np.asarray(cells, np.int64)] = True
+        work = {}
+        for g in self.groups:
+            mine = g.cells[chosen[g.cells]]
+            if len(mine):
+                work[g.index] = (np.repeat(mine, len(episodes)), np.tile(episodes, len(mine)))
+        return dataclasses.replace(self, round=Round(level, index, work))
+
+    def extend(self, values: list, level: int) -> Plan:
+        """This plan with the cells ``values`` appended at refinement ``level``
+        (new cell indices; the old cells, groups and chunk size kept)."""
+        levels = [*self.cells["level"], *([level] * len(values))]
+        return _build(self.spec, [*self.values, *values], levels, self.chunk_size, self.num_devices,
+                      self.lanes, list(self.notes))
 
 
 def chunk_name(group: int, chunk: int) -> str:
     """The file name of chunk ``chunk`` of static group ``group``."""
     return f"part-{group:04d}-{chunk:06d}.parquet"
+
+
+def round_chunk_name(level: int, index: int, group: int, chunk: int) -> str:
+    """The file name of chunk ``chunk`` of static group ``group`` in round ``index`` of ``level``."""
+    return f"part-L{level:02d}-R{index:04d}-{group:04d}-{chunk:06d}.parquet"
+
+
+def parse_round_chunk_name(plan: Plan, name: str):
+    """``(level, round, group index, chunk)`` of an adaptive round's chunk file name, or None."""
+    m = re.fullmatch(r"part-L(\d+)-R(\d+)-(\d+)-(\d+)\.parquet", name)
+    if not m:
+        return None
+    parts = tuple(int(x) for x in m.groups())
+    return parts if round_chunk_name(*parts) == name and parts[2] < len(plan.groups) else None
 
 
 def parse_chunk_name(plan: Plan, name: str):
@@ -132,26 +211,41 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | No
         validate.check_int("lanes", lanes)
     lanes = lanes or spec.lanes or default_lanes(jax.devices()[0].platform)
     cells = spec.cells()
-    by_config = {}
-    for c, values in enumerate(cells):
-        by_config.setdefault(spec.config(values), []).append(c)
-    groups = [Group(i, cfg, np.asarray(idx, np.int64)) for i, (cfg, idx) in enumerate(by_config.items())]
-
     notes = []
-    largest = max(len(g.cells) for g in groups) * spec.episodes_per_cell
+    # An adaptive sweep's chunks hold one round of each cell.
+    per_cell = spec.episodes_per_cell if spec.adaptive is None else min(spec.adaptive.round,
+                                                                        spec.adaptive.max_episodes)
+    largest = max(len(g) for g in _by_config(spec, cells).values()) * per_cell
     size = min(chunk_size, largest)
     devices = jax.device_count()
     rounded = -(-size // devices) * devices
     if rounded != size:
         notes.append(f"chunk size rounded up from {size} to {rounded}, a multiple of the {devices} devices")
+    return _build(spec, cells, [0] * len(cells), rounded, devices, lanes, notes)
 
+
+def _by_config(spec: Spec, cells: list) -> dict:
+    """Static config -> its cell indices, in order of first appearance."""
+    by_config = {}
+    for c, values in enumerate(cells):
+        by_config.setdefault(spec.config(values), []).append(c)
+    return by_config
+
+
+def _build(spec: Spec, cells: list, levels: list, chunk_size: int, devices: int, lanes: int,
+           notes: list) -> Plan:
+    """The plan of the cells ``values`` (an adaptive sweep's at their refinement ``levels``)."""
+    groups = [Group(i, cfg, np.asarray(idx, np.int64))
+              for i, (cfg, idx) in enumerate(_by_config(spec, cells).items())]
     fixed = scenarios.Scenario.load(spec.scenario).fixed
     overrides = [traced_overrides(v, fixed=fixed) for v in cells]
     params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
               for f in Params._fields}
     table = _cell_table(spec, cells, groups, params)
-    return Plan(spec, groups, rounded, devices, table,
-                {f: v.astype(np.float32) for f, v in params.items()}, notes, lanes)
+    if spec.adaptive is not None:
+        table["level"] = np.asarray(levels, np.int64)
+    return Plan(spec, groups, chunk_size, devices, table,
+                {f: v.astype(np.float32) for f, v in params.items()}, notes, lanes, cells)
 
 
 def _cell_table(spec: Spec, cells: list, groups: list, params: dict) -> pd.DataFrame:

@@ -26,6 +26,11 @@ class Progress:
     def message(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
 
+    def skip(self, n: int) -> None:
+        """Count ``n`` episodes found already done (a resume), outside the rate."""
+        self.done += n
+        self.start_done += n
+
     def update(self, n: int) -> None:
         self.done += n
         now = self.clock()

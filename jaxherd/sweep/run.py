@@ -11,7 +11,9 @@ from pathlib import Path
 import pandas as pd
 
 from jaxherd import executors, io, validate
-from jaxherd.spec import DEFAULT_CHUNK_SIZE, load_spec, parse_spec
+from jaxherd.spec import DEFAULT_CHUNK_SIZE, load_spec, parse_spec, worst_case_cells
+from jaxherd.stats import DECISIONS
+from jaxherd.sweep.adaptive import decision_columns, run_rounds, worst_case_chunks, worst_case_episodes
 from jaxherd.sweep.directory import (
     SweepDirError,
     clear,
@@ -22,7 +24,7 @@ from jaxherd.sweep.directory import (
     start_manifest,
 )
 from jaxherd.sweep.estimate import WEEK_S, estimate
-from jaxherd.sweep.plan import chunk_name, plan_sweep
+from jaxherd.sweep.plan import plan_sweep
 from jaxherd.sweep.progress import Progress, duration
 from jaxherd.sweep.tables import adversary_columns, cells_table
 
@@ -33,7 +35,8 @@ class SweepReport:
 
     Attributes:
       name, out_dir: the sweep and its directory (None for a dry run without one).
-      cells, episodes, compiles, chunk_size, chunks_total: the plan.
+      cells, episodes, compiles, chunk_size, chunks_total: the plan (an adaptive
+        sweep's base cells, and its worst-case episodes and chunks).
       chunks_done: chunks already on disk when the run started (resume).
       chunks_run: chunks simulated by this call (0 for a dry run).
       devices: e.g. ``"2 x cpu"``, or ``"Ray tasks (local cluster)"``.
@@ -43,6 +46,8 @@ class SweepReport:
       tasks: Ray tasks the run submits (Ray dry run only).
       wall_s: time this call took (real run only).
       table: the cells table (real run only).
+      adaptive: the spec's :class:`jaxherd.spec.Adaptive` (None: a uniform sweep).
+      worst_cells: an adaptive sweep's most cells per level (:func:`jaxherd.spec.worst_case_cells`).
     """
 
     name: str
@@ -61,30 +66,59 @@ class SweepReport:
     tasks: int | None = None
     wall_s: float | None = None
     table: pd.DataFrame | None = None
+    adaptive: object = None
+    worst_cells: list | None = None
 
     def lines(self) -> list:
-        """The report as the lines ``jaxherd sweep`` prints."""
-        out = [f"sweep {self.name}: {self.cells} cells x {self.episodes // max(self.cells, 1)} episodes "
-               f"= {self.episodes} episodes",
-               f"{self.compiles} static group(s) (one compile each), {self.chunks_total} chunks of "
-               f"{self.chunk_size} on {self.devices}, {self.lanes} lanes per device"]
+        """The report as the lines ``jaxherd sweep`` prints: :meth:`header`, then :meth:`results`."""
+        return self.header() + self.results()
+
+    def header(self) -> list:
+        """The plan, notes, resume and (dry run) estimate lines."""
+        a = self.adaptive
+        at_most = "" if a is None else "at most "
+        if a is None:
+            out = [f"sweep {self.name}: {self.cells} cells x {self.episodes // max(self.cells, 1)} episodes "
+                   f"= {self.episodes} episodes"]
+        else:
+            levels = " + ".join(map(str, self.worst_cells))
+            out = [f"sweep {self.name}: adaptive, {self.cells} cells in rounds of {a.round} episodes, "
+                   f"at most {a.max_episodes} per cell; decided against {a.threshold:g} at {a.confidence:g} "
+                   f"confidence, {a.refine} refinement level(s)",
+                   f"worst case: {levels} cells x {a.max_episodes} = {self.episodes} episodes"]
+        out.append(f"{self.compiles} static group(s) (one compile each), {at_most}{self.chunks_total} "
+                   f"chunks of {self.chunk_size} on {self.devices}, {self.lanes} lanes per device")
         out += [f"note: {n}" for n in self.notes]
         if self.chunks_done:
-            out.append(f"resume: {self.chunks_done} of {self.chunks_total} chunks already in {self.out_dir}")
+            of = "" if a is not None else f" of {self.chunks_total}"
+            out.append(f"resume: {self.chunks_done}{of} chunks already in {self.out_dir}")
         if self.estimate_s is not None:
-            out.append(f"estimated time: {duration(self.estimate_s)} "
+            worst = "" if a is None else " at worst"
+            out.append(f"estimated time{worst}: {duration(self.estimate_s)} "
                        "(calibrated on one chunk; nothing written)")
             if self.estimate_s > WEEK_S:
                 out.append("warning: the estimate exceeds a week; fewer episodes per cell or cells, "
                            "or --executor ray on a cluster")
         if self.tasks is not None:
-            out.append(f"ray: would submit {self.tasks} tasks (one per chunk not yet written); "
+            out.append(f"ray: would submit {at_most}{self.tasks} tasks (one per chunk not yet written); "
                        "nothing written")
-        if self.table is not None:
-            t = self.table
-            out.append(f"ran {self.chunks_run} chunks in {duration(self.wall_s)}; overall success rate "
-                       f"{t.successes.sum() / t.n.sum():.3f}")
-            out.append(f"wrote {self.out_dir}/episodes/ and {self.out_dir}/cells.parquet")
+        return out
+
+    def results(self) -> list:
+        """What a real run did (empty before it)."""
+        if self.table is None:
+            return []
+        t = self.table
+        out = [f"ran {self.chunks_run} chunks in {duration(self.wall_s)}; overall success rate "
+               f"{t.successes.sum() / t.n.sum():.3f}"]
+        if self.adaptive is not None:
+            count = {d: int((t["decision"] == d).sum()) for d in DECISIONS}
+            refined = int((t["level"] > 0).sum())
+            uniform = len(t) * self.adaptive.max_episodes
+            out.append(f"{len(t)} cells ({refined} refined): {count['above']} above, {count['below']} below, "
+                       f"{count['undecided']} undecided; {t.n.sum()} episodes, against {uniform} for these "
+                       f"cells at {self.adaptive.max_episodes} each ({uniform / t.n.sum():.1f} x)")
+        out.append(f"wrote {self.out_dir}/episodes/ and {self.out_dir}/cells.parquet")
         return out
 
 
@@ -143,14 +177,18 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
     runner = executors.resolve(executor, address)
     plan = plan_sweep(spec, chunk_size, lanes)
     done = existing_chunks(out, plan, overwrite) if out is not None else set()
-    report = SweepReport(spec.name, out, spec.num_cells, spec.num_episodes, len(plan.groups),
-                         plan.chunk_size, plan.num_tasks(), len(done), 0, runner.describe(), plan.notes,
-                         plan.lanes)
+    adaptive = spec.adaptive is not None
+    worst = worst_case_chunks(plan) if adaptive else None
+    report = SweepReport(spec.name, out, spec.num_cells,
+                         worst_case_episodes(spec) if adaptive else spec.num_episodes, len(plan.groups),
+                         plan.chunk_size, sum(worst.values()) if adaptive else plan.num_tasks(), len(done), 0,
+                         runner.describe(), plan.notes, plan.lanes, adaptive=spec.adaptive,
+                         worst_cells=worst_case_cells(spec) if adaptive else None)
     if dry_run:  # counts only: a dry run never lists the chunks
         if isinstance(runner, executors.LocalExecutor):
-            report.estimate_s = estimate(plan, done)
+            report.estimate_s = estimate(plan, done, worst)
         else:
-            report.tasks = plan.num_tasks() - len(done)
+            report.tasks = report.chunks_total - (0 if adaptive else len(done))
         return report
     runner.check()  # e.g. a cluster that does not answer is refused before anything is written
     out.mkdir(parents=True, exist_ok=True)
@@ -167,9 +205,11 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
 
 def _write(spec, out, plan, done: set, runner, overwrite: bool, progress, report: SweepReport) -> None:
     """Run the chunks not in ``done`` and write the manifest and the tables (``out`` locked)."""
-    todo = [(g, k) for g, k in plan.tasks() if chunk_name(g.index, k) not in done]
     stream = sys.stderr if progress is True else progress or None
-    bar = Progress(spec.num_episodes, episodes_in(plan, done), stream, spec.name) if stream else None
+    adaptive = spec.adaptive is not None
+    bar = None
+    if stream:
+        bar = Progress(report.episodes, 0 if adaptive else episodes_in(plan, done), stream, spec.name)
     if bar:
         for line in report.lines():
             bar.message(line)
@@ -183,17 +223,26 @@ def _write(spec, out, plan, done: set, runner, overwrite: bool, progress, report
     episodes_dir.mkdir(exist_ok=True)
     io.remove_temporaries(episodes_dir)
 
-    for n in runner.run(plan, todo, episodes_dir):
+    def landed(n: int) -> None:
         report.chunks_run += 1
         manifest["chunks_done"] += 1
         manifest["runs"][-1]["chunks_run"] = report.chunks_run
         io.write_json(out / "manifest.json", manifest)
         if bar:
             bar.update(n)
+
+    if adaptive:
+        plan = run_rounds(plan, done, runner, episodes_dir, landed, bar.skip if bar else None,
+                          bar.message if bar else None)
+    else:
+        for n in runner.run(plan, [t for t in plan.tasks() if plan.chunk_name(*t) not in done], episodes_dir):
+            landed(n)
     if bar:
         bar.close()
 
     report.table = cells_table(plan, episodes_dir)
+    if adaptive:
+        report.table = decision_columns(report.table, spec)
     if spec.adversary is not None:
         report.table = adversary_columns(plan, report.table, out / "adversary", bar)
     io.write_parquet(out / "cells.parquet", report.table)

@@ -20,8 +20,9 @@ from jaxherd import adversary, io
 from jaxherd.stats import wilson_interval
 from jaxherd.types import OUTCOMES, STRATEGIES, SUCCESS, Params, Summary
 
-CELL_ONLY = ("alpha_V", "V_beacon", "theory_guarantee")
-"""Columns of :attr:`jaxherd.sweep.Plan.cells` kept out of the episodes table."""
+CELL_ONLY = ("alpha_V", "V_beacon", "theory_guarantee", "level")
+"""Columns of :attr:`jaxherd.sweep.Plan.cells` kept out of the episodes table (``level``:
+an adaptive sweep's, so that its rows are those of the uniform sweep)."""
 
 SUMMARY_COLUMNS = tuple(f for f in Summary._fields[1:] if f != "strategy")
 """Summary fields written as they are; ``outcome`` and ``strategy`` are written as names."""
@@ -46,7 +47,8 @@ def episode_rows(plan, cells, episodes, summary: Summary) -> pd.DataFrame:
     """
     valid = len(cells)
     values = {f: np.asarray(getattr(summary, f))[:valid] for f in Summary._fields}
-    rows = plan.cells.drop(columns=list(CELL_ONLY)).iloc[cells].reset_index(drop=True)
+    kept = plan.cells.drop(columns=[c for c in CELL_ONLY if c in plan.cells])
+    rows = kept.iloc[cells].reset_index(drop=True)
     rows.insert(1, "episode", episodes.astype(np.int64))
     rows.insert(2, "seed", np.int64(plan.spec.seed))
     rows["outcome"] = np.asarray(OUTCOMES)[values["outcome"]]
