@@ -2,7 +2,9 @@
 
 :func:`heatmap` draws one metric of a sweep's cells table over two fields,
 pooling the other axes n-weighted (:func:`jaxherd.stats.aggregate_cells`), with
-the theory on top (:func:`theory_curves`). The statistics (pooling, rates,
+the theory on top (:func:`theory_curves`); an adaptive sweep's table (with a
+``decision`` column) is drawn cell by cell at each cell's own resolution, with
+the threshold contour from the decisions. The statistics (pooling, rates,
 Wilson intervals, outcome tables) are :mod:`jaxherd.stats`, without matplotlib;
 the one-episode figures of the paper are in :mod:`jaxherd.figures`.
 """
@@ -50,6 +52,10 @@ PAPER_RC = {
 DEFENDER_COLOURS = ("#0072B2", "#E69F00", "#CC79A7", "#56B4E9", "#882255", "#117733", "#999933", "#332288")
 """Colour-blind-safe defender colours (Okabe-Ito, then Tol), cycled beyond 8."""
 
+DECISION_CODES = {"above": 1.0, "below": -1.0, "undecided": 0.0}
+"""An adaptive sweep's decisions as numbers: its threshold contour is their level 0."""
+UNDECIDED_MARK = dict(marker="x", s=28, linewidths=1.4, color="#D55E00", zorder=5)
+REFINED_MARK = dict(marker="o", s=5, color="w", edgecolors="k", linewidths=0.4, zorder=4)
 CI_HALF_WIDTH = 0.05
 """Cells whose 95 % interval is wider than +- this are marked."""
 CONTOUR_LEVELS = (0.5, 0.95)
@@ -215,6 +221,8 @@ def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | No
     for name in ("n", "successes", *([] if metric == "success_rate" else [metric])):
         if name not in df.columns:
             raise ConfigError(f"heatmap: the cells table has no {name!r} column")
+    if "decision" in df.columns:
+        return _adaptive_heatmap(df, axes, x, y, metric, facet, out)
     keys = [x, y] + ([facet] if facet else [])
     pooled = [a for a in axes if a not in keys]
     episodes = None
@@ -322,6 +330,14 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
             handles[f"c{v}"] = Line2D([], [], color="w", lw=1.0, ls=styles[v],
                                       path_effects=[pe.withStroke(linewidth=2.0, foreground="k")],
                                       label=f"{v:.0%} contour")
+    _theory(ax, src, x, y, xe, ye, handles)
+    _ticks(ax.set_xticks, src[x], xc, xs)
+    _ticks(ax.set_yticks, src[y], yc, ys)
+    return mesh
+
+
+def _theory(ax, src, x, y, xe, ye, handles):
+    """Draw :func:`theory_curves` over a panel with edges ``xe``, ``ye``, widening its limits to show them."""
     values = {k: _fixed(src, k) for k in ("alpha_hat", "V_A", "V_D")}
     lims = {"x": [xe[0], xe[-1]], "y": [ye[0], ye[-1]]}
     with warnings.catch_warnings():
@@ -335,9 +351,99 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
         handles.setdefault(curve.label, line)
     ax.set_xlim(*lims["x"])
     ax.set_ylim(*lims["y"])
-    _ticks(ax.set_xticks, src[x], xc, xs)
-    _ticks(ax.set_yticks, src[y], yc, ys)
-    return mesh
+
+
+def _adaptive_heatmap(df, axes, x, y, metric, facet, out):
+    """The heatmap of an adaptive sweep: every cell at its own resolution, the threshold contour
+    from the decisions, undecided cells marked (see :func:`heatmap`)."""
+    others = [a for a in axes if a not in (x, y) and df[a].nunique(dropna=False) > 1]
+    if facet or others:
+        raise ConfigError(f"heatmap: an adaptive sweep's cells are decided one by one, not pooled; "
+                          f"draw it over its two axes (it has {', '.join(axes)})")
+    base = df[df["level"] == 0]
+    fine = 2 ** int(df["level"].max())
+    grids = []
+    for name in (x, y):
+        levels = _levels(base[name])
+        where = _index(df[name], levels, _numeric(base[name]))
+        steps = np.arange((len(levels) - 1) * fine + 1) / fine
+        grids.append((levels, where, steps))
+    (xs, u, gu), (ys, v, gv) = grids
+    # Each raster square shows the nearest cell (in grid steps); a tie goes to the finer cell.
+    order = np.argsort(-df["level"].to_numpy(), kind="stable")
+    d2 = (gu[None, :, None] - u[order]) ** 2 + (gv[:, None, None] - v[order]) ** 2
+    nearest = order[np.argmin(d2, axis=2)]
+    Z = df[metric].to_numpy(np.float64)[nearest]
+    D = df["decision"].map(DECISION_CODES).to_numpy(np.float64)[nearest]
+    half = 0.5 / fine
+    xe = _to_data(np.concatenate([gu - half, gu[-1:] + half]), xs, _numeric(base[x]))
+    ye = _to_data(np.concatenate([gv - half, gv[-1:] + half]), ys, _numeric(base[y]))
+    xc, yc = _to_data(gu, xs, _numeric(base[x])), _to_data(gv, ys, _numeric(base[y]))
+    rate = metric in RATE_METRICS or metric in SHARE_METRICS
+    vmin, vmax = (0.0, 1.0) if rate else (float(np.nanmin(Z)), float(np.nanmax(Z)))
+    width = max(4.0, 0.46 * len(xs) + 1.9)
+    height = max(2.0, 0.34 * len(ys) + 1.0) + 1.2
+    with plt.rc_context(PAPER_RC):
+        fig, ax = plt.subplots(figsize=(width, height), constrained_layout=True)
+        handles = {}
+        ax.set_facecolor("0.85")
+        cmap = plt.get_cmap(MARGIN_CMAP if metric in MARGIN_METRICS else CMAP)
+        mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), cmap=cmap, vmin=vmin, vmax=vmax, shading="flat")
+        if len(gu) > 1 and len(gv) > 1 and D.min() < 0 < D.max():
+            cs = ax.contour(xc, yc, D, levels=[0.0], colors="w", linewidths=1.2)
+            cs.set(path_effects=[pe.withStroke(linewidth=2.4, foreground="k")])
+            handles["contour"] = Line2D([], [], color="w", lw=1.2, label="threshold contour (decisions)",
+                                        path_effects=[pe.withStroke(linewidth=2.4, foreground="k")])
+        cx = _to_data(u, xs, _numeric(base[x]))
+        cy = _to_data(v, ys, _numeric(base[y]))
+        refined = df["level"].to_numpy() > 0
+        if refined.any():
+            handles["refined"] = ax.scatter(cx[refined], cy[refined], label="refined cell", **REFINED_MARK)
+        undecided = df["decision"].to_numpy() == "undecided"
+        if undecided.any():
+            handles["undecided"] = ax.scatter(cx[undecided], cy[undecided], label="undecided",
+                                              **UNDECIDED_MARK)
+        digits = 2 if rate else 1
+        for i in np.flatnonzero(~refined):
+            value = df[metric].iloc[i]
+            if np.isfinite(value):
+                ax.text(cx[i], cy[i], f"{value:.{digits}f}\n{df['n'].iloc[i]}", ha="center", va="center",
+                        fontsize=6, linespacing=1.0, color="k" if value > 0.5 * (vmin + vmax) else "w")
+        _theory(ax, df, x, y, xe, ye, handles)
+        _ticks(ax.set_xticks, base[x], _to_data(np.arange(len(xs), dtype=np.float64), xs, _numeric(base[x])),
+               xs)
+        _ticks(ax.set_yticks, base[y], _to_data(np.arange(len(ys), dtype=np.float64), ys, _numeric(base[y])),
+               ys)
+        ax.set_xlabel(_label(x))
+        ax.set_ylabel(_label(y))
+        fig.colorbar(mesh, ax=ax, label=_label(metric), shrink=0.9)
+        fig.legend(handles=list(handles.values()), loc="outside lower center", ncols=2 if width >= 5.5 else 1)
+        fig.suptitle(f"{_label(metric)}\nadaptive sweep: {len(df)} cells ({int(refined.sum())} refined), "
+                     "each at its own resolution")
+        if out is not None:
+            fig.savefig(out, dpi=200)
+    return fig
+
+
+def _index(values: pd.Series, levels: list, numeric: bool) -> np.ndarray:
+    """Positions of ``values`` in grid steps of ``levels`` (a refined value falls between two)."""
+    if not numeric or len(levels) == 1:
+        where = {v: i for i, v in enumerate(levels)}
+        return np.asarray([where[v] for v in values], np.float64)
+    return np.interp(values.to_numpy(np.float64), np.asarray(levels, np.float64), np.arange(len(levels)))
+
+
+def _to_data(steps: np.ndarray, levels: list, numeric: bool) -> np.ndarray:
+    """Grid steps of ``levels`` back in data units, extended linearly past the ends."""
+    if not numeric:
+        return steps
+    c = np.asarray(levels, np.float64)
+    if len(c) == 1:
+        return c[0] + steps * 2 * (_edges(c)[1] - c[0])
+    inside = np.interp(steps, np.arange(len(c)), c)
+    low = c[0] + steps * (c[1] - c[0])
+    high = c[-1] + (steps - (len(c) - 1)) * (c[-1] - c[-2])
+    return np.where(steps < 0, low, np.where(steps > len(c) - 1, high, inside))
 
 
 def _include(lim: list, values: np.ndarray):

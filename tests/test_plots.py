@@ -289,3 +289,38 @@ def test_figure_cli_writes_six_files(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == sorted(figures.FIGURE_FILES)
     assert "outcome success" in capsys.readouterr().out
     assert cli.main(["figure", "--frames", "1", "--out", str(out)]) == 2
+
+
+def adaptive_table() -> pd.DataFrame:
+    """A 3 x 2 adaptive grid over alpha_hat x K_p and the two cells one level of refinement adds."""
+    rows = []
+    for a, k, level, n, s, decision in [
+        (0.5, 1.0, 0, 64, 0, "below"), (0.5, 2.0, 0, 64, 0, "below"),
+        (0.6, 1.0, 0, 64, 0, "below"), (0.6, 2.0, 0, 512, 480, "undecided"),
+        (0.7, 1.0, 0, 128, 128, "above"), (0.7, 2.0, 0, 128, 128, "above"),
+        (0.65, 1.0, 1, 192, 190, "above"), (0.65, 2.0, 1, 128, 127, "above"),
+    ]:
+        rows.append(dict(alpha_hat=a, K_p=k, level=level, n=n, successes=s, success_rate=s / n,
+                         decision=decision, valid_low=0.0, valid_high=1.0))
+    return pd.DataFrame(rows)
+
+
+def test_adaptive_heatmap_draws_each_cell_at_its_resolution_and_the_decision_contour():
+    df = adaptive_table()
+    ax = plots.heatmap(df, "alpha_hat", "K_p").axes[0]
+    (mesh,) = [c for c in ax.collections if isinstance(c, QuadMesh)]
+    Z = mesh.get_array().reshape(3, 5)  # K_p 1, 1.5, 2 x alpha_hat 0.5 ... 0.7 in half steps
+    # Each raster square shows its nearest cell: the refined 0.65 columns their own rates; K_p 1.5
+    # is equally near both K_p rows and takes the first nearest (K_p = 1.0).
+    np.testing.assert_allclose(Z[0], [0, 0, 0, 190 / 192, 1])
+    np.testing.assert_allclose(Z[2], [0, 0, 480 / 512, 127 / 128, 1])
+    np.testing.assert_allclose(Z[1], Z[0])
+    np.testing.assert_allclose(mesh.get_coordinates()[0, :, 0], [0.475, 0.525, 0.575, 0.625, 0.675, 0.725])
+    offsets = {c.get_label(): c.get_offsets().tolist() for c in ax.collections if c.get_label() in
+               ("undecided", "refined cell")}
+    assert offsets == {"undecided": [[0.6, 2.0]], "refined cell": [[0.65, 1.0], [0.65, 2.0]]}
+    assert len(ax.collections) >= 4  # mesh, contour, the two marker sets
+    assert {t.get_text() for t in ax.texts} == {"0.00\n64", "0.94\n512", "1.00\n128"}
+    df["beacon_speed"] = [1.0, 2.0] * 4
+    with pytest.raises(ConfigError, match="adaptive sweep's cells are decided one by one"):
+        plots.heatmap(df, "alpha_hat", "K_p")

@@ -14,6 +14,7 @@ Output directory::
     DIR/manifest.json             versions, devices, spec hash, chunk size, lanes, chunks done
     DIR/spec.toml                 the spec, byte for byte
     DIR/episodes/part-GGGG-CCCCCC.parquet   one file per (static group, chunk)
+    DIR/episodes/part-LNN-RNNNN-GGGG-CCCCCC.parquet   adaptive: per (level, round, group, chunk)
     DIR/cells.parquet             one row per cell, rebuilt from every chunk file
     DIR/adversary/cell-CCCCCC.json   the worst-case search of each cell (spec ``adversary`` only)
     DIR/.lock                     held while a sweep runs there (a second one is refused)
@@ -27,8 +28,11 @@ One concept a file; everything below is importable from ``jaxherd.sweep``:
 
 - ``run.py``: :func:`run_sweep` and its :class:`SweepReport` (plan, check,
   lock, run the chunks through an executor, write the tables).
-- ``plan.py``: :class:`Group`, :class:`Plan`, :func:`plan_sweep`,
+- ``plan.py``: :class:`Group`, :class:`Plan`, :class:`Round`, :func:`plan_sweep`,
   :func:`chunk_name`, the per-cell table and :data:`REPLAY_STATICS`.
+- ``adaptive.py``: an adaptive sweep's rounds (:func:`run_rounds`), its
+  refinement (:func:`refine_cells`), worst case and decision columns
+  (``[sweep] adaptive``; docs/adaptive.md).
 - ``execute.py``: one chunk simulated and written (:func:`write_chunk`) and
   the local pipeline behind :class:`jaxherd.executors.LocalExecutor`; the
   executors themselves (local and Ray, one :class:`jaxherd.executors.Executor`
@@ -45,10 +49,11 @@ The statistics (:func:`wilson_interval`, pooling of cells) are
 """
 
 from jaxherd.stats import Z95, wilson_interval
+from jaxherd.sweep.adaptive import decision_columns, refine_cells, run_rounds, worst_case_episodes
 from jaxherd.sweep.directory import LOCK_NAME, SweepDirError, SweepLockError, existing_chunks
 from jaxherd.sweep.estimate import CALIBRATION_HORIZON, WEEK_S
 from jaxherd.sweep.execute import run_chunk, write_chunk
-from jaxherd.sweep.plan import REPLAY_STATICS, Group, Plan, chunk_name, plan_sweep, strategy_label
+from jaxherd.sweep.plan import REPLAY_STATICS, Group, Plan, Round, chunk_name, plan_sweep, strategy_label
 from jaxherd.sweep.progress import Progress
 from jaxherd.sweep.reproduce import replay, replay_command
 from jaxherd.sweep.run import SweepReport, run_sweep
@@ -63,7 +68,8 @@ from jaxherd.sweep.tables import (
 
 __all__ = [
     "ADVERSARY_COLUMNS", "CALIBRATION_HORIZON", "CELL_ONLY", "LOCK_NAME", "REPLAY_STATICS", "SUMMARY_COLUMNS",
-    "WEEK_S", "Z95", "Group", "Plan", "Progress", "SweepDirError", "SweepLockError", "SweepReport",
-    "adversary_columns", "cells_table", "chunk_name", "episode_rows", "existing_chunks", "plan_sweep",
-    "replay", "replay_command", "run_chunk", "run_sweep", "strategy_label", "wilson_interval", "write_chunk",
+    "WEEK_S", "Z95", "Group", "Plan", "Progress", "Round", "SweepDirError", "SweepLockError", "SweepReport",
+    "adversary_columns", "cells_table", "chunk_name", "decision_columns", "episode_rows", "existing_chunks",
+    "plan_sweep", "refine_cells", "replay", "replay_command", "run_chunk", "run_rounds", "run_sweep",
+    "strategy_label", "wilson_interval", "worst_case_episodes", "write_chunk",
 ]
