@@ -2,8 +2,10 @@
 
 Both executors implement :class:`Executor`, the one interface
 :func:`jaxherd.sweep.run_sweep` calls: ``describe()`` for the report,
-``check()`` before anything is written, and ``run(plan, todo, episodes_dir)``,
-which yields each chunk's episode count as its file lands. How one chunk is
+``check()`` before anything is written, ``run(plan, todo, episodes_dir)``,
+which yields each chunk's episode count as its file lands, and ``session()``,
+a context in which several ``run`` calls (an adaptive sweep's rounds) share
+one set of workers. How one chunk is
 simulated and written is :mod:`jaxherd.sweep.execute`, the same for both.
 
 :class:`LocalExecutor` runs the chunks on every local device, the next chunk
@@ -27,6 +29,7 @@ Ray is imported only when a Ray sweep runs (install it with ``pip install
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
@@ -87,6 +90,9 @@ class Executor(Protocol):
           episodes_dir: ``DIR/episodes``, where the chunk files go.
         """
 
+    def session(self) -> contextlib.AbstractContextManager:
+        """A context in which several :meth:`run` calls share one set of workers."""
+
 
 @dataclasses.dataclass(frozen=True)
 class LocalExecutor:
@@ -113,6 +119,10 @@ class LocalExecutor:
         from jaxherd.sweep import execute
 
         yield from execute.run_local(plan, todo, episodes_dir)
+
+    def session(self) -> contextlib.AbstractContextManager:
+        """Nothing to keep: this process is the worker."""
+        return contextlib.nullcontext()
 
 
 def default_cache_dir() -> str:
@@ -273,13 +283,7 @@ class RayExecutor:
         if not todo:
             return
         ray = require_ray()
-        started = not ray.is_initialized()
-        if started:
-            self.check()
-            if self.target() is None:
-                init_local_ray(logging_level=logging.WARNING)
-            else:
-                _ray_init(ray, address=self.target(), logging_level=logging.WARNING)
+        started = self._connect(ray)
         try:
             if isinstance(episodes_dir, Path):
                 episodes_dir = episodes_dir.absolute()  # workers have their own working directory
@@ -294,6 +298,28 @@ class RayExecutor:
         finally:
             if started:
                 ray.shutdown()
+
+    @contextlib.contextmanager
+    def session(self):
+        """Connect to (or start) the cluster once for every :meth:`run` inside the block."""
+        ray = require_ray()
+        started = self._connect(ray)
+        try:
+            yield
+        finally:
+            if started:
+                ray.shutdown()
+
+    def _connect(self, ray) -> bool:
+        """Initialise Ray unless it is already; True if this call did (and so shuts it down)."""
+        if ray.is_initialized():
+            return False
+        self.check()
+        if self.target() is None:
+            init_local_ray(logging_level=logging.WARNING)
+        else:
+            _ray_init(ray, address=self.target(), logging_level=logging.WARNING)
+        return True
 
 
 def resolve(executor, address: str | None = None) -> Executor:

@@ -13,6 +13,7 @@ import json
 import sys
 
 import pytest
+from pandas.testing import assert_frame_equal
 from test_sweep import SPEC, assert_same_tables, tables
 
 from jaxherd import cli, executors, sweep
@@ -123,3 +124,22 @@ def test_ray_not_installed_or_address_without_ray_is_one_line_exit_2(spec_path, 
     assert cli.main(argv) == 2
     assert capsys.readouterr().err == "jaxherd: error: --address: only with --executor ray\n"
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_an_adaptive_sweep_runs_its_rounds_on_ray_with_the_local_tables(cluster, spec_path, cache_dir,
+                                                                         tmp_path):
+    # Cells that never succeed (alpha_hat = alpha_V, 4 x the beacon bound) are decided below 0.7
+    # after one round of 2; the others run 4.
+    path = tmp_path / "adaptive.toml"
+    path.write_text(RAY_SPEC.replace("horizon = 1500\n", "horizon = 1500\nadaptive = {threshold = 0.7, "
+                                     "confidence = 0.5, round = 2, max_episodes = 4}\n"))
+    local = sweep.run_sweep(path, tmp_path / "local", chunk_size=8)
+    executor = executors.RayExecutor(cache_dir=str(cache_dir))
+    report = sweep.run_sweep(path, tmp_path / "ray", chunk_size=4, executor=executor)
+    assert set(report.table["n"]) == {2, 4} and report.devices == "Ray tasks (local cluster)"
+    for x, y in zip(tables(tmp_path / "local"), tables(tmp_path / "ray"), strict=True):
+        assert_frame_equal(x, y, check_exact=True)
+    again = int((report.table["n"] == 4).sum())  # 6 cells x 2 episodes, then these x 2, in chunks of 4
+    assert sorted(p.name[:14] for p in (tmp_path / "ray" / "episodes").iterdir()) == [
+        "part-L00-R0000"] * 3 + ["part-L00-R0001"] * -(-2 * again // 4)
+    assert local.table["decision"].tolist() == report.table["decision"].tolist()

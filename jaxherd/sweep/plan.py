@@ -234,7 +234,7 @@ def _by_config(spec: Spec, cells: list) -> dict:
 
 def _build(spec: Spec, cells: list, levels: list, chunk_size: int, devices: int, lanes: int,
            notes: list) -> Plan:
-    """The plan of the cells ``values`` (an adaptive sweep's at their refinement ``levels``)."""
+    """The plan of ``cells`` (each cell's spec values; an adaptive sweep's at their refinement ``levels``)."""
     groups = [Group(i, cfg, np.asarray(idx, np.int64))
               for i, (cfg, idx) in enumerate(_by_config(spec, cells).items())]
     fixed = scenarios.Scenario.load(spec.scenario).fixed

@@ -11,7 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 from jaxherd import executors, io, validate
-from jaxherd.spec import DEFAULT_CHUNK_SIZE, load_spec, parse_spec, worst_case_cells
+from jaxherd.spec import DEFAULT_CHUNK_SIZE, Adaptive, load_spec, parse_spec, worst_case_cells
 from jaxherd.stats import DECISIONS
 from jaxherd.sweep.adaptive import decision_columns, run_rounds, worst_case_chunks, worst_case_episodes
 from jaxherd.sweep.directory import (
@@ -66,7 +66,7 @@ class SweepReport:
     tasks: int | None = None
     wall_s: float | None = None
     table: pd.DataFrame | None = None
-    adaptive: object = None
+    adaptive: Adaptive | None = None
     worst_cells: list | None = None
 
     def lines(self) -> list:
@@ -232,8 +232,9 @@ def _write(spec, out, plan, done: set, runner, overwrite: bool, progress, report
             bar.update(n)
 
     if adaptive:
-        plan = run_rounds(plan, done, runner, episodes_dir, landed, bar.skip if bar else None,
-                          bar.message if bar else None)
+        with runner.session():  # one set of workers for every round
+            plan = run_rounds(plan, done, runner, episodes_dir, landed, bar.skip if bar else None,
+                              bar.message if bar else None)
     else:
         for n in runner.run(plan, [t for t in plan.tasks() if plan.chunk_name(*t) not in done], episodes_dir):
             landed(n)
