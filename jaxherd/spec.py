@@ -194,7 +194,7 @@ def refinable_axes(spec: Spec) -> tuple[str, ...]:
     vector values are never refined.
     """
     return tuple(name for name, values in spec.axes
-                 if name in Params._fields and name not in types.COUNT_PARAMS
+                 if name in PARAM_NAMES and name not in types.COUNT_PARAMS
                  and all(isinstance(v, float) for v in values))
 
 
