@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxherd import attackers, design, geometry, scenarios, sim, world
-from jaxherd.types import ESCORT, STRATEGIES, Config, make_params, strategy_weights
+from jaxherd.types import ESCORT, STRATEGIES, WEIGHT_PARAMS, Config, make_params, strategy_weights
 
 from conftest import keys_for
 
@@ -206,13 +206,13 @@ def test_strategy_draws_follow_the_weights():
     keys = keys_for(10_000, seed=21)
     codes = np.asarray(jax.jit(jax.vmap(lambda k: attackers.sample_traits(k, p).strategy))(keys))
     counts = np.bincount(codes, minlength=len(STRATEGIES))
-    w = np.array(list(weights.values()))
+    w = np.array([weights.get(name, 0.0) for name in WEIGHT_PARAMS])  # a new strategy: weight 0
     assert counts[STRATEGIES.index("otp")] == 0
     on = w > 0
     expected = 10_000 * w[on] / w.sum()
     assert np.sum((counts[on] - expected) ** 2 / expected) < CHI2_999_DF4, counts
     # The statistic rejects the draws against another set of weights.
-    other = 10_000 * np.array([1.0, 1.0, 1.0, 1.0, 1.0]) / 5
+    other = np.full(on.sum(), 10_000 / on.sum())
     assert np.sum((counts[on] - other) ** 2 / other) > CHI2_999_DF4
 
 

@@ -237,7 +237,7 @@ def test_strategy_frequencies_of_10000_worlds_match_the_weights(sampled, random_
     stat = np.sum((counts - expected) ** 2 / expected)
     assert stat < CHI2_999[len(STRATEGIES) - 1], (counts, expected)
     # The same test rejects weights the draws do not follow.
-    skew = np.array([3.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+    skew = np.where(np.arange(len(STRATEGIES)) == 0, 3.0, 1.0)
     wrong = WORLDS * skew / skew.sum()
     assert np.sum((counts - wrong) ** 2 / wrong) > CHI2_999[len(STRATEGIES) - 1]
 
