@@ -222,7 +222,7 @@ def test_sweep_records_no_escort_and_raises_a_bad_setting(tmp_path, starts, monk
     from jaxherd.adversary import worst_case
 
     _, start = starts["paper"]
-    spec = parse_spec({"sweep": {"episodes_per_cell": 1, "horizon": int(start.step) + 20,
+    spec = parse_spec({"sweep": {"episodes_per_cell": 1, "horizon": int(start.step) + 10,
                                  "adversary": {"method": "cem", "restarts": 2, "steps": 1, "segments": 1,
                                                "window": 15}}})
     plan = sweep.plan_sweep(spec)
