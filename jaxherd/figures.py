@@ -103,7 +103,7 @@ def episode_track(frames, obstacles, params: Params, config: Config) -> EpisodeT
     """Trim a recorded episode to its simulated periods and add the design values.
 
     Args:
-      frames: stacked :class:`jaxherd.sim.Frame` (``Config.record``).
+      frames: stacked :class:`jaxherd.sim.Frame` (:func:`jaxherd.batch.record_episode`).
       obstacles: the episode's :class:`jaxherd.types.Obstacles`.
       params: the episode's parameters.
       config: its static configuration.
