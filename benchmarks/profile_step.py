@@ -44,7 +44,7 @@ def kernel_profile(lanes: int = 64, periods: int = 25, reps: int = 20):
       and the number of distinct kernels the block runs.
     """
     cfg, p = Config(), make_params()
-    keys = jax.vmap(lambda e: batch.episode_key(0, 0, e))(np.arange(lanes))
+    keys = batch.episode_keys(0, 0, np.arange(lanes))
     vfull = jax.vmap(lambda k, s: sim.step(k, s, cfg, p))
     s = jax.vmap(lambda k: scenarios.paper_state(k, cfg, p))(keys)
     s = jax.jit(lambda s: jax.lax.fori_loop(0, 300, lambda _, s: vfull(keys, s), s))(s)  # into the escort

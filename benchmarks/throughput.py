@@ -48,7 +48,7 @@ from jaxherd.types import ESCORT, Config, make_params  # noqa: E402
 
 
 def keys_for(n, seed=0):
-    return jax.vmap(lambda e: batch.episode_key(seed, 0, e))(np.arange(n))
+    return batch.episode_keys(seed, 0, np.arange(n))
 
 
 def rollout_rate(n_batch, config, scenario, reps=1):

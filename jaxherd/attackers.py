@@ -44,15 +44,10 @@ class Traits(NamedTuple):
     headings: jax.Array  # [2] dash heading; feint alternates between the two [rad]
 
 
-def weights(params: Params):
-    """Strategy weights ``[len(STRATEGIES)]`` in the order of STRATEGIES (not normalised)."""
-    return params.weights
-
-
 def draw_strategy(u, params: Params):
     """Strategy code at uniform quantile ``u``: the inverse CDF of the normalised
     weights (a zero-weight strategy is never drawn)."""
-    cum = jnp.cumsum(weights(params))
+    cum = jnp.cumsum(params.weights)
     code = jnp.sum(cum <= u * cum[-1])
     return jnp.minimum(code, len(STRATEGIES) - 1).astype(jnp.int32)
 
@@ -73,7 +68,7 @@ def nominal_traits(params: Params) -> Traits:
     """A deterministic attacker: the heaviest strategy, mid-range R_e and speed, headings 0."""
     dtype = params.V_A.dtype
     return Traits(
-        strategy=jnp.argmax(weights(params)).astype(jnp.int32),
+        strategy=jnp.argmax(params.weights).astype(jnp.int32),
         escape_range=numerics.from_range(jnp.asarray(0.5, dtype), params.R_e),
         speed_fraction=numerics.from_range(jnp.asarray(0.5, dtype), params.att_speed),
         headings=jnp.zeros(2, dtype),

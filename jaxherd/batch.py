@@ -26,6 +26,11 @@ def episode_key(seed, cell, episode):
     return jax.random.fold_in(jax.random.fold_in(key, cell), episode)
 
 
+def episode_keys(seed, cell, episodes):
+    """The keys ``[E]`` of episodes ``episodes`` (an int array ``[E]``) of one cell (:func:`episode_key`)."""
+    return jax.vmap(lambda e: episode_key(seed, cell, e))(np.asarray(episodes))
+
+
 CPU_LANES = 64
 """Lanes (episodes stepped together in one vmapped block) on a CPU: their
 working set stays in cache (a plain vmap over thousands of episodes falls out of it)."""
@@ -38,6 +43,11 @@ def default_lanes(platform: str) -> int:
     """The lane count :func:`run_batch` uses on ``platform`` (``jax.devices()[0].platform``)
     unless told: :data:`CPU_LANES` on ``"cpu"``, :data:`ACCELERATOR_LANES` elsewhere."""
     return CPU_LANES if platform == "cpu" else ACCELERATOR_LANES
+
+
+def resolve_lanes(lanes: int | None) -> int:
+    """``lanes``, or :func:`default_lanes` of the default platform where None."""
+    return default_lanes(jax.default_backend()) if lanes is None else lanes
 
 BLOCK = 25
 """Control periods between two checks for ended episodes."""
@@ -176,7 +186,7 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
     Returns:
       A :class:`Summary` of ``[B]`` arrays.
     """
-    lanes = default_lanes(jax.default_backend()) if lanes is None else lanes
+    lanes = resolve_lanes(lanes)
     local = partial(_run_local, config=config, scenario=scenario, lanes=lanes)
     devices = jax.devices()
     if len(devices) == 1 or keys.shape[0] % len(devices):
@@ -204,7 +214,7 @@ def run_cell(scenario: str, config: Config, params: Params, episodes: int, seed:
     chunk = min(chunk, episodes)
     parts = []
     for start in range(0, episodes, chunk):
-        keys = jax.vmap(lambda e: episode_key(seed, cell, e))(np.arange(start, start + chunk))
+        keys = episode_keys(seed, cell, np.arange(start, start + chunk))
         summary = run_batch(keys, config, broadcast_params(params, chunk), scenario)
         parts.append({k: np.asarray(v) for k, v in summary._asdict().items()})
     return {k: np.concatenate([p[k] for p in parts])[:episodes] for k in parts[0]}
@@ -218,7 +228,7 @@ def broadcast_params(params: Params, batch: int) -> Params:
 def _lane_states(key, config: Config, params: Params, scenario: str, lanes: int | None):
     """One episode's key, parameters and initial state repeated over ``lanes`` lanes (None:
     :func:`default_lanes`)."""
-    lanes = default_lanes(jax.default_backend()) if lanes is None else lanes
+    lanes = resolve_lanes(lanes)
     keys = jnp.repeat(key[None], lanes, axis=0)
     lane_params = broadcast_params(params, lanes)
     states = jax.vmap(lambda k, p: scenarios.scenario_state(scenario, k, config, p))(keys, lane_params)

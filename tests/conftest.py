@@ -1,6 +1,5 @@
 """Shared fixtures: compiled functions are built once per session and shape."""
 
-import jax
 import numpy as np
 import pytest
 
@@ -22,7 +21,7 @@ def paper_params():
 
 def keys_for(n, seed=0, cell=0):
     """Sweep-style keys for episodes 0..n-1 of one cell."""
-    return jax.vmap(lambda e: batch.episode_key(seed, cell, e))(np.arange(n))
+    return batch.episode_keys(seed, cell, np.arange(n))
 
 
 @pytest.fixture(scope="session")

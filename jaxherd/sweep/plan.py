@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from jaxherd import scenarios, sim, validate
-from jaxherd.batch import default_lanes
+from jaxherd.batch import resolve_lanes
 from jaxherd.design import design
 from jaxherd.spec import DEFAULT_CHUNK_SIZE, Spec, traced_overrides
 from jaxherd.types import PARAM_DEFAULTS, PARAM_NAMES, Config, pack_params
@@ -210,7 +210,7 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | No
     validate.check_int("chunk_size", chunk_size)
     if lanes is not None:
         validate.check_int("lanes", lanes)
-    lanes = lanes or spec.lanes or default_lanes(jax.devices()[0].platform)
+    lanes = resolve_lanes(lanes or spec.lanes)
     cells = spec.cells()
     notes = []
     # An adaptive sweep's chunks hold one round of each cell.
