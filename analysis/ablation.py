@@ -100,8 +100,8 @@ def tracking(ablate: str, episodes: int, seed: int) -> dict:
     """
     config = Config(ablate=ablate)
     params = Scenario.resolve("paper").params()
-    keys = jax.vmap(lambda e: batch.episode_key(seed, 0, e))(np.arange(episodes))
-    frames = jax.vmap(lambda k: batch.record_episode(k, config, params, sub_batch=1)[2])(keys)
+    keys = batch.episode_keys(seed, 0, np.arange(episodes))
+    frames = jax.vmap(lambda k: batch.record_episode(k, config, params, lanes=1)[2])(keys)
     escorting = (frames.stage == ESCORT) & frames.alive  # [E, T]
     tau = (jnp.cumsum(escorting, axis=1) - 1) * config.dt
     per_frame = jax.vmap(jax.vmap(lambda f, t: edge_errors(f, t, config, params)))
