@@ -217,15 +217,27 @@ DRIVES = {"paper": _paper, "vertex": _vertex, "otp": _otp, "dash": _dash, "feint
 order of STRATEGIES (a strategy code indexes both)."""
 
 
-def escort_drive(situation: Situation):
-    """The unit escort drive ``[2]`` of the episode's strategy (every strategy is
-    evaluated; the episode's own is picked)."""
-    drives = jnp.stack([drive(situation) for drive in DRIVES.values()])
-    return drives[situation.traits.strategy]
+def escort_drive(situation: Situation, strategies: tuple = STRATEGIES):
+    """The unit escort drive ``[2]`` of the episode's strategy.
+
+    Only the ``strategies`` (static, a subset of STRATEGIES in its order:
+    ``Config.strategies``) are evaluated and the episode's own is picked; an
+    episode of another strategy gets the first of them (it cannot be drawn
+    where the subset holds every strategy of positive weight:
+    :func:`jaxherd.batch.specialised_config`).
+    """
+    if len(strategies) == 1:
+        return DRIVES[strategies[0]](situation)
+    drives = jnp.stack([DRIVES[name](situation) for name in strategies])
+    if strategies == STRATEGIES:  # the code is the row
+        return drives[situation.traits.strategy]
+    row = jnp.asarray([strategies.index(name) if name in strategies else 0 for name in STRATEGIES], jnp.int32)
+    return drives[row[situation.traits.strategy]]
 
 
 def attacker_velocity(x_A, x_D, slot, escorting, beacons, seg_vertex, seg_angle, seg_count,
-                      traits: Traits, x_P, obs_dist, obs_unit, params: Params):
+                      traits: Traits, x_P, obs_dist, obs_unit, params: Params,
+                      strategies: tuple = STRATEGIES):
     """Attacker velocity ``[2]`` of magnitude speed_fraction * V_A.
 
     Args:
@@ -237,11 +249,12 @@ def attacker_velocity(x_A, x_D, slot, escorting, beacons, seg_vertex, seg_angle,
       x_P: protected-area centre ``[2]``.
       obs_dist, obs_unit: the attacker's obstacle geometry ``[M]``, ``[M, 2]``
         (row 0 of :func:`jaxherd.world.agent_geometry`).
+      strategies: the strategies compiled (static; :func:`escort_drive`).
     """
     p = params
     f_ev, evading = evasion(x_A, x_D, traits.escape_range)
     situation = Situation(x_A, x_D, slot, beacons, seg_vertex, seg_angle, seg_count, traits, x_P, p)
-    drive = jnp.where(escorting, escort_drive(situation), numerics.unit_vector(x_P - x_A))
+    drive = jnp.where(escorting, escort_drive(situation, strategies), numerics.unit_vector(x_P - x_A))
     f_obs = world.repulsion(obs_dist, obs_unit, 1.0, p.att_avoid_range)
     wish = jnp.where(evading, numerics.unit_vector(f_ev), drive) + AVOID_WEIGHT * f_obs
     return traits.speed_fraction * p.V_A * numerics.unit_vector(wish)

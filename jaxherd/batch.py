@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 from typing import NamedTuple
 
@@ -13,7 +14,7 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from jaxherd import scenarios, sim
-from jaxherd.types import CAPTURE, ESCORT, OUTCOMES, Config, Obstacles, Params, State, Summary
+from jaxherd.types import CAPTURE, ESCORT, OUTCOMES, STRATEGIES, Config, Obstacles, Params, State, Summary
 
 
 def episode_key(seed, cell, episode):
@@ -48,6 +49,46 @@ def default_lanes(platform: str) -> int:
 def resolve_lanes(lanes: int | None) -> int:
     """``lanes``, or :func:`default_lanes` of the default platform where None."""
     return default_lanes(jax.default_backend()) if lanes is None else lanes
+
+
+def default_specialise(platform: str) -> bool:
+    """Whether a sweep and the single-episode programs run the step specialised
+    (:func:`specialised_config`) on ``platform`` unless told: not on ``"cpu"``, where
+    the specialised program was measured slower (docs/performance.md), and
+    elsewhere, where every lane otherwise does every strategy's arithmetic."""
+    return platform != "cpu"
+
+
+def resolve_specialise(specialise: bool | None) -> bool:
+    """``specialise``, or :func:`default_specialise` of the default platform where None."""
+    return default_specialise(jax.default_backend()) if specialise is None else bool(specialise)
+
+
+def specialised_config(config: Config, world: str, weights) -> Config:
+    """``config`` with the step specialised to what a run can draw.
+
+    ``Config.strategies`` becomes the strategies of positive weight in any row
+    of ``weights`` (``Params.weights``, ``[S]`` or ``[B, S]``, concrete) and
+    ``Config.obstacle_kinds`` the kinds world ``world`` can place
+    (:data:`jaxherd.scenarios.WORLD_KINDS`). The specialised step computes
+    the same controller; XLA fuses the smaller program differently, so its
+    results round differently in the last bits (tests/test_sim.py holds the
+    two to 1e-5 over one period).
+    """
+    drawn = np.any(np.asarray(weights) > 0, axis=tuple(range(np.ndim(weights) - 1)))
+    strategies = tuple(name for name, used in zip(STRATEGIES, drawn, strict=True) if used)
+    return dataclasses.replace(config, strategies=strategies or STRATEGIES,
+                               obstacle_kinds=scenarios.WORLD_KINDS[world])
+
+
+def run_config(config: Config, scenario: str, weights, specialise: bool | None = None) -> Config:
+    """The config a run of ``scenario`` (name or spec path) compiles: ``config``
+    specialised to ``weights`` and the scenario's world
+    (:func:`specialised_config`) where :func:`resolve_specialise` of
+    ``specialise`` says so, else ``config`` as given."""
+    if not resolve_specialise(specialise):
+        return config
+    return specialised_config(config, scenarios.Scenario.load(scenario).world, weights)
 
 BLOCK = 25
 """Control periods between two checks for ended episodes."""
@@ -198,7 +239,7 @@ def run_batch(keys, config: Config, params: Params, scenario: str = "paper",
 
 
 def run_cell(scenario: str, config: Config, params: Params, episodes: int, seed: int = 0, cell: int = 0,
-             chunk: int = 512) -> dict:
+             chunk: int = 512, specialise: bool | None = None) -> dict:
     """Episodes ``0 .. episodes - 1`` of one sweep cell, in compiled chunks.
 
     Args:
@@ -207,10 +248,13 @@ def run_cell(scenario: str, config: Config, params: Params, episodes: int, seed:
       params: one design (no batch axis), shared by every episode.
       episodes: how many episodes; keys :func:`episode_key` ``(seed, cell, e)``.
       chunk: episodes per :func:`run_batch` call (one compile for all chunks).
+      specialise: run the step specialised to the cell (:func:`run_config`;
+        None: as a sweep on this platform does).
 
     Returns:
       ``{field: np.ndarray [episodes]}`` for every :class:`Summary` field.
     """
+    config = run_config(config, scenario, params.weights, specialise)
     chunk = min(chunk, episodes)
     parts = []
     for start in range(0, episodes, chunk):
@@ -281,7 +325,7 @@ class EpisodeResult(NamedTuple):
 
 def simulate(scenario: str | scenarios.Scenario = "paper", seed: int = 0, cell: int = 0,
              episode_index: int = 0, config: Config | None = None, record: bool = False,
-             **overrides) -> EpisodeResult:
+             specialise: bool | None = None, **overrides) -> EpisodeResult:
     """Run one episode the way ``jaxherd run`` does.
 
     Args:
@@ -296,6 +340,8 @@ def simulate(scenario: str | scenarios.Scenario = "paper", seed: int = 0, cell: 
         :func:`record_episode`, whose trajectory equals the batch one up to
         rounding in the last bits); without it the recording program is not
         compiled or run.
+      specialise: run the step specialised to the episode's strategies and
+        world (:func:`run_config`; None: as a sweep on this platform does).
       **overrides: parameter values by :class:`Params` field name.
 
     Returns:
@@ -312,6 +358,7 @@ def simulate(scenario: str | scenarios.Scenario = "paper", seed: int = 0, cell: 
     config = Config() if config is None else config
     resolved = scenarios.Scenario.resolve(scenario, overrides, config.dt)
     params = resolved.params()
+    config = run_config(config, resolved.name, params.weights, specialise)
     key = episode_key(seed, cell, episode_index)
     summary = run_batch(key[None], config, broadcast_params(params, 1), resolved.name)
     start = reset_episode(key, config, params, resolved.name)

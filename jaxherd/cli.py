@@ -220,7 +220,7 @@ def cmd_sweep(args) -> int:
         validate.check_int("lanes", args.lanes, "--lanes")
     report = run_sweep(args.spec, args.out, chunk_size=args.chunk_size, overwrite=args.overwrite,
                        dry_run=args.dry_run, progress=not args.quiet, executor=args.executor,
-                       address=args.address, lanes=args.lanes)
+                       address=args.address, lanes=args.lanes, specialise=args.specialise)
     # With progress on, the header was printed before the run.
     print("\n".join(report.lines() if args.dry_run or args.quiet else report.results()))
     return 0
@@ -295,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lanes", type=int, default=None,
                    help="episodes stepped together on each device (default: the spec's [sweep] lanes, "
                    "else 64 on a CPU, 8192 on a GPU); a resume must use the same")
+    p.add_argument("--specialise", action=argparse.BooleanOptionalAction, default=None,
+                   help="compile each cell's step for its strategies and obstacle kinds only (default: the "
+                   "spec's [sweep] specialise, else off on a CPU, on elsewhere); a resume must use the same")
     p.add_argument("--overwrite", action="store_true", help="replace a sweep directory with another spec")
     p.add_argument("--dry-run", action="store_true",
                    help="plan it and time it (local) or count its tasks (ray); write nothing")

@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxherd import attackers, numerics, sim, validate, world, worlds
-from jaxherd.types import PARAM_DEFAULTS, Config, Obstacles, Params, State, make_params
+from jaxherd.types import OBSTACLE_KINDS, PARAM_DEFAULTS, Config, Obstacles, Params, State, make_params
 
 # (centre x, centre y, radius, amp x, amp y, omega, phase)
 PAPER_OBSTACLES = np.array([
@@ -109,6 +109,10 @@ def paper_state(key, config: Config, params: Params) -> State:
 
 WORLDS = {"paper": paper_state, "random": worlds.sample_world}
 """World builders by name: ``fn(key, config, params) -> State``."""
+
+WORLD_KINDS = {"paper": ("static", "sine"), "random": OBSTACLE_KINDS}
+"""The obstacle kinds each world builder can place (what a specialised step
+compiles: :func:`jaxherd.batch.specialised_config`)."""
 
 SPEC_DIR = Path(__file__).parent / "scenario_specs"
 SCENARIOS = {"paper": SPEC_DIR / "paper.toml", "random": SPEC_DIR / "random.toml"}

@@ -78,8 +78,8 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
     slot = capture.assign(config, x_D, targets, params.V_D)
     zero = jnp.zeros((), dtype)
     inf = jnp.asarray(jnp.inf, dtype)
-    centres = world.obstacle_centres(obstacles, zero)
-    centres_next = world.obstacle_centres(obstacles, jnp.asarray(config.dt, dtype))
+    centres = world.obstacle_centres(obstacles, zero, config.obstacle_kinds)
+    centres_next = world.obstacle_centres(obstacles, jnp.asarray(config.dt, dtype), config.obstacle_kinds)
     obs_dist, obs_unit = world.agent_geometry(x_A, x_D, centres, obstacles)
     return State(
         step=jnp.zeros((), jnp.int32), x_A=x_A, x_D=x_D,
@@ -252,7 +252,8 @@ def step_frame(key, state: State, config: Config, params: Params, u_A=None, esco
     traits = attackers.Traits(state.strategy, state.escape_range, state.speed_fraction, state.headings)
     if u_A is None:
         u_A = attackers.attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count,
-                                          traits, state.x_P, state.obs_dist[0], state.obs_unit[0], p)
+                                          traits, state.x_P, state.obs_dist[0], state.obs_unit[0], p,
+                                          config.strategies)
 
     J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
     J_hat = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], p.alpha_hat)
@@ -264,7 +265,7 @@ def step_frame(key, state: State, config: Config, params: Params, u_A=None, esco
     # The end-of-period centres were evaluated last period: carried, they are computed once, where
     # XLA would otherwise recompute every slot's closed form inside each test that reads one slot.
     centres1 = state.centres_next
-    centres2 = world.obstacle_centres(obs, (state.step + 2).astype(dtype) * dt)
+    centres2 = world.obstacle_centres(obs, (state.step + 2).astype(dtype) * dt, config.obstacle_kinds)
     obs_dist, obs_unit = world.agent_geometry(x_A1, x_D1, centres1, obs)
     outcome, s_end, judged = _judge(state, config, p, (x_A, x_D, c_F), (x_A1, x_D1, c_F1), centres1,
                                     escorting, dsn.eps_B, n_all)

@@ -3,14 +3,14 @@
 A spec has three tables::
 
     [sweep]                       # name, episodes_per_cell, seed, scenario, horizon, dt, duration,
-                                  # adversary, lanes, adaptive
+                                  # adversary, lanes, specialise, adaptive
     [axes]                        # name = [values...] or {start, stop, num}
     [fixed]                       # name = value
 
 Any :class:`jaxherd.types.Params` field, any static :class:`jaxherd.types.Config`
-field but ``record`` and ``M``, and ``strategy`` may be an axis or fixed. Every
-check raises :class:`SpecError`: one line naming the file, the key and what is
-allowed. Parsing touches no file but the spec itself.
+field but ``M`` and the derived ``strategies`` and ``obstacle_kinds``, and
+``strategy`` may be an axis or fixed. Every check raises :class:`SpecError`:
+one line naming the file, the key and what is allowed. Parsing touches no file but the spec itself.
 
 ``[sweep] adversary = {method = "adam", restarts = 64, steps = 200}`` (any
 field of :class:`jaxherd.adversary.AttackConfig`) also searches every cell's
@@ -28,6 +28,13 @@ threshold, then refines the grid where the decisions change
 is how the sweep runs, not what it computes, so it is not part of
 :attr:`Spec.hash`; the tables are bit-identical for one lane count on one
 platform, and the manifest records it.
+
+``[sweep] specialise = true`` runs each cell's step specialised to the
+strategies it can draw and its world's obstacle kinds
+(:func:`jaxherd.batch.specialised_config`; default
+:func:`jaxherd.batch.default_specialise` of the platform: off on a CPU). It
+too is how the sweep runs: the results round differently, the manifest
+records it and a resume must use the same.
 """
 
 from __future__ import annotations
@@ -49,8 +56,9 @@ from jaxherd.adversary import ATTACK_KEYS, AttackConfig, check_window
 from jaxherd.scenarios import SCENARIOS
 from jaxherd.types import PARAM_NAMES, Config
 
-# ``record`` is for single-episode figures; ``M`` is set by the scenario.
-STATIC_KEYS = tuple(f.name for f in dataclasses.fields(Config) if f.name not in ("record", "M"))
+# ``M`` is set by the scenario; the specialisation is derived (jaxherd.batch.specialised_config).
+STATIC_KEYS = tuple(f.name for f in dataclasses.fields(Config)
+                    if f.name not in ("M", "strategies", "obstacle_kinds"))
 """Config fields a spec may set (each distinct value compiles its own function)."""
 
 STRATEGIES = types.STRATEGIES
@@ -60,7 +68,7 @@ PARAM_KEYS = (*PARAM_NAMES, *STATIC_KEYS, "strategy")
 """Every key allowed in ``[axes]`` and ``[fixed]``."""
 
 SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "duration", "adversary",
-              "lanes", "adaptive")
+              "lanes", "specialise", "adaptive")
 """Keys allowed in ``[sweep]``."""
 
 DEFAULT_CHUNK_SIZE = 512
@@ -127,6 +135,7 @@ class Spec:
       origin: where the spec came from (a path, or ``"<dict>"``), for messages.
       adversary: the worst-case search run in every cell, or None.
       lanes: the ``[sweep] lanes`` setting (None: the platform default).
+      specialise: the ``[sweep] specialise`` setting (None: the platform default).
       adaptive: the sequential design (:class:`Adaptive`), or None for a uniform sweep.
     """
 
@@ -143,6 +152,7 @@ class Spec:
     adversary: AttackConfig | None = None
     duration: float | None = None
     lanes: int | None = None
+    specialise: bool | None = None
     adaptive: Adaptive | None = None
 
     @property
@@ -294,6 +304,9 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
             validate.check_int(key, value)
         except validate.ConfigError as err:
             fail(f"[sweep] {err}")
+    specialise = sweep.get("specialise")
+    if "specialise" in sweep and not isinstance(specialise, bool):
+        fail(f"[sweep] specialise: must be true or false, got {_show(specialise)}")
     name = sweep.get("name", default_name)
     if not isinstance(name, str) or not name:
         fail(f"[sweep] name: must be a non-empty string, got {_show(name)}")
@@ -340,7 +353,8 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
     spec = Spec(name=name, episodes_per_cell=episodes, seed=seed, scenario=scenario,
                 horizon=statics.get("horizon"), dt=statics.get("dt"), axes=tuple(axes), fixed=fixed,
                 source=source if source is not None else to_toml(raw).encode(), origin=origin,
-                adversary=adversary, duration=duration, lanes=lanes, adaptive=adaptive)
+                adversary=adversary, duration=duration, lanes=lanes, specialise=specialise,
+                adaptive=adaptive)
     if adaptive is not None:
         cells = sum(worst_case_cells(spec))
         if cells > validate.MAX_CELLS:

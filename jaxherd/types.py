@@ -66,6 +66,15 @@ class Config:
         ``"exact"`` or ``"hungarian"``.
       ablate: ``""`` (the corrected controller) or one of :data:`ABLATIONS`: the
         corrected controller with that one correction removed (for ablation studies).
+      strategies: the attacker strategies the step evaluates (a subset of
+        :data:`STRATEGIES`, in its order); default all.
+      obstacle_kinds: the obstacle motions the step evaluates (a subset of
+        :data:`OBSTACLE_KINDS`, in its order); default all.
+
+    ``strategies`` and ``obstacle_kinds`` specialise the step to what a run
+    can draw; :func:`jaxherd.batch.specialised_config` derives them from the
+    parameters and the world (the sweep planner, ``run_cell`` and the
+    single-episode programs call it), never the user.
     """
 
     N: int = 3
@@ -76,6 +85,8 @@ class Config:
     ppc_law: str | None = None
     assignment: str = "auto"
     ablate: str = ""
+    strategies: tuple = STRATEGIES
+    obstacle_kinds: tuple = OBSTACLE_KINDS
 
     def __post_init__(self):
         if self.N < 3:
@@ -95,6 +106,11 @@ class Config:
         if self.ablate and (self.ablate not in ABLATIONS or self.controller != "corrected"):
             raise ValueError(f"ablate must be one of {ABLATIONS}, with the corrected controller, "
                              f"got {self.ablate!r} with {self.controller!r}")
+        for field, names in (("strategies", STRATEGIES), ("obstacle_kinds", OBSTACLE_KINDS)):
+            value = getattr(self, field)
+            if not value or tuple(n for n in names if n in value) != value:
+                raise ValueError(f"{field} must be a non-empty subset of {names} in that order, "
+                                 f"got {value!r}")
 
     @property
     def law(self) -> str:

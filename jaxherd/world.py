@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from jaxherd import geometry, numerics
-from jaxherd.types import SINE, STATIC, Obstacles
+from jaxherd.types import OBSTACLE_KINDS, SINE, STATIC, Obstacles
 
 WAYPOINTS = 4  # waypoints per waypoint obstacle (the cycle has as many legs)
 
@@ -104,17 +104,19 @@ that kind (None: the slot stays at ``c0``), in the order of OBSTACLE_KINDS (a
 kind code indexes both)."""
 
 
-def obstacle_centres(obs: Obstacles, t):
+def obstacle_centres(obs: Obstacles, t, kinds: tuple = OBSTACLE_KINDS):
     """Obstacle centres at time ``t`` ``[M, 2]``, each by its kind (:data:`MOTIONS`).
 
-    Slots with no waypoints (``waypoints [M, 0, 2]``, as :func:`obstacles`
-    makes them for worlds without waypoint obstacles) skip that evaluation:
-    the shape is static, so the choice is made at trace time.
+    Only the motions of ``kinds`` (static: ``Config.obstacle_kinds``) are
+    evaluated; a slot of another kind stays at ``c0``. Slots with no
+    waypoints (``waypoints [M, 0, 2]``, as :func:`obstacles` makes them for
+    worlds without waypoint obstacles) skip that motion too: the shape is
+    static, so both choices are made at trace time.
     """
     kind = obs.kind[:, None]
     centres = obs.c0
     for code, (name, motion) in enumerate(MOTIONS.items()):
-        if motion is None or (name == "waypoint" and not obs.waypoints.shape[-2]):
+        if motion is None or name not in kinds or (name == "waypoint" and not obs.waypoints.shape[-2]):
             continue
         centres = jnp.where(kind == code, motion(obs, t), centres)
     return centres

@@ -300,3 +300,21 @@ def test_recorded_episodes_do_what_their_names_say(recorded):
                                for c in range(40)])
             free = np.stack([angle_between(v, heading(np.full(len(v), a))) for a in angles], axis=1)
             assert np.all((to_vertex < 1e-3) | (free.min(axis=1) < 1e-3))
+
+
+def test_a_specialised_drive_is_the_general_one_for_every_compiled_strategy(escort_cases):
+    # Eager, op by op (no fusion, so no rounding difference): a subset evaluates only
+    # its drives and picks the episode's own; a strategy outside it gets the subset's first.
+    c = {k: jnp.asarray(v[0] if v.ndim and k not in ("B", "t", "n") else v) for k, v in escort_cases.items()}
+    for code, name in enumerate(STRATEGIES):
+        traits = attackers.Traits(jnp.int32(code), jnp.float32(0.8), jnp.float32(c["speed"]),
+                                  jnp.asarray(c["headings"], jnp.float32))
+        s = attackers.Situation(jnp.asarray(c["x_A"], jnp.float32), jnp.asarray(c["x_D"], jnp.float32),
+                                c["slot"], jnp.asarray(c["B"], jnp.float32), c["vertex"],
+                                jnp.float32(c["angle"]), c["count"], traits, jnp.asarray([30.0, 5.0]), PARAMS)
+        general = np.asarray(attackers.escort_drive(s))
+        np.testing.assert_array_equal(attackers.escort_drive(s, (name,)), general)
+        pair = ("vertex", "feint")
+        want = general if name in pair else np.asarray(attackers.escort_drive(s, ("vertex",)))
+        np.testing.assert_array_equal(attackers.escort_drive(s, pair), want)
+    assert not np.allclose(want, attackers.escort_drive(s, ("feint",)))  # the two differ here

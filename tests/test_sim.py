@@ -273,3 +273,46 @@ def test_escort_only_step_is_the_whole_step_in_the_escort_stage(paper_config, pa
         s = a
     geom = jax.vmap(lambda s: world.agent_geometry(s.x_A, s.x_D, s.centres, s.obstacles))(s)
     np.testing.assert_allclose(s.obs_dist, geom[0], rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("scenario, weights", [("paper", {}), ("random", {"w_paper": 0.0, "w_dash": 0.0})])
+def test_the_specialised_step_is_the_general_one_to_rounding(scenario, weights):
+    # The specialised step evaluates only the drawn strategies and the world's obstacle kinds;
+    # from any state (capture and escort stage) one period agrees with the general step to
+    # rounding (XLA fuses the smaller program differently), discrete leaves exactly.
+    params = scenarios.scenario_params(scenario, **weights)
+    general = Config()
+    special = batch.specialised_config(general, scenarios.Scenario.load(scenario).world, params.weights)
+    assert special.strategies == (("paper",) if scenario == "paper" else ("vertex", "otp", "feint", "goal"))
+    assert special.obstacle_kinds == (("static", "sine") if scenario == "paper" else general.obstacle_kinds)
+    keys = keys_for(64, seed=3)
+    steps = {cfg: jax.jit(jax.vmap(lambda k, s, cfg=cfg: sim.step(k, s, cfg, params))) for cfg in (general, special)}
+    s = jax.vmap(lambda k: scenarios.scenario_state(scenario, k, general, params))(keys)
+    stages = set()
+    for period in range(300):
+        a = steps[general](keys, s)
+        if period % 15 == 0:
+            b = steps[special](keys, s)
+            for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+                if jnp.issubdtype(x.dtype, jnp.floating):
+                    np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
+                else:
+                    np.testing.assert_array_equal(x, y)
+            stages |= set(np.asarray(s.stage[s.alive]).tolist())
+        s = a
+    assert stages == {0, 1}  # both stages were compared
+
+
+def test_a_config_specialises_to_a_subset_in_table_order():
+    assert Config(strategies=("vertex", "goal")).strategies == ("vertex", "goal")
+    for field, value in (("strategies", ()), ("strategies", ("goal", "vertex")), ("strategies", ("bogus",)),
+                         ("obstacle_kinds", ("sine", "static")), ("strategies", ["paper"])):
+        with pytest.raises(ValueError, match=f"{field} must be a non-empty subset"):
+            Config(**{field: value})
+    # Derived from the weights: any row's positive weight counts; none at all falls back to every strategy.
+    w = np.zeros((3, 6), np.float32)
+    w[1, 4] = w[2, 0] = 0.5
+    assert batch.specialised_config(Config(), "paper", w).strategies == ("paper", "feint")
+    assert batch.specialised_config(Config(), "paper", np.zeros(6)).strategies == Config().strategies
+    assert batch.run_config(Config(), "paper", w, specialise=False) == Config()
+    assert batch.run_config(Config(), "random", w, specialise=True).obstacle_kinds == Config().obstacle_kinds

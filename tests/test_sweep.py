@@ -314,6 +314,40 @@ def test_lanes_are_recorded_bit_identical_and_a_resume_must_use_them(tmp_path, c
                    "resume with --lanes 8 or pass --overwrite\n")
 
 
+SPECIALISED_SPEC = {"sweep": {"name": "special", "episodes_per_cell": 4, "seed": 3, "horizon": 300, "lanes": 8},
+                   "axes": {"alpha_hat": [0.65, 0.8]}, "fixed": {"strategy": "vertex"}}
+
+
+def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_path, capsys):
+    # The planner specialises each cell to its own strategies (a strategy axis: one group each)
+    # and its world's obstacle kinds; only where asked on a CPU, where the general step is faster.
+    mixed = parse_spec({**SPECIALISED_SPEC, "axes": {"strategy": ["paper", "vertex"]}, "fixed": {}})
+    assert len(sweep.plan_sweep(mixed).groups) == 1
+    groups = sweep.plan_sweep(mixed, specialise=True).groups
+    assert [(g.config.strategies, g.config.obstacle_kinds, list(g.cells)) for g in groups] == [
+        (("paper",), ("static", "sine"), [0]), (("vertex",), ("static", "sine"), [1])]
+
+    path = tmp_path / "special.toml"
+    path.write_text(to_toml(SPECIALISED_SPEC))
+    report = sweep.run_sweep(path, tmp_path / "a", chunk_size=8, specialise=True)
+    assert report.lines()[1].endswith("8 lanes per device, specialised step")
+    manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    assert manifest["specialised"] is True and manifest["spec_hash"] == load_spec(path).hash  # how, not what
+    episodes, _ = tables(tmp_path / "a")
+    for _, row in episodes.iloc[[0, 5]].iterrows():
+        again = sweep.replay(row, lanes=8, specialise=True)
+        assert again["strategy"] == "vertex"
+        for name in sweep.SUMMARY_COLUMNS:
+            assert again[name] == row[name], name
+
+    # Resuming with the general step would mix two programs' bits: refused.
+    capsys.readouterr()
+    assert cli.main(sweep_argv(path, tmp_path / "a", 8, "--no-specialise")) == 2
+    assert capsys.readouterr().err == (
+        f"jaxherd: error: --out {tmp_path / 'a'}: was run with the specialised step, this run uses the other; "
+        "resume with --specialise or pass --overwrite\n")
+
+
 def test_dry_run_plans_and_writes_nothing(base, spec_path, tmp_path, capsys):
     argv = ["sweep", str(spec_path), "--dry-run", "--chunk-size", "8", "--out", str(tmp_path / "n")]
     assert cli.main(argv) == 0

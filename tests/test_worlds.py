@@ -320,3 +320,16 @@ def test_cli_runs_a_random_world_names_the_strategy_and_replays_it(tmp_path, cap
     assert cli.main(["run", "--scenario", str(tmp_path / "missing.toml")]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "--scenario" in err and "missing.toml" in err
+
+
+def test_specialised_motions_leave_the_other_kinds_at_their_start(sampled):
+    obs = jax.tree.map(lambda x: x[:64], sampled.obstacles)
+    t = 7.3
+    general = np.asarray(jax.vmap(world.obstacle_centres, in_axes=(0, None))(obs, t))
+    some = np.asarray(jax.vmap(lambda o: world.obstacle_centres(o, t, ("static", "sine")))(obs))
+    kind = np.asarray(obs.kind)
+    moving = np.isin(kind, (BOUNCE, WAYPOINT))
+    assert moving.any() and (kind == SINE).any()
+    np.testing.assert_array_equal(some[~moving], general[~moving])
+    np.testing.assert_array_equal(some[moving], np.asarray(obs.c0)[moving])
+    assert not np.allclose(general[moving], np.asarray(obs.c0)[moving])

@@ -75,6 +75,11 @@ def existing_chunks(out, plan: Plan, overwrite: bool) -> set:
     if lanes != plan.lanes:
         raise SweepDirError(f"--out {out}: was run with {lanes} lanes, this run uses {plan.lanes}; "
                             f"resume with --lanes {lanes} or pass --overwrite")
+    specialised = old.get("specialised", False)  # every sweep before the option ran the general step
+    if specialised != plan.specialised:
+        step, flag = ("specialised", "--specialise") if specialised else ("general", "--no-specialise")
+        raise SweepDirError(f"--out {out}: was run with the {step} step, this run uses the other; "
+                            f"resume with {flag} or pass --overwrite")
     parse = parse_chunk_name if plan.spec.adaptive is None else parse_round_chunk_name
     return {p.name for p in (out / "episodes").glob("part-*.parquet") if parse(plan, p.name)}
 
@@ -93,7 +98,7 @@ def clear(out) -> None:
 
 
 def start_manifest(out, plan: Plan, chunks_done: int, executor: str) -> dict:
-    """Start (or continue) ``manifest.json``: versions, devices, spec hash, chunks, lanes.
+    """Start (or continue) ``manifest.json``: versions, devices, spec hash, chunks, lanes, specialisation.
 
     An adaptive sweep's episode and chunk totals depend on its decisions: null."""
     uniform = plan.spec.adaptive is None
@@ -108,7 +113,8 @@ def start_manifest(out, plan: Plan, chunks_done: int, executor: str) -> dict:
         spec_name=plan.spec.name, spec_hash=plan.spec.hash, jaxherd=jaxherd.__version__, jax=jax.__version__,
         jaxlib=jaxlib.__version__,
         platform=dev.platform, device_kind=dev.device_kind, platform_version=dev.client.platform_version,
-        devices=jax.device_count(), chunk_size=plan.chunk_size, lanes=plan.lanes, cells=plan.spec.num_cells,
+        devices=jax.device_count(), chunk_size=plan.chunk_size, lanes=plan.lanes,
+        specialised=plan.specialised, cells=plan.spec.num_cells,
         episodes=plan.spec.num_episodes if uniform else None,
         chunks_total=plan.num_tasks() if uniform else None, chunks_done=chunks_done,
         started=old.get("started", run["started"]), ended=None, runs=[*old.get("runs", []), run],

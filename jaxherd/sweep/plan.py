@@ -24,10 +24,10 @@ import numpy as np
 import pandas as pd
 
 from jaxherd import scenarios, sim, validate
-from jaxherd.batch import resolve_lanes
+from jaxherd.batch import resolve_lanes, resolve_specialise, specialised_config
 from jaxherd.design import design
 from jaxherd.spec import DEFAULT_CHUNK_SIZE, Spec, traced_overrides
-from jaxherd.types import PARAM_DEFAULTS, PARAM_NAMES, Config, pack_params
+from jaxherd.types import PARAM_DEFAULTS, PARAM_NAMES, WEIGHT_PARAMS, Config, pack_params
 
 REPLAY_STATICS = ("N", "controller", "horizon", "dt")
 """Static settings written in every row, so any row can be replayed (and the
@@ -84,6 +84,9 @@ class Plan:
       lanes: episodes stepped together on each device
         (:func:`jaxherd.batch.run_batch`'s ``lanes``); the tables are
         bit-identical for one lane count on one platform.
+      specialised: each cell's step is specialised to its strategies and its
+        world's obstacle kinds (:func:`jaxherd.batch.specialised_config`; the groups
+        are split by them); recorded in the manifest like ``lanes``.
       values: each cell's spec values (list index = cell index).
       round: the adaptive round this plan runs (None: every cell's
         ``episodes_per_cell`` episodes, a uniform sweep).
@@ -97,6 +100,7 @@ class Plan:
     params: dict
     notes: list
     lanes: int
+    specialised: bool = False
     values: list = dataclasses.field(default_factory=list)
     round: Round | None = None
 
@@ -160,7 +164,7 @@ class Plan:
         (new cell indices; the old cells, groups and chunk size kept)."""
         levels = [*self.cells["level"], *([level] * len(values))]
         return _build(self.spec, [*self.values, *values], levels, self.chunk_size, self.num_devices,
-                      self.lanes, list(self.notes))
+                      self.lanes, self.specialised, list(self.notes))
 
 
 def chunk_name(group: int, chunk: int) -> str:
@@ -191,7 +195,8 @@ def parse_chunk_name(plan: Plan, name: str):
     return (group, int(m[2])) if int(m[2]) < plan.num_chunks(group) else None
 
 
-def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | None = None) -> Plan:
+def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | None = None,
+               specialise: bool | None = None) -> Plan:
     """Group a spec's cells by static config and fix the chunk size and the lane count.
 
     The chunk size is capped at the largest group (so a small sweep does not
@@ -203,6 +208,9 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | No
       lanes: episodes stepped together on each device; None takes the spec's
         ``[sweep] lanes``, else :func:`jaxherd.batch.default_lanes` of this
         process's platform.
+      specialise: specialise each cell's step (:attr:`Plan.specialised`);
+        None takes the spec's ``[sweep] specialise``, else
+        :func:`jaxherd.batch.default_specialise` of this process's platform.
 
     Raises:
       jaxherd.validate.ConfigError: a chunk size or lane count out of range.
@@ -211,33 +219,41 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | No
     if lanes is not None:
         validate.check_int("lanes", lanes)
     lanes = resolve_lanes(lanes or spec.lanes)
+    specialised = resolve_specialise(spec.specialise if specialise is None else specialise)
     cells = spec.cells()
     notes = []
     # An adaptive sweep's chunks hold one round of each cell.
     per_cell = spec.episodes_per_cell if spec.adaptive is None else min(spec.adaptive.round,
                                                                         spec.adaptive.max_episodes)
-    largest = max(len(g) for g in _by_config(spec, cells).values()) * per_cell
+    largest = max(len(g) for g in _by_config(spec, cells, specialised).values()) * per_cell
     size = min(chunk_size, largest)
     devices = jax.device_count()
     rounded = -(-size // devices) * devices
     if rounded != size:
         notes.append(f"chunk size rounded up from {size} to {rounded}, a multiple of the {devices} devices")
-    return _build(spec, cells, [0] * len(cells), rounded, devices, lanes, notes)
+    return _build(spec, cells, [0] * len(cells), rounded, devices, lanes, specialised, notes)
 
 
-def _by_config(spec: Spec, cells: list) -> dict:
-    """Static config -> its cell indices, in order of first appearance."""
+def _by_config(spec: Spec, cells: list, specialised: bool) -> dict:
+    """Static config -> its cell indices, in order of first appearance; each
+    cell's config specialised to its weights and world where ``specialised``."""
+    scenario = scenarios.Scenario.load(spec.scenario)
     by_config = {}
     for c, values in enumerate(cells):
-        by_config.setdefault(spec.config(values), []).append(c)
+        config = spec.config(values)
+        if specialised:
+            overrides = traced_overrides(values, fixed=scenario.fixed)
+            weights = [overrides.get(w, PARAM_DEFAULTS[w]) for w in WEIGHT_PARAMS]
+            config = specialised_config(config, scenario.world, weights)
+        by_config.setdefault(config, []).append(c)
     return by_config
 
 
 def _build(spec: Spec, cells: list, levels: list, chunk_size: int, devices: int, lanes: int,
-           notes: list) -> Plan:
+           specialised: bool, notes: list) -> Plan:
     """The plan of ``cells`` (each cell's spec values; an adaptive sweep's at their refinement ``levels``)."""
     groups = [Group(i, cfg, np.asarray(idx, np.int64))
-              for i, (cfg, idx) in enumerate(_by_config(spec, cells).items())]
+              for i, (cfg, idx) in enumerate(_by_config(spec, cells, specialised).items())]
     fixed = scenarios.Scenario.load(spec.scenario).fixed
     overrides = [traced_overrides(v, fixed=fixed) for v in cells]
     params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
@@ -246,7 +262,7 @@ def _build(spec: Spec, cells: list, levels: list, chunk_size: int, devices: int,
     if spec.adaptive is not None:
         table["level"] = np.asarray(levels, np.int64)
     return Plan(spec, groups, chunk_size, devices, table,
-                {f: v.astype(np.float32) for f, v in params.items()}, notes, lanes, cells)
+                {f: v.astype(np.float32) for f, v in params.items()}, notes, lanes, specialised, cells)
 
 
 def _cell_table(spec: Spec, cells: list, groups: list, params: dict) -> pd.DataFrame:

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxherd.batch import broadcast_params, episode_key, run_batch
+from jaxherd.batch import broadcast_params, episode_key, run_batch, run_config
 from jaxherd.spec import STATIC_KEYS, traced_overrides
 from jaxherd.sweep.plan import REPLAY_STATICS
 from jaxherd.types import OUTCOMES, PARAM_NAMES, STRATEGIES, Config, Summary, make_params
 
 
-def replay(row, lanes: int | None = None) -> dict:
+def replay(row, lanes: int | None = None, specialise: bool | None = None) -> dict:
     """Simulate one episodes-table row again, bit for bit.
 
     The row's episode (its key from ``seed``, ``cell`` and ``episode`` alone)
@@ -22,6 +22,8 @@ def replay(row, lanes: int | None = None) -> dict:
         ``dt``, ...) and the traced parameters by name.
       lanes: the sweep's lane count (its manifest's ``lanes``); None:
         :func:`jaxherd.batch.default_lanes`, what a sweep uses unless told.
+      specialise: whether the sweep's step was specialised (its manifest's
+        ``specialised``); None: :func:`jaxherd.batch.default_specialise`.
 
     Returns:
       ``{summary field: numpy scalar}`` with ``outcome`` and ``strategy`` as names.
@@ -31,6 +33,7 @@ def replay(row, lanes: int | None = None) -> dict:
     if not any(k.startswith("w_") for k in values):  # the drawn strategy, one-hot: the same draw
         values["strategy"] = row["strategy"]
     params = make_params(**traced_overrides(values, row["scenario"]))
+    config = run_config(config, row["scenario"], params.weights, specialise)
     key = episode_key(int(row["seed"]), int(row["cell"]), int(row["episode"]))
     summary = run_batch(key[None], config, broadcast_params(params, 1), row["scenario"], lanes=lanes)
     out = {f: np.asarray(getattr(summary, f))[0] for f in Summary._fields}

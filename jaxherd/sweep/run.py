@@ -42,6 +42,7 @@ class SweepReport:
       devices: e.g. ``"2 x cpu"``, or ``"Ray tasks (local cluster)"``.
       notes: remarks such as a rounded chunk size.
       lanes: episodes stepped together on each device.
+      specialised: whether each cell's step is specialised (:attr:`jaxherd.sweep.plan.Plan.specialised`).
       estimate_s: estimated run time (local dry run only).
       tasks: Ray tasks the run submits (Ray dry run only).
       wall_s: time this call took (real run only).
@@ -62,6 +63,7 @@ class SweepReport:
     devices: str
     notes: list
     lanes: int
+    specialised: bool = False
     estimate_s: float | None = None
     tasks: int | None = None
     wall_s: float | None = None
@@ -87,7 +89,8 @@ class SweepReport:
                    f"confidence, {a.refine} refinement level(s)",
                    f"worst case: {levels} cells x {a.max_episodes} = {self.episodes} episodes"]
         out.append(f"{self.compiles} static group(s) (one compile each), {at_most}{self.chunks_total} "
-                   f"chunks of {self.chunk_size} on {self.devices}, {self.lanes} lanes per device")
+                   f"chunks of {self.chunk_size} on {self.devices}, {self.lanes} lanes per device"
+                   + (", specialised step" if self.specialised else ""))
         out += [f"note: {n}" for n in self.notes]
         if self.chunks_done:
             of = "" if a is not None else f" of {self.chunks_total}"
@@ -124,7 +127,7 @@ class SweepReport:
 
 def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overwrite: bool = False,
               dry_run: bool = False, progress=False, executor="local", address: str | None = None,
-              lanes: int | None = None) -> SweepReport:
+              lanes: int | None = None, specialise: bool | None = None) -> SweepReport:
     """Run (or resume) a sweep and write its tables.
 
     Args:
@@ -146,6 +149,11 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
       lanes: episodes stepped together on each device (static; None: the
         spec's ``[sweep] lanes``, else :func:`jaxherd.batch.default_lanes` of
         this platform). Recorded in the manifest; a resume must use the same.
+      specialise: run each cell's step specialised to its strategies and its
+        world's obstacle kinds (:func:`jaxherd.batch.specialised_config`; None: the
+        spec's ``[sweep] specialise``, else
+        :func:`jaxherd.batch.default_specialise` of this platform). Recorded
+        in the manifest; a resume must use the same.
 
     Returns:
       A :class:`SweepReport`; after a real run its ``table`` is the cells table.
@@ -175,14 +183,14 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
         except OSError as err:
             raise SweepDirError(f"--out {out}: cannot create a directory there ({err.strerror})") from None
     runner = executors.resolve(executor, address)
-    plan = plan_sweep(spec, chunk_size, lanes)
+    plan = plan_sweep(spec, chunk_size, lanes, specialise)
     done = existing_chunks(out, plan, overwrite) if out is not None else set()
     adaptive = spec.adaptive is not None
     worst = worst_case_chunks(plan) if adaptive else None
     report = SweepReport(spec.name, out, spec.num_cells,
                          worst_case_episodes(spec) if adaptive else spec.num_episodes, len(plan.groups),
                          plan.chunk_size, sum(worst.values()) if adaptive else plan.num_tasks(), len(done), 0,
-                         runner.describe(), plan.notes, plan.lanes, adaptive=spec.adaptive,
+                         runner.describe(), plan.notes, plan.lanes, plan.specialised, adaptive=spec.adaptive,
                          worst_cells=worst_case_cells(spec) if adaptive else None)
     if dry_run:  # counts only: a dry run never lists the chunks
         if isinstance(runner, executors.LocalExecutor):
