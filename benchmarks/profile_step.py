@@ -35,15 +35,15 @@ def cost(fn, *args):
     return int(analysis.get("flops", 0)), int(analysis.get("transcendentals", 0))
 
 
-def kernel_profile(lanes: int = 64, periods: int = 25, reps: int = 20):
-    """Per-kernel time of one compiled block of the escort-only step.
+def kernel_profile(lanes: int = 64, periods: int = 25, reps: int = 20, config: Config | None = None):
+    """Per-kernel time of one compiled block of the escort-only step (of ``config``, default ``Config()``).
 
     Returns:
       ``(rows, total_us, kernels)``: rows ``(kernel, us per period, calls per
       period, what)`` slowest first, the kernels' summed time per period [us]
       and the number of distinct kernels the block runs.
     """
-    cfg, p = Config(), make_params()
+    cfg, p = config or Config(), make_params()
     keys = batch.episode_keys(0, 0, np.arange(lanes))
     vfull = jax.vmap(lambda k, s: sim.step(k, s, cfg, p))
     s = jax.vmap(lambda k: scenarios.paper_state(k, cfg, p))(keys)
@@ -80,8 +80,11 @@ def main():
     print("|---|---|---|---|")
     for name, us, _, op in rows[:12]:
         print(f"| {name} | {us:.1f} | {100 * us / total:.0f} % | {op} |")
-    print()
     cfg, p = Config(), make_params()
+    special = batch.specialised_config(cfg, "paper", p.weights)
+    _, total, kernels = kernel_profile(config=special)
+    print(f"\nThe same block specialised to the paper scenario (strategies {special.strategies}, "
+          f"obstacle kinds {special.obstacle_kinds}): {kernels} fused kernels, {total:.0f} us per period\n")
     key = batch.episode_key(0, 0, 0)
     s = scenarios.paper_state(key, cfg, p)
     dsn = design.design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, cfg.N)
@@ -95,6 +98,9 @@ def main():
          "capture stage: both stages' work"),
         ("escort-only step", cost(lambda k, s: sim.step(k, s, cfg, p, escort_only=True), key, s),
          "escort stage, as run_batch steps it"),
+        ("escort-only step, specialised",
+         cost(lambda k, s: sim.step(k, s, special, p, escort_only=True), key, s),
+         "one strategy, static and sine motion (batch.specialised_config)"),
         ("assignment (N! = 6 permutations)",
          cost(lambda x, t: capture.assign(cfg, x, t, p.V_D), s.x_D, targets),
          "capture only; needed at pursuit-circle events"),

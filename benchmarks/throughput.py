@@ -65,7 +65,8 @@ def rollout_rate(n_batch, config, scenario, reps=1):
         out = jax.block_until_ready(compiled(keys, params))
         best = min(best, time.perf_counter() - t0)
     alive = int(np.asarray(out.steps).sum())
-    return dict(batch=n_batch, N=config.N, M=config.M, scenario=scenario,
+    step = "general" if config.strategies == Config().strategies else "specialised"
+    return dict(batch=n_batch, N=config.N, M=config.M, scenario=scenario, step=step,
                 alive_steps_per_s=alive / best, seconds=best, compile_s=compile_s,
                 mean_steps=alive / n_batch,
                 success=float(np.mean(np.asarray(out.outcome) == 0)))
@@ -183,6 +184,9 @@ def main():
     for b in batches:
         rows.append(rollout_rate(b, Config(), "paper"))
         print(f"  batch {b}: {rows[-1]['alive_steps_per_s'] / 1e6:.3f} M alive env-steps/s", file=sys.stderr)
+    # The step specialised to the paper scenario's one strategy and two obstacle kinds.
+    special = batch.specialised_config(Config(), "paper", scenarios.scenario_params("paper").weights)
+    rows.append(rollout_rate(4096, special, "paper"))
     if not quick:
         for n, m in ((5, 8), (8, 8), (3, 16)):
             rows.append(rollout_rate(4096, Config(N=n, M=m), "paper"))
@@ -195,7 +199,7 @@ def main():
     saving = early_exit_saving(Config())
     sweep_row = sweep_command_rate()
     kernels, kernel_us, kernel_count = kernel_profile()
-    ref_row = next(r for r in rows if r["batch"] == 4096 and r["N"] == 3 and r["M"] == 8)
+    ref_row = reference_row(rows)
     result = dict(
         machine=dict(platform=platform.platform(), processor=platform.processor(),
                      cpus=os.cpu_count(), devices=[str(d) for d in jax.devices()],
@@ -227,11 +231,16 @@ def numpy_baseline(config, n):
     return total / seconds
 
 
+def reference_row(rows):
+    """The row the targets are for: paper, N = 3, M = 8, batch 4,096, the general step."""
+    return next(x for x in rows if (x["batch"], x["N"], x["M"], x["step"]) == (4096, 3, 8, "general"))
+
+
 def markdown(r):
-    lines = ["| scenario | N | M | batch | alive env-steps/s | compile [s] | mean steps | success |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| scenario | N | M | batch | step | alive env-steps/s | compile [s] | mean steps | success |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for x in r["rollouts"]:
-        lines.append(f"| {x['scenario']} | {x['N']} | {x['M']} | {x['batch']} | "
+        lines.append(f"| {x['scenario']} | {x['N']} | {x['M']} | {x['batch']} | {x['step']} | "
                      f"{x['alive_steps_per_s'] / 1e6:.3f} M | {x['compile_s']:.1f} | "
                      f"{x['mean_steps']:.0f} | {x['success']:.3f} |")
     lines.append("")
@@ -257,7 +266,7 @@ def markdown(r):
               "the slowest:", "",
               "| kernel | us per period | computes |", "|---|---|---|"]
     lines += [f"| {t['kernel']} | {t['us_per_period']:.1f} | {t['computes']} |" for t in k["top"]]
-    ref = next(x for x in r["rollouts"] if x["batch"] == 4096 and x["N"] == 3 and x["M"] == 8)
+    ref = reference_row(r["rollouts"])
     targets = [
         ("rollout >= 3 M alive env-steps/s", f"{ref['alive_steps_per_s'] / 1e6:.2f} M",
          ref["alive_steps_per_s"] >= 3e6),

@@ -286,7 +286,8 @@ def test_the_specialised_step_is_the_general_one_to_rounding(scenario, weights):
     assert special.strategies == (("paper",) if scenario == "paper" else ("vertex", "otp", "feint", "goal"))
     assert special.obstacle_kinds == (("static", "sine") if scenario == "paper" else general.obstacle_kinds)
     keys = keys_for(64, seed=3)
-    steps = {cfg: jax.jit(jax.vmap(lambda k, s, cfg=cfg: sim.step(k, s, cfg, params))) for cfg in (general, special)}
+    steps = {cfg: jax.jit(jax.vmap(lambda k, s, cfg=cfg: sim.step(k, s, cfg, params)))
+             for cfg in (general, special)}
     s = jax.vmap(lambda k: scenarios.scenario_state(scenario, k, general, params))(keys)
     stages = set()
     for period in range(300):

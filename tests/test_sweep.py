@@ -314,7 +314,8 @@ def test_lanes_are_recorded_bit_identical_and_a_resume_must_use_them(tmp_path, c
                    "resume with --lanes 8 or pass --overwrite\n")
 
 
-SPECIALISED_SPEC = {"sweep": {"name": "special", "episodes_per_cell": 4, "seed": 3, "horizon": 300, "lanes": 8},
+SPECIALISED_SPEC = {"sweep": {"name": "special", "episodes_per_cell": 4, "seed": 3, "horizon": 300,
+                              "lanes": 8},
                    "axes": {"alpha_hat": [0.65, 0.8]}, "fixed": {"strategy": "vertex"}}
 
 
@@ -344,8 +345,8 @@ def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_pa
     capsys.readouterr()
     assert cli.main(sweep_argv(path, tmp_path / "a", 8, "--no-specialise")) == 2
     assert capsys.readouterr().err == (
-        f"jaxherd: error: --out {tmp_path / 'a'}: was run with the specialised step, this run uses the other; "
-        "resume with --specialise or pass --overwrite\n")
+        f"jaxherd: error: --out {tmp_path / 'a'}: was run with the specialised step, "
+        "this run uses the other; resume with --specialise or pass --overwrite\n")
 
 
 def test_dry_run_plans_and_writes_nothing(base, spec_path, tmp_path, capsys):
