@@ -2,7 +2,7 @@
 
     python benchmarks/profile_step.py
 
-Prints two markdown tables:
+Prints three markdown tables:
 
 - the kernels of one compiled block of the escort-only step (64 lanes, 25
   periods, as :func:`jaxherd.batch.run_batch` steps an escort), timed with
@@ -10,7 +10,9 @@ Prints two markdown tables:
   the operation each computes (its root in the optimised HLO);
 - XLA's HLO cost analysis of the whole step and of its parts: flops and
   transcendental operations per env-step (counts the compiler's cost model
-  assigns, not seconds).
+  assigns, not seconds);
+- one force (the attacker's evasion) computed in the step's layout and with
+  the lane axis minor: nanoseconds per lane and iteration.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import gzip
 import json
 import re
 import tempfile
+import time
 
 import jax
 import jax.numpy as jnp
@@ -70,6 +73,49 @@ def kernel_profile(lanes: int = 64, periods: int = 25, reps: int = 20, config: C
     calls = reps * periods
     rows = [(k, v / calls, count[k] / calls, what[k]) for k, v in total.most_common()]
     return rows, sum(total.values()) / calls, len(rows)
+
+
+def layout_costs(lanes: int = 64, iterations: int = 200, reps: int = 50):
+    """ns per lane and iteration of one force (the attacker's evasion from N = 3
+    defenders) in two layouts: vmapped per-lane code on ``[lanes, N, 2]`` arrays,
+    as the step is written, and whole-batch code on coordinate arrays ``[N, lanes]``
+    with the lane axis minor (structure of arrays)."""
+    n, reach = 3, 0.8
+
+    def per_lane(a, d):
+        diff = a - d
+        r = jnp.sqrt(jnp.sum(diff * diff, -1) + 1e-12)
+        mag = jnp.where(r < reach, (1 / r - 1 / reach) / r**2, 0.0)
+        return jnp.sum(mag[:, None] * diff / r[:, None], 0)
+
+    def lane_minor(ax, ay, dx, dy):
+        ex, ey = ax - dx, ay - dy
+        r = jnp.sqrt(ex * ex + ey * ey + 1e-12)
+        mag = jnp.where(r < reach, (1 / r - 1 / reach) / r**2, 0.0)
+        return jnp.sum(mag * ex / r, 0), jnp.sum(mag * ey / r, 0)
+
+    def aos(a, d):
+        return a + 1e-3 * jax.vmap(per_lane)(a, d), d
+
+    def soa(ax, ay, dx, dy):
+        fx, fy = lane_minor(ax, ay, dx, dy)
+        return ax + 1e-3 * fx, ay + 1e-3 * fy, dx, dy
+
+    rng = np.random.default_rng(0)
+    a = jnp.asarray(rng.normal(size=(lanes, 2)), jnp.float32)
+    d = jnp.asarray(rng.normal(size=(lanes, n, 2)), jnp.float32)
+    out = {}
+    for name, body, args in (("[lanes, N, 2], vmapped", aos, (a, d)),
+                             ("[N, lanes] coordinates", soa, (a[:, 0], a[:, 1], d[..., 0].T, d[..., 1].T))):
+        loop = jax.jit(lambda *c, body=body: jax.lax.fori_loop(0, iterations, lambda _, c: body(*c), c))
+        jax.block_until_ready(loop(*args))
+        best = np.inf
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            jax.block_until_ready(loop(*args))
+            best = min(best, time.perf_counter() - t0)
+        out[name] = 1e9 * best / (iterations * lanes)
+    return out
 
 
 def main():
@@ -131,6 +177,9 @@ def main():
     print("|---|---|---|---|")
     for name, (flops, trans), note in rows:
         print(f"| {name} | {flops} | {trans} | {note} |")
+    print("\n| one force, 64 lanes, layout | ns per lane and iteration |\n|---|---|")
+    for name, ns in layout_costs().items():
+        print(f"| {name} | {ns:.1f} |")
 
 
 if __name__ == "__main__":
