@@ -54,7 +54,7 @@ def resolve_lanes(lanes: int | None) -> int:
 def default_specialise(platform: str) -> bool:
     """Whether a sweep and the single-episode programs run the step specialised
     (:func:`specialised_config`) on ``platform`` unless told: not on ``"cpu"``, where
-    the specialised program was measured slower (docs/performance.md), and
+    the specialised program was measured no faster (docs/performance.md), and
     elsewhere, where every lane otherwise does every strategy's arithmetic."""
     return platform != "cpu"
 

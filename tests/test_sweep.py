@@ -321,7 +321,7 @@ SPECIALISED_SPEC = {"sweep": {"name": "special", "episodes_per_cell": 4, "seed":
 
 def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_path, capsys):
     # The planner specialises each cell to its own strategies (a strategy axis: one group each)
-    # and its world's obstacle kinds; only where asked on a CPU, where the general step is faster.
+    # and its world's obstacle kinds; on a CPU only where asked (the general step is no slower there).
     mixed = parse_spec({**SPECIALISED_SPEC, "axes": {"strategy": ["paper", "vertex"]}, "fixed": {}})
     assert len(sweep.plan_sweep(mixed).groups) == 1
     groups = sweep.plan_sweep(mixed, specialise=True).groups
