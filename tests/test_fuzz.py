@@ -29,7 +29,8 @@ BAD_INT = st.one_of(HUGE, st.integers(max_value=-1), WRONG, st.floats(allow_nan=
 
 VALID = {
     "sweep": {"episodes_per_cell": st.integers(1, 3), "seed": st.integers(0, 2**32 - 1),
-              "horizon": st.integers(1, 2**24), "dt": st.floats(0.001, 0.1), "lanes": st.integers(1, 2**20)},
+              "horizon": st.integers(1, 2**24), "dt": st.floats(0.001, 0.1), "lanes": st.integers(1, 2**20),
+              "specialise": st.booleans()},
     "axes": {"K_p": st.lists(st.floats(1.1, 3.0), min_size=1, max_size=2, unique=True),
              "alpha_hat": st.lists(st.floats(0.45, 0.9), min_size=1, max_size=2, unique=True)},
     "fixed": {"eps_P": st.floats(0.5, 2.0), "V_A": st.floats(0.5, 1.5), "N": st.integers(3, 8)},
@@ -39,6 +40,7 @@ BAD = {
     ("sweep", "seed"): st.one_of(st.integers(2**32, 2**80), st.integers(max_value=-1), WRONG),
     ("sweep", "horizon"): st.one_of(st.integers(2**24 + 1, 2**80), st.integers(max_value=0), WRONG),
     ("sweep", "lanes"): st.one_of(st.integers(2**20 + 1, 2**80), st.integers(max_value=0), WRONG),
+    ("sweep", "specialise"): st.one_of(st.integers(), st.text(max_size=8), st.just([]), st.floats()),
     # dt is bounded by eps_P / V_A, at most 2.0 / 0.5 = 4 s for the valid values above.
     ("sweep", "dt"): st.one_of(st.floats(4.5, 1e300), st.floats(max_value=0.0), WRONG),
     ("axes", "K_p"): st.one_of(st.just([]), st.fixed_dictionaries(

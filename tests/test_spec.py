@@ -229,6 +229,7 @@ def test_missing_spec_file(tmp_path, capsys):
     (["--lanes", "0"], "--lanes: must be an integer in [1, 1048576]"),
     (["--lanes", "2000000"], "--lanes: must be an integer in [1, 1048576]"),
     (["--lanes", "eight"], "argument --lanes: invalid int value: 'eight'"),
+    (["--specialise=yes"], "argument --specialise/--no-specialise: ignored explicit argument 'yes'"),
     ([], "--out DIR is required"),
 ])
 def test_bad_sweep_arguments(argv, message, tmp_path, capsys):
