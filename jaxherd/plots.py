@@ -259,12 +259,18 @@ def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | No
             ax.set_xlabel(_label(x))
         for ax in grid[:, 0]:
             ax.set_ylabel(_label(y))
-        fig.colorbar(mesh, ax=grid, label=_label(metric), shrink=0.9)
-        fig.legend(handles=list(handles.values()), loc="outside lower center", ncols=2 if width >= 5.5 else 1)
-        fig.suptitle(_title(metric, pooled, agg.attrs["pooled_medians"]))
-        if out is not None:
-            fig.savefig(out, dpi=200)
+        title = _title(metric, pooled, agg.attrs["pooled_medians"])
+        _finish(fig, grid, mesh, metric, handles, width, title, out)
     return fig
+
+
+def _finish(fig, axes, mesh, metric, handles, width, title, out):
+    """Colour bar, legend and title of a heatmap figure; saved to ``out`` when given."""
+    fig.colorbar(mesh, ax=axes, label=_label(metric), shrink=0.9)
+    fig.legend(handles=list(handles.values()), loc="outside lower center", ncols=2 if width >= 5.5 else 1)
+    fig.suptitle(title)
+    if out is not None:
+        fig.savefig(out, dpi=200)
 
 
 def _title(metric: str, pooled: list, medians) -> str:
@@ -298,22 +304,16 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
         r = row._asdict()
         j, i = iy[r[y]], ix[r[x]]
         Z[j, i], n[j, i] = r[metric], r["n"]
-    ax.set_facecolor("0.85")
-    cmap = plt.get_cmap(MARGIN_CMAP if metric in MARGIN_METRICS else CMAP)
-    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), cmap=cmap, vmin=vmin, vmax=vmax, shading="flat")
+    mesh, cmap = _colour_mesh(ax, xe, ye, Z, metric, vmin, vmax)
     rate = metric in RATE_METRICS
+    digits = 3 if metric in MARGIN_METRICS else (2 if rate or metric in SHARE_METRICS else 0)
     if rate:
         lo, hi = wilson_interval(np.rint(np.nan_to_num(Z) * n), np.where(n > 0, n, np.nan))
     for j in range(len(ys)):
         for i in range(len(xs)):
             if n[j, i] == 0 or not np.isfinite(Z[j, i]):
                 continue
-            shade = cmap((Z[j, i] - vmin) / (vmax - vmin) if vmax > vmin else 0.5)
-            luminance = 0.2126 * shade[0] + 0.7152 * shade[1] + 0.0722 * shade[2]
-            digits = 3 if metric in MARGIN_METRICS else (2 if rate or metric in SHARE_METRICS else 0)
-            text = f"{Z[j, i]:.{digits}f}"
-            ax.text(xc[i], yc[j], f"{text}\n{n[j, i]}", ha="center", va="center", fontsize=7,
-                    linespacing=1.0, color="k" if luminance > 0.45 else "w")
+            _cell_label(ax, xc[i], yc[j], Z[j, i], n[j, i], digits, cmap, vmin, vmax)
             if rate and (hi[j, i] - lo[j, i]) / 2 > CI_HALF_WIDTH:
                 ax.add_patch(Rectangle((xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j], fill=False,
                                        hatch="////", ec="0.35", lw=0))
@@ -334,6 +334,26 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
     _ticks(ax.set_xticks, src[x], xc, xs)
     _ticks(ax.set_yticks, src[y], yc, ys)
     return mesh
+
+
+def _colour_mesh(ax, xe, ye, Z, metric, vmin, vmax):
+    """A panel's coloured squares ``Z`` between the edges ``xe``, ``ye`` (grey where NaN).
+
+    Returns:
+      ``(mesh, cmap)``.
+    """
+    ax.set_facecolor("0.85")
+    cmap = plt.get_cmap(MARGIN_CMAP if metric in MARGIN_METRICS else CMAP)
+    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), cmap=cmap, vmin=vmin, vmax=vmax, shading="flat")
+    return mesh, cmap
+
+
+def _cell_label(ax, x, y, value, n, digits, cmap, vmin, vmax, fontsize=7):
+    """A square's value and episode count at ``(x, y)``: black on light colours, white on dark ones."""
+    shade = cmap((value - vmin) / (vmax - vmin) if vmax > vmin else 0.5)
+    luminance = 0.2126 * shade[0] + 0.7152 * shade[1] + 0.0722 * shade[2]
+    ax.text(x, y, f"{value:.{digits}f}\n{n}", ha="center", va="center", fontsize=fontsize,
+            linespacing=1.0, color="k" if luminance > 0.45 else "w")
 
 
 def _theory(ax, src, x, y, xe, ye, handles):
@@ -386,9 +406,7 @@ def _adaptive_heatmap(df, axes, x, y, metric, facet, out):
     with plt.rc_context(PAPER_RC):
         fig, ax = plt.subplots(figsize=(width, height), constrained_layout=True)
         handles = {}
-        ax.set_facecolor("0.85")
-        cmap = plt.get_cmap(MARGIN_CMAP if metric in MARGIN_METRICS else CMAP)
-        mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), cmap=cmap, vmin=vmin, vmax=vmax, shading="flat")
+        mesh, cmap = _colour_mesh(ax, xe, ye, Z, metric, vmin, vmax)
         if len(gu) > 1 and len(gv) > 1 and D.min() < 0 < D.max():
             cs = ax.contour(xc, yc, D, levels=[0.0], colors="w", linewidths=1.2)
             cs.set(path_effects=[pe.withStroke(linewidth=2.4, foreground="k")])
@@ -407,8 +425,7 @@ def _adaptive_heatmap(df, axes, x, y, metric, facet, out):
         for i in np.flatnonzero(~refined):
             value = df[metric].iloc[i]
             if np.isfinite(value):
-                ax.text(cx[i], cy[i], f"{value:.{digits}f}\n{df['n'].iloc[i]}", ha="center", va="center",
-                        fontsize=6, linespacing=1.0, color="k" if value > 0.5 * (vmin + vmax) else "w")
+                _cell_label(ax, cx[i], cy[i], value, df["n"].iloc[i], digits, cmap, vmin, vmax, fontsize=6)
         _theory(ax, df, x, y, xe, ye, handles)
         _ticks(ax.set_xticks, base[x], _to_data(np.arange(len(xs), dtype=np.float64), xs, _numeric(base[x])),
                xs)
@@ -416,12 +433,8 @@ def _adaptive_heatmap(df, axes, x, y, metric, facet, out):
                ys)
         ax.set_xlabel(_label(x))
         ax.set_ylabel(_label(y))
-        fig.colorbar(mesh, ax=ax, label=_label(metric), shrink=0.9)
-        fig.legend(handles=list(handles.values()), loc="outside lower center", ncols=2 if width >= 5.5 else 1)
-        fig.suptitle(f"{_label(metric)}\nadaptive sweep: {len(df)} cells ({int(refined.sum())} refined), "
-                     "each at its own resolution")
-        if out is not None:
-            fig.savefig(out, dpi=200)
+        _finish(fig, ax, mesh, metric, handles, width, f"{_label(metric)}\nadaptive sweep: {len(df)} cells "
+                f"({int(refined.sum())} refined), each at its own resolution", out)
     return fig
 
 
