@@ -129,14 +129,14 @@ def check_value(name: str, value) -> None:
               and value[0] <= value[1] and (not whole or all(float(v).is_integer() for v in value)))
         if not ok:
             raise ConfigError(f"{name}: must be a{whole} number in {describe(name)} or a range [lo, hi] "
-                             f"of them with lo <= hi, got {value!r}")
+                              f"of them with lo <= hi, got {value!r}")
         return
     if not _is_number(value):
         kind = " or a range [lo, hi]" if name in RANGE_PARAMS else ""
         raise ConfigError(f"{name}: must be a{whole} number in {describe(name)}{kind}, got {value!r}")
     if not _in_range(name, value) or (whole and not float(value).is_integer()):
         raise ConfigError(f"{name}: must be{' a whole number' if whole else ''} in {describe(name)}, "
-                         f"got {value!r}")
+                          f"got {value!r}")
 
 
 def bounds(value) -> tuple[float, float]:
@@ -164,13 +164,13 @@ def check_relations(values: dict, dt: float | None = None) -> None:
     merged = {**PARAM_DEFAULTS, **values}
     if not merged["V_A"] < merged["V_D"]:
         raise ConfigError(f"V_A: must be below V_D = {merged['V_D']:g} (the defenders must be faster), "
-                         f"got {merged['V_A']:g}")
+                          f"got {merged['V_A']:g}")
     if not merged["hold_min"] <= merged["hold_max"]:
         raise ConfigError(f"hold_min: must be <= hold_max = {merged['hold_max']:g}, "
-                         f"got {merged['hold_min']:g}")
+                          f"got {merged['hold_min']:g}")
     if not sum(merged[w] for w in WEIGHT_PARAMS) > 0:
         raise ConfigError(f"{WEIGHT_PARAMS[0]}: the strategy weights {', '.join(WEIGHT_PARAMS)} "
-                         "must not all be 0")
+                          "must not all be 0")
     lo, hi = merged["arena_lo"], merged["arena_hi"]
     if not (hi[0] > lo[0] and hi[1] > lo[1]):
         raise ConfigError(f"arena_hi: must be above arena_lo = {list(lo)} on both axes, got {list(hi)}")
@@ -194,7 +194,7 @@ def check_period(dt: float, values: dict) -> None:
     bound = merged["eps_P"] / merged["V_A"]
     if not dt <= bound:
         raise ConfigError(f"dt: must be at most eps_P / V_A = {bound:.4g} s (one period may not carry "
-                         f"the attacker across the pursuit circle), got {dt:g}")
+                          f"the attacker across the pursuit circle), got {dt:g}")
 
 
 def check_random_world(values: dict) -> None:
@@ -210,10 +210,10 @@ def check_random_world(values: dict) -> None:
     T_lo, A_lo = bounds(merged["T_dist"])[0], bounds(merged["A_dist"])[0]
     if not T_lo > r_P + r_T:
         raise ConfigError(f"T_dist: its low end must exceed r_P + r_T = {r_P + r_T:g} at most "
-                         f"(the areas must not overlap), got {T_lo:g}")
+                          f"(the areas must not overlap), got {T_lo:g}")
     if not A_lo > r_P:
         raise ConfigError(f"A_dist: its low end must exceed r_P = {r_P:g} at most (the attacker "
-                         f"starts outside the protected area), got {A_lo:g}")
+                          f"starts outside the protected area), got {A_lo:g}")
     lo, hi = merged["arena_lo"], merged["arena_hi"]
     half = min(hi[0] - lo[0], hi[1] - lo[1]) / 2
     need = {"r_static": bounds(merged["r_static"])[1],
@@ -222,7 +222,7 @@ def check_random_world(values: dict) -> None:
         if not size < half:
             extra = " + sine_amp" if name == "r_moving" else ""
             raise ConfigError(f"{name}: its high end{extra} must be below half the arena's "
-                             f"smaller side ({half:g}), got {size:g}")
+                              f"smaller side ({half:g}), got {size:g}")
 
 
 INTEGERS = {

@@ -65,7 +65,7 @@ class AttackConfig:
                 raise ConfigError(f"{name}: must be an integer >= 1, got {value!r}")
         if self.method == "cem" and self.restarts < 2:
             raise ConfigError(f"restarts: the cross-entropy method needs a population >= 2, "
-                             f"got {self.restarts}")
+                              f"got {self.restarts}")
         for name in ("clearance", "contact_weight"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:

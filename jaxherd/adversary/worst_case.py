@@ -33,7 +33,7 @@ def check_window(acfg: AttackConfig, config: Config) -> None:
     """
     if acfg.window >= config.horizon:
         raise ConfigError(f"window: {acfg.window} periods must end before the episode horizon "
-                         f"{config.horizon} (and after the capture stage)")
+                          f"{config.horizon} (and after the capture stage)")
 
 
 def attack(scenario: str | scenarios.Scenario = "paper", acfg: AttackConfig | None = None,
@@ -107,7 +107,7 @@ def attack_design(scenario: str, params: Params, acfg: AttackConfig | None = Non
                        "before its escort started: nothing to attack")
     if int(start.step) + acfg.window >= config.horizon:
         raise ConfigError(f"horizon: capture took {int(start.step)} periods; the attack window of "
-                         f"{acfg.window} must end before the episode horizon {config.horizon}")
+                          f"{acfg.window} must end before the episode horizon {config.horizon}")
     found = search(key, start, config, params, acfg, key if search_key is None else search_key)
     replayed = replay_attack(found.theta, key, start, config, params, acfg)[0]
     summary = summary_of(replayed, found, acfg)
