@@ -65,7 +65,8 @@ def rollout_rate(n_batch, config, scenario, reps=1):
         out = jax.block_until_ready(compiled(keys, params))
         best = min(best, time.perf_counter() - t0)
     alive = int(np.asarray(out.steps).sum())
-    step = "general" if config.strategies == Config().strategies else "specialised"
+    general = (config.strategies, config.obstacle_kinds) == (Config().strategies, Config().obstacle_kinds)
+    step = "general" if general else "specialised"
     return dict(batch=n_batch, N=config.N, M=config.M, scenario=scenario, step=step,
                 alive_steps_per_s=alive / best, seconds=best, compile_s=compile_s,
                 mean_steps=alive / n_batch,

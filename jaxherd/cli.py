@@ -112,7 +112,8 @@ def _episode(args, record: bool):
     _check_episode_flags(args)
     scenario = _scenario(args, {**_parse_set(args.set), **_design_overrides(args)})
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)  # checks both
-    return config, simulate(scenario, args.seed, args.cell, args.episode, config, record=record)
+    return config, simulate(scenario, args.seed, args.cell, args.episode, config, record=record,
+                            specialise=args.specialise)
 
 
 def cmd_figure(args) -> int:
@@ -239,6 +240,12 @@ def _add_episode_flags(p):
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
 
 
+def _add_specialise_flag(p, default: str):
+    p.add_argument("--specialise", action=argparse.BooleanOptionalAction, default=None,
+                   help=f"compile the step for the strategies and obstacle kinds drawn only "
+                   f"(default: {default})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jaxherd", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -250,12 +257,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="simulate one episode")
     _add_episode_flags(p)
+    _add_specialise_flag(p, "off on a CPU, on elsewhere")
     p.add_argument("--plot", metavar="FILE", help="save a trajectory figure")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("figure", help="the paper's Section V figures of one episode (see docs/figures.md)")
     _add_episode_flags(p)
+    _add_specialise_flag(p, "off on a CPU, on elsewhere")
     p.add_argument("--out", metavar="DIR", default="figures", help="output directory (default figures/)")
     p.add_argument("--frames", type=int, default=150, help="frames of the GIF (default 150)")
     p.add_argument("--attack", metavar="FILE", help="replay a saved worst-case attack (attack.json) instead")
@@ -295,9 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lanes", type=int, default=None,
                    help="episodes stepped together on each device (default: the spec's [sweep] lanes, "
                    "else 64 on a CPU, 8192 on a GPU); a resume must use the same")
-    p.add_argument("--specialise", action=argparse.BooleanOptionalAction, default=None,
-                   help="compile each cell's step for its strategies and obstacle kinds only (default: the "
-                   "spec's [sweep] specialise, else off on a CPU, on elsewhere); a resume must use the same")
+    _add_specialise_flag(p, "the spec's [sweep] specialise, else off on a CPU, on elsewhere; "
+                         "a resume must use the same")
     p.add_argument("--overwrite", action="store_true", help="replace a sweep directory with another spec")
     p.add_argument("--dry-run", action="store_true",
                    help="plan it and time it (local) or count its tasks (ray); write nothing")

@@ -286,22 +286,30 @@ def test_the_specialised_step_is_the_general_one_to_rounding(scenario, weights):
     assert special.strategies == (("paper",) if scenario == "paper" else ("vertex", "otp", "feint", "goal"))
     assert special.obstacle_kinds == (("static", "sine") if scenario == "paper" else general.obstacle_kinds)
     keys = keys_for(64, seed=3)
-    steps = {cfg: jax.jit(jax.vmap(lambda k, s, cfg=cfg: sim.step(k, s, cfg, params)))
-             for cfg in (general, special)}
+    steps = {(cfg, esc): jax.jit(jax.vmap(lambda k, s, cfg=cfg, esc=esc: sim.step(k, s, cfg, params,
+                                                                                escort_only=esc)))
+             for cfg in (general, special) for esc in (False, True)}
     s = jax.vmap(lambda k: scenarios.scenario_state(scenario, k, general, params))(keys)
-    stages = set()
+    stages, escort_only_compared = set(), False
     for period in range(300):
-        a = steps[general](keys, s)
+        a = steps[general, False](keys, s)
         if period % 15 == 0:
-            b = steps[special](keys, s)
-            for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-                if jnp.issubdtype(x.dtype, jnp.floating):
-                    np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
-                else:
-                    np.testing.assert_array_equal(x, y)
+            # The whole step, and on the lanes in the escort stage the escort-only step run_batch takes.
+            escorting = np.asarray(s.stage == ESCORT)
+            pairs = [(a, steps[special, False](keys, s), np.ones_like(escorting))]
+            if escorting.any():
+                pairs.append((steps[general, True](keys, s), steps[special, True](keys, s), escorting))
+            for want, got, lanes in pairs:
+                for x, y in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
+                    x, y = np.asarray(x)[lanes], np.asarray(y)[lanes]
+                    if jnp.issubdtype(x.dtype, jnp.floating):
+                        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
+                    else:
+                        np.testing.assert_array_equal(x, y)
             stages |= set(np.asarray(s.stage[s.alive]).tolist())
+            escort_only_compared = escort_only_compared or len(pairs) == 2
         s = a
-    assert stages == {0, 1}  # both stages were compared
+    assert stages == {0, 1} and escort_only_compared
 
 
 def test_a_config_specialises_to_a_subset_in_table_order():
@@ -316,4 +324,5 @@ def test_a_config_specialises_to_a_subset_in_table_order():
     assert batch.specialised_config(Config(), "paper", w).strategies == ("paper", "feint")
     assert batch.specialised_config(Config(), "paper", np.zeros(6)).strategies == Config().strategies
     assert batch.run_config(Config(), "paper", w, specialise=False) == Config()
-    assert batch.run_config(Config(), "random", w, specialise=True).obstacle_kinds == Config().obstacle_kinds
+    assert batch.run_config(Config(N=4), "paper", w, specialise=True) == Config(
+        N=4, strategies=("paper", "feint"), obstacle_kinds=("static", "sine"))

@@ -30,7 +30,7 @@ from jaxherd import io as jio
 from jaxherd.batch import run_batch, simulate
 from jaxherd.design import design_report
 from jaxherd.spec import load_spec, parse_spec, to_toml
-from jaxherd.types import OUTCOMES, Config
+from jaxherd.types import OUTCOMES, STRATEGIES, Config
 
 SPEC = """\
 [sweep]
@@ -316,14 +316,14 @@ def test_lanes_are_recorded_bit_identical_and_a_resume_must_use_them(tmp_path, c
 
 SPECIALISED_SPEC = {"sweep": {"name": "special", "episodes_per_cell": 4, "seed": 3, "horizon": 300,
                               "lanes": 8},
-                   "axes": {"alpha_hat": [0.65, 0.8]}, "fixed": {"strategy": "vertex"}}
+                   "axes": {"alpha_hat": [0.65, 0.8]}, "fixed": {"w_vertex": 1.0}}  # with w_paper = 1
 
 
-def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_path, capsys):
+def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_path, capsys, monkeypatch):
     # The planner specialises each cell to its own strategies (a strategy axis: one group each)
-    # and its world's obstacle kinds; on a CPU only where asked (the general step is no slower there).
+    # and its world's obstacle kinds, when asked.
     mixed = parse_spec({**SPECIALISED_SPEC, "axes": {"strategy": ["paper", "vertex"]}, "fixed": {}})
-    assert len(sweep.plan_sweep(mixed).groups) == 1
+    assert [g.config for g in sweep.plan_sweep(mixed, specialise=False).groups] == [Config(horizon=300)]
     groups = sweep.plan_sweep(mixed, specialise=True).groups
     assert [(g.config.strategies, g.config.obstacle_kinds, list(g.cells)) for g in groups] == [
         (("paper",), ("static", "sine"), [0]), (("vertex",), ("static", "sine"), [1])]
@@ -335,11 +335,26 @@ def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_pa
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
     assert manifest["specialised"] is True and manifest["spec_hash"] == load_spec(path).hash  # how, not what
     episodes, _ = tables(tmp_path / "a")
-    for _, row in episodes.iloc[[0, 5]].iterrows():
-        again = sweep.replay(row, lanes=8, specialise=True)
-        assert again["strategy"] == "vertex"
+    assert set(episodes["strategies"]) == {"paper,vertex"}
+    assert set(episodes["obstacle_kinds"]) == {"static,sine"}
+    assert set(episodes["strategy"]) == {"paper", "vertex"}  # both drawn
+
+    # Every row replays bit for bit, with the program its cell compiled (not the drawn strategy's alone).
+    compiled, real = [], sweep.reproduce.run_batch
+
+    def spy(keys, config, *args, **kwargs):
+        compiled.append(config)
+        return real(keys, config, *args, **kwargs)
+    monkeypatch.setattr(sweep.reproduce, "run_batch", spy)
+    for _, row in episodes.iterrows():
+        again = sweep.replay(row, lanes=8)
+        assert again["strategy"] == row["strategy"]
         for name in sweep.SUMMARY_COLUMNS:
             assert again[name] == row[name], name
+    assert set(compiled) == {Config(horizon=300, strategies=("paper", "vertex"),
+                                    obstacle_kinds=("static", "sine"))}
+    with pytest.raises(ValueError, match="strategies: jaxherd run cannot set it"):
+        sweep.replay_command(episodes.iloc[0])
 
     # Resuming with the general step would mix two programs' bits: refused.
     capsys.readouterr()
@@ -397,6 +412,13 @@ def test_replay_command():
                           "--set alpha_hat=0.55 --set x_P=[5.0,21.0]")
     args = cli.build_parser().parse_args(short.split()[1:])
     assert (args.horizon, args.dt) == (200, 0.1)
+    # A row whose strategy the scenario's weights would not draw for sure gets the one-hot weights
+    # of its drawn strategy (the same draw from the same key): a strategy cell, or a random world's mix.
+    for scenario, drawn in (("paper", "vertex"), ("random", "paper")):
+        command = sweep.replay_command({**row, "scenario": scenario, "strategy": drawn})
+        given = cli._parse_set(cli.build_parser().parse_args(command.split()[1:]).set)
+        weights = {k: v for k, v in given.items() if k.startswith("w_")}
+        assert weights == {f"w_{s}": float(s == drawn) for s in STRATEGIES}
 
 
 def test_plan_theory_guarantee_and_derived_design():

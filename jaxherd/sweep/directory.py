@@ -67,6 +67,12 @@ def existing_chunks(out, plan: Plan, overwrite: bool) -> set:
     if old.get("spec_hash") != plan.spec.hash:
         raise SweepDirError(f"--out {out}: holds a different sweep ({old.get('spec_name')!r}, another spec); "
                             "pass --overwrite (overwrite=True) to replace it or choose another directory")
+    # First: the other step splits the groups, so it changes the chunk size too.
+    specialised = old.get("specialised", False)  # every sweep before the option ran the general step
+    if specialised != plan.specialised:
+        step, flag = ("specialised", "--specialise") if specialised else ("general", "--no-specialise")
+        raise SweepDirError(f"--out {out}: was run with the {step} step, this run uses the other; "
+                            f"resume with {flag} or pass --overwrite")
     if old.get("chunk_size") != plan.chunk_size:
         size = old.get("chunk_size")
         raise SweepDirError(f"--out {out}: was run with chunk size {size}, this run uses {plan.chunk_size}; "
@@ -75,11 +81,6 @@ def existing_chunks(out, plan: Plan, overwrite: bool) -> set:
     if lanes != plan.lanes:
         raise SweepDirError(f"--out {out}: was run with {lanes} lanes, this run uses {plan.lanes}; "
                             f"resume with --lanes {lanes} or pass --overwrite")
-    specialised = old.get("specialised", False)  # every sweep before the option ran the general step
-    if specialised != plan.specialised:
-        step, flag = ("specialised", "--specialise") if specialised else ("general", "--no-specialise")
-        raise SweepDirError(f"--out {out}: was run with the {step} step, this run uses the other; "
-                            f"resume with {flag} or pass --overwrite")
     parse = parse_chunk_name if plan.spec.adaptive is None else parse_round_chunk_name
     return {p.name for p in (out / "episodes").glob("part-*.parquet") if parse(plan, p.name)}
 

@@ -33,6 +33,10 @@ REPLAY_STATICS = ("N", "controller", "horizon", "dt")
 """Static settings written in every row, so any row can be replayed (and the
 ones ``jaxherd run`` can set: :func:`jaxherd.sweep.replay_command`)."""
 
+SPECIALISED_COLUMNS = ("strategies", "obstacle_kinds")
+"""What a specialised sweep compiled for each cell (:func:`jaxherd.batch.specialised_config`),
+written in every row as comma-joined names, so that a replay runs the same program."""
+
 DERIVED = ("eps_D", "eps_B", "V_B")
 """The design of every cell (:func:`jaxherd.design.design`), in the cells table."""
 
@@ -258,15 +262,16 @@ def _build(spec: Spec, cells: list, levels: list, chunk_size: int, devices: int,
     overrides = [traced_overrides(v, fixed=fixed) for v in cells]
     params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
               for f in PARAM_NAMES}
-    table = _cell_table(spec, cells, groups, params)
+    table = _cell_table(spec, cells, groups, params, specialised)
     if spec.adaptive is not None:
         table["level"] = np.asarray(levels, np.int64)
     return Plan(spec, groups, chunk_size, devices, table,
                 {f: v.astype(np.float32) for f, v in params.items()}, notes, lanes, specialised, cells)
 
 
-def _cell_table(spec: Spec, cells: list, groups: list, params: dict) -> pd.DataFrame:
-    """Per-cell parameters by spec name, the replay statics, derived design and theory flags."""
+def _cell_table(spec: Spec, cells: list, groups: list, params: dict, specialised: bool) -> pd.DataFrame:
+    """Per-cell parameters by spec name, the replay statics (and the compiled sets of a
+    specialised sweep), derived design and theory flags."""
     names = list(dict.fromkeys([*spec.axis_names, *spec.fixed]))
     table = pd.DataFrame({"cell": np.arange(len(cells), dtype=np.int64)})
     table["scenario"] = spec.scenario
@@ -280,6 +285,9 @@ def _cell_table(spec: Spec, cells: list, groups: list, params: dict) -> pd.DataF
     for name in REPLAY_STATICS:
         if name not in names:
             table[name] = [getattr(cfg, name) for cfg in configs]
+    if specialised:
+        for name in SPECIALISED_COLUMNS:
+            table[name] = [",".join(getattr(cfg, name)) for cfg in configs]
     derived = {k: np.zeros(len(cells), np.float32) for k in (*DERIVED, "V_beacon")}
     for g in groups:
         p = pack_params({f: jnp.asarray(v[g.cells], jnp.float32) for f, v in params.items()})

@@ -2,19 +2,36 @@
 
 from __future__ import annotations
 
+import dataclasses
+
+import jax
 import numpy as np
 
-from jaxherd.batch import broadcast_params, episode_key, run_batch, run_config
+from jaxherd import scenarios
+from jaxherd.batch import broadcast_params, default_specialise, episode_key, run_batch
 from jaxherd.spec import STATIC_KEYS, traced_overrides
-from jaxherd.sweep.plan import REPLAY_STATICS
-from jaxherd.types import OUTCOMES, PARAM_NAMES, STRATEGIES, Config, Summary, make_params
+from jaxherd.sweep.plan import REPLAY_STATICS, SPECIALISED_COLUMNS
+from jaxherd.types import (
+    OUTCOMES,
+    PARAM_NAMES,
+    STRATEGIES,
+    WEIGHT_PARAMS,
+    Config,
+    Summary,
+    make_params,
+    strategy_weights,
+)
 
 
-def replay(row, lanes: int | None = None, specialise: bool | None = None) -> dict:
+def replay(row, lanes: int | None = None) -> dict:
     """Simulate one episodes-table row again, bit for bit.
 
     The row's episode (its key from ``seed``, ``cell`` and ``episode`` alone)
-    runs through :func:`jaxherd.batch.run_batch`, as in the sweep.
+    runs through :func:`jaxherd.batch.run_batch` with the row's static
+    settings, and with the program a specialised sweep compiled for its cell
+    where the row records it (:data:`jaxherd.sweep.plan.SPECIALISED_COLUMNS`).
+    The strategy weights are the one-hot weights of the strategy the episode
+    drew: the same draw from the same key, whatever the cell's mix was.
 
     Args:
       row: a mapping (e.g. a pandas row) with ``seed``, ``cell``, ``episode``,
@@ -22,18 +39,14 @@ def replay(row, lanes: int | None = None, specialise: bool | None = None) -> dic
         ``dt``, ...) and the traced parameters by name.
       lanes: the sweep's lane count (its manifest's ``lanes``); None:
         :func:`jaxherd.batch.default_lanes`, what a sweep uses unless told.
-      specialise: whether the sweep's step was specialised (its manifest's
-        ``specialised``); None: :func:`jaxherd.batch.default_specialise`.
 
     Returns:
       ``{summary field: numpy scalar}`` with ``outcome`` and ``strategy`` as names.
     """
-    config = Config(**{k: getattr(row[k], "item", lambda v=row[k]: v)() for k in STATIC_KEYS if k in row})
-    values = {k: row[k] for k in PARAM_NAMES if k in row}
-    if not any(k.startswith("w_") for k in values):  # the drawn strategy, one-hot: the same draw
-        values["strategy"] = row["strategy"]
+    config = row_config(row)
+    values = {k: row[k] for k in PARAM_NAMES if k in row and k not in WEIGHT_PARAMS}
+    values["strategy"] = row["strategy"]
     params = make_params(**traced_overrides(values, row["scenario"]))
-    config = run_config(config, row["scenario"], params.weights, specialise)
     key = episode_key(int(row["seed"]), int(row["cell"]), int(row["episode"]))
     summary = run_batch(key[None], config, broadcast_params(params, 1), row["scenario"], lanes=lanes)
     out = {f: np.asarray(getattr(summary, f))[0] for f in Summary._fields}
@@ -42,31 +55,52 @@ def replay(row, lanes: int | None = None, specialise: bool | None = None) -> dic
     return out
 
 
+def row_config(row) -> Config:
+    """The static :class:`Config` a row ran with: its static settings, and the
+    compiled strategies and obstacle kinds where a specialised sweep recorded them."""
+    config = Config(**{k: getattr(row[k], "item", lambda v=row[k]: v)() for k in STATIC_KEYS if k in row})
+    recorded = {k: tuple(str(row[k]).split(",")) for k in SPECIALISED_COLUMNS if k in row}
+    return dataclasses.replace(config, **recorded)
+
+
 def replay_command(row) -> str:
     """The ``jaxherd run`` command that replays one episodes-table row.
 
     ``jaxherd run`` computes the episode in the same lane shape as the sweep
     (:func:`jaxherd.batch.record_episode`, the platform's default lane count),
-    so it reproduces the row of a sweep run with that lane count exactly.
+    so it reproduces the row of a sweep run with that lane count exactly. The
+    strategy weights are given where the scenario's would not draw the row's
+    strategy for sure (the one-hot weights of the drawn strategy, as
+    :func:`replay`), and ``--no-specialise`` where this platform would
+    otherwise specialise the step.
 
     Args:
       row: a mapping (e.g. a pandas row) with ``seed``, ``cell``, ``episode``,
         ``scenario``, the replay statics and the traced parameters.
 
     Raises:
-      ValueError: the row has a static setting ``jaxherd run`` cannot set.
+      ValueError: the row has a static setting ``jaxherd run`` cannot set, or
+        comes from a specialised sweep (``jaxherd run --specialise`` compiles
+        the set of the drawn strategy alone; replay it with :func:`replay`).
     """
     default = Config()
-    extra = [k for k in STATIC_KEYS if k in row and k not in REPLAY_STATICS]
+    extra = [k for k in (*STATIC_KEYS, *SPECIALISED_COLUMNS) if k in row and k not in REPLAY_STATICS]
     if extra:
         raise ValueError(f"{extra[0]}: jaxherd run cannot set it; "
-                         "replay with jaxherd.batch.simulate(config=...)")
+                         "replay with jaxherd.sweep.replay(row) or jaxherd.batch.simulate(config=...)")
     parts = ["jaxherd run", f"--scenario {row['scenario']}", f"--seed {row['seed']}", f"--cell {row['cell']}",
              f"--episode {row['episode']}", f"--N {row['N']}", f"--controller {row['controller']}"]
     if row["horizon"] != default.horizon:
         parts.append(f"--horizon {row['horizon']}")
     if row["dt"] != default.dt:
         parts.append(f"--dt {row['dt']!r}")
+    if default_specialise(jax.default_backend()):
+        parts.append("--no-specialise")
+    if not any(k in row for k in WEIGHT_PARAMS):
+        drawn = strategy_weights(str(row["strategy"]))
+        weights = scenarios.scenario_params(row["scenario"]).weights
+        if not np.array_equal(np.asarray(weights), np.asarray(list(drawn.values()))):
+            row = {**row, **drawn}
     for name in PARAM_NAMES:
         if name in row:
             value = row[name]

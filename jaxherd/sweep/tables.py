@@ -9,6 +9,7 @@ cells table is one row per cell, aggregated from every chunk file on disk
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import pandas as pd
 
 from jaxherd import adversary, io
 from jaxherd.stats import wilson_interval
-from jaxherd.types import OUTCOMES, STRATEGIES, SUCCESS, Summary, pack_params
+from jaxherd.types import OBSTACLE_KINDS, OUTCOMES, STRATEGIES, SUCCESS, Summary, pack_params
 
 CELL_ONLY = ("alpha_V", "V_beacon", "theory_guarantee", "level")
 """Columns of :attr:`jaxherd.sweep.Plan.cells` kept out of the episodes table (``level``:
@@ -107,12 +108,14 @@ def adversary_columns(plan, table: pd.DataFrame, attack_dir: Path, bar=None) -> 
     io.remove_temporaries(attack_dir)
     rows = []
     for g in plan.groups:
+        # The general step, as `jaxherd attack` runs it, whatever step the sweep ran.
+        general = dataclasses.replace(g.config, strategies=STRATEGIES, obstacle_kinds=OBSTACLE_KINDS)
         for c in g.cells:
             path = attack_dir / f"cell-{c:06d}.json"
             if not path.exists():
                 params = pack_params({f: jnp.asarray(v[c]) for f, v in plan.params.items()})
                 try:
-                    s = adversary.attack_design(plan.spec.scenario, params, plan.spec.adversary, g.config,
+                    s = adversary.attack_design(plan.spec.scenario, params, plan.spec.adversary, general,
                                                 plan.spec.seed, int(c)).summary
                     row = dict(worst_min_J=s["worst_min_J"], worst_margin=s["worst_margin"],
                                breach_found=s["breach_found"], attack_outcome=s["outcome"])
