@@ -334,7 +334,9 @@ def simulate(scenario: str | scenarios.Scenario = "paper", seed: int = 0, cell: 
         (:meth:`jaxherd.scenarios.Scenario.resolve`, checked like the CLI's).
       seed, cell, episode_index: the episode key (:func:`episode_key`), so a
         sweep row ``(seed, cell, episode)`` is replayed exactly: the summary
-        comes from :func:`run_batch`, bit for bit the sweep's numbers.
+        comes from :func:`run_batch`, bit for bit the sweep's numbers where
+        the step is the sweep's (``specialise``; a specialised sweep's row is
+        replayed with :func:`jaxherd.sweep.replay`).
       config: static configuration (default ``Config()``).
       record: also return the frames of every control period (from
         :func:`record_episode`, whose trajectory equals the batch one up to
