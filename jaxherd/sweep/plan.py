@@ -167,8 +167,9 @@ class Plan:
         """This plan with the cells ``values`` appended at refinement ``level``
         (new cell indices; the old cells, groups and chunk size kept)."""
         levels = [*self.cells["level"], *([level] * len(values))]
-        return _build(self.spec, [*self.values, *values], levels, self.chunk_size, self.num_devices,
-                      self.lanes, self.specialised, list(self.notes))
+        cells = [*self.values, *values]
+        return _build(self.spec, cells, levels, self.chunk_size, self.num_devices, self.lanes,
+                      self.specialised, list(self.notes), _cell_params(self.spec, cells))
 
 
 def chunk_name(group: int, chunk: int) -> str:
@@ -229,39 +230,45 @@ def plan_sweep(spec: Spec, chunk_size: int = DEFAULT_CHUNK_SIZE, lanes: int | No
     # An adaptive sweep's chunks hold one round of each cell.
     per_cell = spec.episodes_per_cell if spec.adaptive is None else min(spec.adaptive.round,
                                                                         spec.adaptive.max_episodes)
-    largest = max(len(g) for g in _by_config(spec, cells, specialised).values()) * per_cell
+    params = _cell_params(spec, cells)
+    largest = max(len(g) for g in _by_config(spec, cells, params, specialised).values()) * per_cell
     size = min(chunk_size, largest)
     devices = jax.device_count()
     rounded = -(-size // devices) * devices
     if rounded != size:
         notes.append(f"chunk size rounded up from {size} to {rounded}, a multiple of the {devices} devices")
-    return _build(spec, cells, [0] * len(cells), rounded, devices, lanes, specialised, notes)
+    return _build(spec, cells, [0] * len(cells), rounded, devices, lanes, specialised, notes, params)
 
 
-def _by_config(spec: Spec, cells: list, specialised: bool) -> dict:
-    """Static config -> its cell indices, in order of first appearance; each
-    cell's config specialised to its weights and world where ``specialised``."""
-    scenario = scenarios.Scenario.load(spec.scenario)
+def _cell_params(spec: Spec, cells: list) -> dict:
+    """Every cell's traced parameters: name (:data:`jaxherd.types.PARAM_NAMES`) -> float64
+    ``[n_cells, ...]``."""
+    fixed = scenarios.Scenario.load(spec.scenario).fixed
+    overrides = [traced_overrides(v, fixed=fixed) for v in cells]
+    return {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64) for f in PARAM_NAMES}
+
+
+def _by_config(spec: Spec, cells: list, params: dict, specialised: bool) -> dict:
+    """Static config -> its cell indices, in order of first appearance; each cell's config
+    specialised to the float32 weights it simulates (``params``: :func:`_cell_params`) and its
+    world where ``specialised``."""
+    world = scenarios.Scenario.load(spec.scenario).world if specialised else None
+    weights = np.stack([params[w].astype(np.float32) for w in WEIGHT_PARAMS], axis=-1)
     by_config = {}
     for c, values in enumerate(cells):
         config = spec.config(values)
         if specialised:
-            overrides = traced_overrides(values, fixed=scenario.fixed)
-            weights = [overrides.get(w, PARAM_DEFAULTS[w]) for w in WEIGHT_PARAMS]
-            config = specialised_config(config, scenario.world, weights)
+            config = specialised_config(config, world, weights[c])
         by_config.setdefault(config, []).append(c)
     return by_config
 
 
 def _build(spec: Spec, cells: list, levels: list, chunk_size: int, devices: int, lanes: int,
-           specialised: bool, notes: list) -> Plan:
-    """The plan of ``cells`` (each cell's spec values; an adaptive sweep's at their refinement ``levels``)."""
+           specialised: bool, notes: list, params: dict) -> Plan:
+    """The plan of ``cells`` (each cell's spec values; an adaptive sweep's at their refinement
+    ``levels``) and their ``params`` (:func:`_cell_params`)."""
     groups = [Group(i, cfg, np.asarray(idx, np.int64))
-              for i, (cfg, idx) in enumerate(_by_config(spec, cells, specialised).items())]
-    fixed = scenarios.Scenario.load(spec.scenario).fixed
-    overrides = [traced_overrides(v, fixed=fixed) for v in cells]
-    params = {f: np.asarray([o.get(f, PARAM_DEFAULTS[f]) for o in overrides], np.float64)
-              for f in PARAM_NAMES}
+              for i, (cfg, idx) in enumerate(_by_config(spec, cells, params, specialised).items())]
     table = _cell_table(spec, cells, groups, params, specialised)
     if spec.adaptive is not None:
         table["level"] = np.asarray(levels, np.int64)
