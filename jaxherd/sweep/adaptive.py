@@ -149,15 +149,16 @@ def run_rounds(plan: Plan, done: set, runner, episodes_dir, landed=None, found=N
             if not len(active):
                 break
             stage = plan.for_round(level, r, active)
-            names = [stage.chunk_name(g, j) for g, j in stage.tasks()]
-            todo = [(g, j) for (g, j), name in zip(stage.tasks(), names, strict=True) if name not in done]
+            tasks = stage.tasks()
+            names = [stage.chunk_name(g, j) for g, j in tasks]
+            todo = [(g, j) for (g, j), name in zip(tasks, names, strict=True) if name not in done]
             for count in runner.run(stage, todo, episodes_dir):
                 if landed:
                     landed(count)
             rows = pd.concat([io.read_parquet(episodes_dir / name, columns=["cell", "success"])
                               for name in names], ignore_index=True)
             if found:
-                found(sum(stage.chunk(g, j)[2] for (g, j), name in zip(stage.tasks(), names, strict=True)
+                found(sum(stage.chunk(g, j)[2] for (g, j), name in zip(tasks, names, strict=True)
                           if name in done))
             np.add.at(n, rows["cell"].to_numpy(), 1)
             np.add.at(k, rows["cell"].to_numpy(), rows["success"].to_numpy().astype(np.int64))
