@@ -3,10 +3,20 @@
 import numpy as np
 import pytest
 
-from jaxherd import batch
+from jaxherd import batch, executors
 from jaxherd.types import Config, make_params
 
 PAPER = Config()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compilation_cache(tmp_path_factory):
+    """The CLI subprocesses' persistent compilation cache (the console script's
+    :func:`jaxherd.executors.use_compilation_cache`) in a temporary directory of
+    this run, so no test reads or fills the user's cache."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(executors.CACHE_ENV, str(tmp_path_factory.mktemp("jax-cache")))
+        yield
 
 
 @pytest.fixture(scope="session")
@@ -33,3 +43,27 @@ def batch256():
         cfg = Config(controller=controller)
         out[controller] = batch.run_batch(keys, cfg, batch.broadcast_params(make_params(), 256))
     return out
+
+
+SLOW_FIXTURES = {
+    "conftest": {"batch256"},
+    "test_adaptive": {"runs"},
+    "test_adversary": {"starts", "searches"},
+    "test_attackers": {"recorded"},
+    "test_plots": {"episode"},
+    "test_ray": {"local"},
+    "test_reference": {"start_states", "random_before_escort"},
+    "test_scenarios_path": {"episode"},
+    "test_sweep": {"base"},
+    "test_worlds": {"sampled"},
+}
+"""Session fixtures that compile or run a large program, by the module that defines them:
+every test that uses one is in the slow tier (``-m slow``), since the first of them pays for it."""
+
+
+def pytest_collection_modifyitems(items):
+    """Mark ``slow`` every test that uses a fixture of :data:`SLOW_FIXTURES`."""
+    for item in items:
+        slow = SLOW_FIXTURES["conftest"] | SLOW_FIXTURES.get(item.module.__name__, set())
+        if slow & set(item.fixturenames):
+            item.add_marker(pytest.mark.slow)

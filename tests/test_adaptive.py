@@ -48,6 +48,7 @@ def runs(specs, tmp_path_factory):
     return report, root / "adaptive", root / "uniform"
 
 
+@pytest.mark.slow
 def test_an_adaptive_cell_runs_the_first_n_episodes_of_the_uniform_sweep(runs):
     report, adaptive, uniform = runs
     episodes, cells = tables(adaptive)
@@ -101,6 +102,7 @@ def test_refinement_appends_the_cells_between_differing_decisions(runs):
     assert f"{len(cells)} cells ({len(expect)} refined)" in report.lines()[-2]
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_between_rounds_gives_the_same_tables(runs, specs, tmp_path):
     # The fault hook of jaxherd.io SIGKILLs the sweep as it writes level 1's first chunk file.
     _, adaptive, _ = runs
@@ -125,6 +127,7 @@ def test_resume_after_sigkill_between_rounds_gives_the_same_tables(runs, specs, 
     assert manifest["chunks_done"] == len(ran) and manifest["chunks_total"] is None
 
 
+@pytest.mark.slow
 def test_dry_run_prints_the_worst_case(specs, capsys):
     assert cli.main(["sweep", str(specs[0]), "--dry-run", "--chunk-size", str(CHUNK)]) == 0
     out = capsys.readouterr().out

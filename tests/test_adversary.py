@@ -51,6 +51,7 @@ def searches(starts):
     return out
 
 
+@pytest.mark.slow
 def test_escort_start_is_the_formed_formation(starts):
     for _, start in starts.values():
         assert int(start.stage) == ESCORT and bool(start.alive)
@@ -61,6 +62,7 @@ def _float64(tree):
     return jax.tree.map(lambda x: x.astype(jnp.float64) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
 
 
+@pytest.mark.slow
 def test_surrogate_gradient_matches_finite_differences(starts):
     acfg = adversary.AttackConfig(segments=3, window=30)
     with jax.enable_x64(True):
@@ -85,6 +87,7 @@ def test_surrogate_gradient_matches_finite_differences(starts):
         assert r.margin - value <= acfg.temperature * np.log(acfg.window * 3) + 1e-9
 
 
+@pytest.mark.slow
 def test_search_finds_a_breach_on_the_weak_design_deeper_than_random_headings(searches):
     found, replayed = searches["cem", "weak"]
     assert int(replayed.outcome) == BREACH  # the counterexample replays in the real step
@@ -106,6 +109,7 @@ def test_search_finds_no_breach_on_the_paper_design(searches):
     assert np.all(np.diff(history) <= 0) and history[-1] == pytest.approx(float(found.rollout.margin))
 
 
+@pytest.mark.slow
 def test_adam_optimises_and_agrees_with_cem_on_a_single_heading(starts):
     # One heading for half a second: a smooth one-dimensional problem whose margin has three local
     # minima over the heading (0.4409 m at 5.236 rad, 0.1348 m at pi, 0.09117 m at 1.047 rad, from
@@ -129,6 +133,7 @@ def test_adam_optimises_and_agrees_with_cem_on_a_single_heading(starts):
     assert abs(gap) < 0.01
 
 
+@pytest.mark.slow
 def test_new_float_settings_reuse_the_compiled_search(starts):
     # The float fields are traced: the single-heading search above, with another learning rate and
     # another surrogate, runs in the program compiled once for it.
@@ -186,6 +191,7 @@ def test_attack_config_checks():
             adversary.AttackConfig(**bad)
 
 
+@pytest.mark.slow
 def test_cli_attack_saves_a_replayable_attack(tmp_path, capsys, searches):
     args = ["attack", "--method", "cem", *SEARCH_FLAGS, "--set", "beacon_speed=3.0", "--out", str(tmp_path)]
     assert main([*args, "--json"]) == 0
@@ -201,6 +207,7 @@ def test_cli_attack_saves_a_replayable_attack(tmp_path, capsys, searches):
     assert main(["attack", "--method", "bfgs"]) == 2
 
 
+@pytest.mark.slow
 def test_sweep_adversary_columns(tmp_path, searches):
     raw = {"sweep": {"episodes_per_cell": 1, "adversary": {"method": "cem", **SEARCH}},
            "axes": {"beacon_speed": [3.0]}}

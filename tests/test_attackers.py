@@ -260,6 +260,7 @@ def free_escort_steps(frames, states, i, params):
     return np.flatnonzero(ok)
 
 
+@pytest.mark.slow
 def test_recorded_episodes_keep_the_speed_bound(recorded):
     names, states, frames, params, _ = recorded
     for i, name in enumerate(names):

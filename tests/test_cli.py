@@ -75,6 +75,7 @@ def test_design_text_names_the_case(capsys):
     assert "Psi > lambda/2" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_run_json_and_plot(tmp_path, capsys):
     png = tmp_path / "episode.png"
     assert cli.main(["run", "--scenario", "paper", "--seed", "0", "--json", "--plot", str(png)]) == 0

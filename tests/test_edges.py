@@ -75,6 +75,7 @@ def test_a_bad_ray_address_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_non_utf8_arguments_from_the_console_script_are_one_line(tmp_path):
     spec = tmp_path / "bad.toml"
     spec.write_bytes(b'[sweep]\nepisodes_per_cell = 1\nname = "\xff\xfe"\n')

@@ -29,6 +29,7 @@ def _write_killed(target, marker, match="*"):
                           capture_output=True, text=True)
 
 
+@pytest.mark.slow
 def test_a_write_killed_mid_file_leaves_the_old_file_or_none(tmp_path):
     target, marker = tmp_path / "table.bin", tmp_path / "marker"
     target.write_bytes(b"old")

@@ -271,6 +271,7 @@ def test_snapshot_instants_span_the_escort(episode):
     assert np.all(tr.stage[ks] == 1)
 
 
+@pytest.mark.slow
 def test_paper_figures_writes_six_files(episode, tmp_path):
     config, res = episode
     paths = figures.paper_figures(res, config, tmp_path / "figs", gif_frames=8)
@@ -283,6 +284,7 @@ def test_paper_figures_writes_six_files(episode, tmp_path):
         assert im.format == "GIF" and im.n_frames == 8
 
 
+@pytest.mark.slow
 def test_figure_cli_writes_six_files(tmp_path, capsys):
     out = tmp_path / "figs"
     assert cli.main(["figure", "--scenario", "paper", "--seed", "0", "--out", str(out), "--frames", "4"]) == 0

@@ -38,6 +38,7 @@ def cluster(ray):
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_the_local_cluster_listens_on_the_loopback_address_only(cluster, ray):
     assert ray.get_runtime_context().gcs_address.startswith("127.0.0.1:")
     assert ray.nodes()[0]["NodeManagerAddress"] == "127.0.0.1"
@@ -65,6 +66,7 @@ def local(spec_path, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_ray_tables_equal_local_ones_through_a_file_url(cluster, local, spec_path, cache_dir, tmp_path,
                                                         monkeypatch, capsys):
     monkeypatch.setenv(executors.CACHE_ENV, str(cache_dir))  # passed on to the workers
@@ -86,6 +88,7 @@ def test_ray_tables_equal_local_ones_through_a_file_url(cluster, local, spec_pat
     assert "ray: would submit 0 tasks" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_sweep_is_retried(cluster, local, spec_path, cache_dir, tmp_path):
     marker = tmp_path / "killed"
     executor = executors.RayExecutor(cache_dir=str(cache_dir), env={executors.FAULT_ENV: str(marker)})
@@ -126,6 +129,7 @@ def test_ray_not_installed_or_address_without_ray_is_one_line_exit_2(spec_path, 
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow
 def test_an_adaptive_sweep_runs_its_rounds_on_ray_with_the_local_tables(cluster, spec_path, cache_dir,
                                                                          tmp_path):
     # Cells that never succeed (alpha_hat = alpha_V, 4 x the beacon bound) are decided below 0.7

@@ -205,6 +205,7 @@ def test_assign_exact_matches(x64, n):
     np.testing.assert_array_equal(got[0], np.arange(n))
 
 
+@pytest.mark.slow
 def test_paper_scenario_from_start(key, key_words, params, initial):
     """100 steps of the capture stage from t = 0 (events and reassignment), the oracle from its
     own initial state."""
@@ -218,6 +219,7 @@ def test_paper_scenario_from_start(key, key_words, params, initial):
     assert int(state.pc_events) > 0, "no pursuit-circle event covered"
 
 
+@pytest.mark.slow
 def test_escort_from_step_140(key, key_words, params, start_states):
     """100 escort steps: game layer, plan layer and the attacker's random segments."""
     config = Config()
@@ -286,6 +288,7 @@ def random_before_escort(key, random_params):
     return states[-11]
 
 
+@pytest.mark.slow
 def test_obstacle_centres_of_every_kind(random_before_escort):
     obs = random_before_escort.obstacles
     ref_obs = reference.state_from_jax(random_before_escort)["obstacles"]
@@ -354,6 +357,7 @@ def test_oracle_initial_state_checks_its_draws(x64, params):
 
 @pytest.mark.parametrize("config", [Config(N=4), Config(N=5), Config(N=4, assignment="hungarian")],
                          ids=["N4", "N5", "N4-hungarian"])
+@pytest.mark.slow
 def test_rollout_from_the_oracles_own_state(x64, params, key, key_words, config):
     """200 periods from t = 0, each side from its own initial state: every leaf after every step."""
     state = _jit_paper_state(key, config, params)

@@ -75,6 +75,7 @@ def episode():
     return batch.simulate("random", 0, 2, 1, CONFIG, **OVERRIDES)
 
 
+@pytest.mark.slow
 def test_simulate_and_the_cli_give_the_same_episode(episode, capsys):
     assert cli.main(["run", *FLAGS, "--cell", "2", "--episode", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -84,6 +85,7 @@ def test_simulate_and_the_cli_give_the_same_episode(episode, capsys):
     assert out["outcome"] == episode.summary["outcome_name"]
 
 
+@pytest.mark.slow
 def test_the_attack_starts_from_the_episode_simulate_runs(episode):
     # The attack's formation is episode (seed, cell, 0)'s: the same draws, the same capture.
     res = batch.simulate("random", 0, 2, 0, CONFIG, **OVERRIDES)

@@ -35,6 +35,7 @@ def run_steps(key, state, config, params, n, step_fn):
     return state
 
 
+@pytest.mark.slow
 def test_paper_episode_reproduces_the_paper(paper_config):
     """The deterministic paper episode, pinned. Counts exactly; the times are whole periods (float32
     rounding only); min_J and the event time to 2e-4: rewrites of the step that changed its last bits
@@ -50,6 +51,7 @@ def test_paper_episode_reproduces_the_paper(paper_config):
     assert s["min_J_hat"] == pytest.approx(0.04445, abs=2e-4)
 
 
+@pytest.mark.slow
 def test_corrected_controller_herds_randomised_paper_episodes(batch256):
     oc = np.asarray(batch256["corrected"].outcome)
     assert (oc == SUCCESS).mean() >= 0.95, {OUTCOMES[i]: int((oc == i).sum()) for i in set(oc)}
@@ -90,6 +92,7 @@ def test_summary_invariants(batch256, paper_params):
     np.testing.assert_allclose(np.asarray(s.min_clearance)[oc == COLLISION], radius, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_speed_bounds_along_a_recorded_episode(paper_config):
     res = batch.simulate("paper", seed=3, config=paper_config, record=True)
     f, p = res.frames, res.params
@@ -106,6 +109,7 @@ def test_speed_bounds_along_a_recorded_episode(paper_config):
     np.testing.assert_allclose(J.min(), res.summary["min_J"], rtol=1e-3)
 
 
+@pytest.mark.slow
 def test_outcome_codes(paper_config):
     params = stack_params(
         dict(),  # success
@@ -130,6 +134,7 @@ def test_outcome_codes(paper_config):
     assert TIMEOUT in np.asarray(s.outcome)
 
 
+@pytest.mark.slow
 def test_non_finite_state_is_a_numerical_fault(paper_config, paper_params):
     key = batch.episode_key(0, 0, 0)
     s0 = scenarios.paper_state(key, paper_config, paper_params)
@@ -140,6 +145,7 @@ def test_non_finite_state_is_a_numerical_fault(paper_config, paper_params):
     assert np.isfinite(float(summary.peak_speed))
 
 
+@pytest.mark.slow
 def test_vmap_equals_loop(paper_config, paper_params):
     """The vmapped step equals the per-episode step, state by state.
 
@@ -163,6 +169,22 @@ def test_vmap_equals_loop(paper_config, paper_params):
     assert np.all(np.asarray(states.stage) == ESCORT)
 
 
+def test_a_short_batch_runs_the_pipeline(paper_params):
+    """The fast tier's whole pipeline: run_batch (reset, both lane queues, early exit) over
+    160 periods, the capture and the start of the escort, with their invariants."""
+    config = Config(horizon=160)
+    summary = batch.run_batch(keys_for(8, seed=3), config, batch.broadcast_params(paper_params, 8), lanes=8)
+    assert np.all(np.asarray(summary.outcome) == TIMEOUT)
+    assert np.all(np.asarray(summary.steps) == config.horizon)
+    capture, escort = np.asarray(summary.capture_time), np.asarray(summary.escort_time)
+    assert np.all((capture > 0) & (capture < config.horizon * config.dt))  # every formation formed
+    # The period that completes the capture is the escort's first: together they fill the horizon.
+    np.testing.assert_allclose(capture + escort, config.horizon * config.dt, atol=1e-4)
+    assert np.all(np.asarray(summary.min_gap) > float(paper_params.agent_radius))
+    assert np.all(np.isfinite(np.asarray(summary.min_J)))
+
+
+@pytest.mark.slow
 def test_jit_and_no_jit_agree(paper_config, paper_params):
     key = batch.episode_key(0, 0, 5)
     s0 = scenarios.paper_state(key, paper_config, paper_params)
@@ -176,6 +198,7 @@ def test_jit_and_no_jit_agree(paper_config, paper_params):
             np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_new_param_values_do_not_recompile(paper_config):
     keys = keys_for(8, seed=11)
     batch.run_batch(keys, paper_config, stack_params(*[dict()] * 8))
@@ -186,6 +209,7 @@ def test_new_param_values_do_not_recompile(paper_config):
     assert np.all(np.isfinite(np.asarray(s.escort_time)))
 
 
+@pytest.mark.slow
 def test_same_key_same_episode_different_key_different_world(paper_config, paper_params):
     a = scenarios.paper_state(batch.episode_key(0, 0, 1), paper_config, paper_params)
     b = scenarios.paper_state(batch.episode_key(0, 0, 1), paper_config, paper_params)
@@ -196,6 +220,7 @@ def test_same_key_same_episode_different_key_different_world(paper_config, paper
     assert np.abs(jit).max() <= float(paper_params.obstacle_jitter) + 1e-6
 
 
+@pytest.mark.slow
 def test_exact_layout_without_jitter(paper_config):
     p = make_params(obstacle_jitter=0.0, random_phase=0.0)
     s = scenarios.paper_state(batch.episode_key(0, 0, 1), paper_config, p)
@@ -231,6 +256,7 @@ def test_hungarian_assignment_matches_exact_for_small_N():
     assert np.all(np.sort(np.asarray(hung), axis=1) == np.arange(4))  # a permutation
 
 
+@pytest.mark.slow
 def test_no_obstacle_slots():
     from jaxherd import world
     cfg, p = Config(M=0), make_params()
@@ -240,6 +266,7 @@ def test_no_obstacle_slots():
     assert bool(s.alive) and float(s.min_clearance) == geometry.FAR  # no obstacle anywhere
 
 
+@pytest.mark.slow
 def test_summary_rollout_memory_does_not_grow_with_the_horizon(paper_params):
     keys = keys_for(64)
     params = batch.broadcast_params(paper_params, 64)
@@ -252,6 +279,7 @@ def test_summary_rollout_memory_does_not_grow_with_the_horizon(paper_params):
     assert sizes[0][0] < 1 << 20  # well under a MiB for 64 lanes
 
 
+@pytest.mark.slow
 def test_escort_only_step_is_the_whole_step_in_the_escort_stage(paper_config, paper_params):
     # run_batch steps escorting episodes without the capture stage's work: from
     # any escort-stage state the two steps must agree (to rounding), discrete
@@ -275,6 +303,7 @@ def test_escort_only_step_is_the_whole_step_in_the_escort_stage(paper_config, pa
     np.testing.assert_allclose(s.obs_dist, geom[0], rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario, weights", [("paper", {}), ("random", {"w_paper": 0.0, "w_dash": 0.0})])
 def test_the_specialised_step_is_the_general_one_to_rounding(scenario, weights):
     # The specialised step evaluates only the drawn strategies and the world's obstacle kinds;

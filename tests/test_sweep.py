@@ -105,6 +105,7 @@ def base(spec_path, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_episodes_table(base):
     episodes, _ = tables(base)
     spec = load_spec(base / "spec.toml")
@@ -169,6 +170,7 @@ def test_outputs_spec_copy_and_manifest(base, spec_path):
         f"part-{g:04d}-{k:06d}.parquet" for g in range(2) for k in range(3)]
 
 
+@pytest.mark.slow
 def test_bitwise_equal_across_chunk_sizes_one_compile_per_group(base, spec_path, tmp_path):
     before = run_batch._cache_size()
     report = sweep.run_sweep(spec_path, tmp_path / "c5", chunk_size=5)
@@ -177,6 +179,7 @@ def test_bitwise_equal_across_chunk_sizes_one_compile_per_group(base, spec_path,
     assert_same_tables(base, tmp_path / "c5")
 
 
+@pytest.mark.slow
 def test_bitwise_equal_on_two_devices(base, spec_path, tmp_path):
     # Chunk size 5 is rounded up to 6 (a multiple of 2 devices): another shape too, same bits.
     proc = cli_subprocess(sweep_argv(spec_path, tmp_path / "d2", 5), devices=2)
@@ -189,6 +192,7 @@ def test_bitwise_equal_on_two_devices(base, spec_path, tmp_path):
     assert_same_tables(base, tmp_path / "d2")
 
 
+@pytest.mark.slow
 def test_a_chunk_write_killed_mid_file_then_rerun_gives_the_same_tables(base, spec_path, tmp_path, capsys):
     # The fault hook of jaxherd.io: the write of group 0's second chunk file stops half-way and the
     # sweep SIGKILLs itself, with the first chunk file whole on disk.
@@ -286,6 +290,7 @@ LANES_SPEC = {"sweep": {"name": "lanes", "episodes_per_cell": 3, "seed": 7, "hor
               "axes": {"alpha_hat": [0.65, 0.8], "beacon_speed": [1.0, 4.0]}, "fixed": {"eps_P": 0.5}}
 
 
+@pytest.mark.slow
 def test_lanes_are_recorded_bit_identical_and_a_resume_must_use_them(tmp_path, capsys):
     # 12 episodes in one chunk through 8 lanes: a lane takes the next episode of the queue as its own ends.
     with_lanes, without = tmp_path / "lanes.toml", tmp_path / "plain.toml"
@@ -319,6 +324,7 @@ SPECIALISED_SPEC = {"sweep": {"name": "special", "episodes_per_cell": 4, "seed":
                    "axes": {"alpha_hat": [0.65, 0.8]}, "fixed": {"w_vertex": 1.0}}  # with w_paper = 1
 
 
+@pytest.mark.slow
 def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_path, capsys, monkeypatch):
     # The planner specialises each cell to its own strategies (a strategy axis: one group each)
     # and its world's obstacle kinds, when asked.
@@ -376,6 +382,7 @@ def test_dry_run_plans_and_writes_nothing(base, spec_path, tmp_path, capsys):
     assert report.chunks_done == 6 and report.estimate_s == 0.0
 
 
+@pytest.mark.slow
 def test_rows_replay_bitwise(base):
     episodes, _ = tables(base)
     for cell, episode in ((9, 2), (8, 0), (0, 1)):  # N = 3
@@ -386,6 +393,7 @@ def test_rows_replay_bitwise(base):
             assert again[name] == row[name] and again[name].dtype == row[name].dtype, name
 
 
+@pytest.mark.slow
 def test_simulate_replays_the_same_episode(base):
     # simulate() runs the episode in the sweep's lane shape: the same bits.
     episodes, _ = tables(base)

@@ -106,6 +106,7 @@ def test_unknown_scenario():
         scenarios.load_scenario("nowhere")
 
 
+@pytest.mark.slow
 def test_same_key_same_world_different_key_different_world(sampled, random_params):
     again = jax.tree.map(np.asarray, _sample(keys_for(WORLDS, seed=5, cell=3), Config(), random_params))
     for x, y in zip(jax.tree.leaves(sampled), jax.tree.leaves(again), strict=True):
@@ -116,6 +117,7 @@ def test_same_key_same_world_different_key_different_world(sampled, random_param
     assert len(np.unique(sampled.obstacles.c0[:, 0], axis=0)) == WORLDS
 
 
+@pytest.mark.slow
 def test_no_obstacle_overlaps_a_start_an_area_or_another(sampled, random_params):
     s, p = sampled, random_params
     obs = s.obstacles
@@ -140,6 +142,7 @@ def test_no_obstacle_overlaps_a_start_an_area_or_another(sampled, random_params)
     assert (np.linalg.norm(s.x_A - s.x_T, axis=-1) - s.r_T).min() > gap
 
 
+@pytest.mark.slow
 def test_moving_obstacles_stay_in_the_arena_for_the_whole_horizon(sampled, random_params):
     """Every obstacle disc inside the arena at every 4th control period of the horizon."""
     cfg, p = Config(), random_params
@@ -218,6 +221,7 @@ def ring_and_box(states, p):
     return in_box, on_ring
 
 
+@pytest.mark.slow
 def test_defender_layouts(sampled, random_params):
     in_box, on_ring = ring_and_box(sampled, random_params)
     assert np.all(in_box | on_ring)
@@ -242,6 +246,7 @@ def test_strategy_frequencies_of_10000_worlds_match_the_weights(sampled, random_
     assert np.sum((counts - wrong) ** 2 / wrong) > CHI2_999[len(STRATEGIES) - 1]
 
 
+@pytest.mark.slow
 def test_a_mixed_batch_is_one_compiled_call_and_new_weights_do_not_recompile(random_params):
     cfg = Config(horizon=200)
     keys = keys_for(4096, seed=9)
@@ -273,6 +278,7 @@ def test_fold_reflects_into_the_interval_and_is_continuous():
     assert np.asarray(world.fold(jnp.float32(7.0), 3.0, 3.0)) == 3.0  # empty interval: finite
 
 
+@pytest.mark.slow
 def test_waypoint_position_visits_every_waypoint_at_its_arc_length():
     wp = jnp.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0], [0.0, 4.0]])
     arc = world.arc_lengths(wp)
