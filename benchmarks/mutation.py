@@ -44,7 +44,7 @@ T_ESC, T_CAP, T_GEO, T_DES = ("tests/test_escort.py", "tests/test_capture.py", "
 T_IO = "tests/test_io.py"
 EVT, SIM, T_EVT = "jaxherd/events.py", "jaxherd/sim.py", "tests/test_events.py"
 _LOCAL_WRITE = """            with open(tmp, "wb") as f:
-                write(_faulty(f, path))
+                write(faults.kill_mid_write(f, path.name))
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, path)"""

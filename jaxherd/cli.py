@@ -19,7 +19,7 @@ import os
 import sys
 
 from jaxherd import validate
-from jaxherd.spec import DEFAULT_CHUNK_SIZE
+from jaxherd.constants import DEFAULT_CHUNK_SIZE
 from jaxherd.validate import ConfigError
 
 DESIGN_FLAGS = (("--alpha-hat", "alpha_hat"), ("--K-p", "K_p"), ("--eps-P", "eps_P"),
@@ -349,11 +349,16 @@ def main(argv=None) -> int:
 
 def entry() -> None:
     """The console script: every core in use, the persistent compilation cache
-    (:func:`jaxherd.executors.use_compilation_cache`), then :func:`main`."""
+    (``$JAX_COMPILATION_CACHE_DIR``, else :func:`jaxherd.executors.default_cache_dir`), then :func:`main`.
+
+    JAX is not imported here: it reads the cache directory from the environment
+    when a command first imports it, and a command that needs no JAX
+    (``jaxherd heatmap``) never does.
+    """
     from jaxherd import executors
 
     _use_every_core()
-    executors.use_compilation_cache()
+    os.environ.setdefault(executors.CACHE_ENV, executors.default_cache_dir())
     sys.exit(main())
 
 

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxherd import numerics
+from jaxherd import constants, numerics
 
 
 class Design(NamedTuple):
@@ -53,8 +53,9 @@ def eps_D_of(alpha_hat, K_p, eps_P, n: int):
 
 
 def beacon_speed_bound(alpha_hat, V_A, V_D):
-    """Theorem 3: V_B = min((alpha_hat V_D - V_A) / (1 + alpha_hat), V_A)."""
-    return jnp.minimum((alpha_hat * V_D - V_A) / (1.0 + alpha_hat), V_A)
+    """Theorem 3: V_B = min((alpha_hat V_D - V_A) / (1 + alpha_hat), V_A)
+    (:func:`jaxherd.constants.beacon_speed_bound` in jnp)."""
+    return constants.beacon_speed_bound(alpha_hat, V_A, V_D, jnp)
 
 
 def design(alpha_hat, K_p, eps_P, V_A, V_D, n: int) -> Design:

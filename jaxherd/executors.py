@@ -34,7 +34,6 @@ import dataclasses
 import logging
 import os
 import re
-import signal
 import socket
 import time
 import warnings
@@ -42,6 +41,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol
 
+from jaxherd import faults
 from jaxherd.validate import ConfigError
 
 EXECUTORS = ("local", "ray")
@@ -53,11 +53,6 @@ FRESH_CLUSTER = ("start one with 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 ray start 
 LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 """Ray binds a new local cluster to the loopback address where this reads 0."""
 CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
-FAULT_ENV = "JAXHERD_FAULT_KILL_ONCE"
-"""Fault injection, for the tests only: when a worker's environment names a file
-here, the first task that starts in a process that has already run a chunk
-creates that file and SIGKILLs its own process (once per file), so Ray has to
-retry the task on a new worker."""
 
 _chunks_run_here = 0  # chunks this (worker) process has run; read by the fault-injection hook
 
@@ -352,18 +347,7 @@ def _task(plan, group, k, episodes_dir) -> int:
     from jaxherd.sweep.execute import write_chunk
 
     use_compilation_cache()
-    marker = os.environ.get(FAULT_ENV)
-    if marker and _chunks_run_here and _claim(marker):
-        os.kill(os.getpid(), signal.SIGKILL)
+    faults.kill_task_once(_chunks_run_here)
     n = write_chunk(plan, group, k, episodes_dir, jax.local_devices()[:1])
     _chunks_run_here += 1
     return n
-
-
-def _claim(path: str) -> bool:
-    """Create ``path`` if it does not exist yet; True if this call created it."""
-    try:
-        os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-    except FileExistsError:
-        return False
-    return True

@@ -11,9 +11,9 @@ anything :func:`pyarrow.fs.FileSystem.from_uri` understands) is a
 :class:`FsPath`; its writes go to a hidden temporary object that is then moved
 over the target. A plain path stays a :class:`pathlib.Path`.
 
-``JAXHERD_FAULT_KILL_MID_WRITE=FILE`` is a fault-injection hook for the tests
-only (the counterpart of :data:`jaxherd.executors.FAULT_ENV`): see
-:data:`FAULT_ENV`.
+``JAXHERD_FAULT_KILL_MID_WRITE=FILE`` kills a write half-way, for the tests
+only (:data:`jaxherd.faults.KILL_MID_WRITE_ENV`). Nothing of jaxherd above
+this module is imported here.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import fnmatch
 import json
 import os
 import shutil
-import signal
 import tempfile
 from pathlib import Path
 
@@ -32,16 +31,9 @@ import pyarrow as pa
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
-from jaxherd.executors import _claim
+from jaxherd import faults
 
 TMP_SUFFIX = ".tmp"
-FAULT_ENV = "JAXHERD_FAULT_KILL_MID_WRITE"
-FAULT_MATCH_ENV = "JAXHERD_FAULT_KILL_MATCH"
-"""Fault injection, for the tests only: when the environment names a file in
-``FAULT_ENV``, the first :func:`atomic_write` whose target name matches the glob
-``FAULT_MATCH_ENV`` (default ``*``) writes half of its first block, flushes it,
-creates that file and SIGKILLs its own process (once per file): a write killed
-mid-file."""
 
 
 class FsPath:
@@ -135,31 +127,6 @@ def temp_path(path):
     return path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
 
 
-class _KillMidWrite:
-    """A binary file whose first write stops half-way and SIGKILLs the process (:data:`FAULT_ENV`)."""
-
-    def __init__(self, f, marker: str):
-        self._f, self._marker = f, marker
-
-    def write(self, data):
-        if not _claim(self._marker):
-            return self._f.write(data)
-        data = bytes(data)
-        self._f.write(data[: len(data) // 2])
-        self._f.flush()
-        os.kill(os.getpid(), signal.SIGKILL)
-
-    def __getattr__(self, name):
-        return getattr(self._f, name)
-
-
-def _faulty(f, path):
-    marker = os.environ.get(FAULT_ENV)
-    if marker and fnmatch.fnmatchcase(path.name, os.environ.get(FAULT_MATCH_ENV, "*")):
-        return _KillMidWrite(f, marker)
-    return f
-
-
 def atomic_write(path, write) -> None:
     """Call ``write(binary_file)`` on a temporary file, then rename it to ``path``."""
     path = location(path)
@@ -167,11 +134,11 @@ def atomic_write(path, write) -> None:
     try:
         if isinstance(path, FsPath):
             with path.fs.open_output_stream(tmp.path) as f:
-                write(_faulty(f, path))
+                write(faults.kill_mid_write(f, path.name))
             path.fs.move(tmp.path, path.path)
         else:
             with open(tmp, "wb") as f:
-                write(_faulty(f, path))
+                write(faults.kill_mid_write(f, path.name))
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, path)

@@ -24,7 +24,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
-from jaxherd.design import beacon_speed_bound  # noqa: E402
+from jaxherd.constants import PARAM_DEFAULTS, beacon_speed_bound  # noqa: E402
 from jaxherd.stats import (  # noqa: E402
     MARGIN_METRICS,
     RATE_METRICS,
@@ -35,7 +35,6 @@ from jaxherd.stats import (  # noqa: E402
     metric_name,
     wilson_interval,
 )
-from jaxherd.types import PARAM_DEFAULTS  # noqa: E402
 from jaxherd.validate import ConfigError  # noqa: E402
 
 COLUMN_WIDTH = 3.5

@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxherd import scenarios, types, validate
-from jaxherd.adversary import ATTACK_KEYS, AttackConfig, check_window
+from jaxherd.adversary import AttackConfig, check_window, settings
 from jaxherd.scenarios import SCENARIOS
 from jaxherd.types import PARAM_NAMES, Config
 
@@ -70,9 +70,6 @@ PARAM_KEYS = (*PARAM_NAMES, *STATIC_KEYS, "strategy")
 SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "duration", "adversary",
               "lanes", "specialise", "adaptive")
 """Keys allowed in ``[sweep]``."""
-
-DEFAULT_CHUNK_SIZE = 512
-"""Episodes per compiled batch unless ``--chunk-size`` says otherwise."""
 
 ADAPTIVE_KEYS = ("threshold", "confidence", "round", "max_episodes", "refine")
 """Keys of the ``[sweep] adaptive`` table (only ``threshold`` is required)."""
@@ -311,7 +308,12 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
     if not isinstance(name, str) or not name:
         fail(f"[sweep] name: must be a non-empty string, got {_show(name)}")
     scenario = _scenario(sweep.get("scenario", "paper"), fail)
-    adversary = _adversary(sweep["adversary"], fail) if "adversary" in sweep else None
+    adversary = None
+    if "adversary" in sweep:
+        try:
+            adversary = settings.from_table(sweep["adversary"])
+        except validate.ConfigError as err:
+            fail(f"[sweep] {err}")
     adaptive = _adaptive(sweep["adaptive"], episodes, fail) if "adaptive" in sweep else None
 
     for section, table in (("axes", axes_raw), ("fixed", fixed_raw)):
@@ -404,21 +406,6 @@ def _scenario(value, fail) -> str:
     except validate.ConfigError as err:
         fail(f"[sweep] scenario: {err}")
     return value
-
-
-def _adversary(value, fail) -> AttackConfig:
-    """The ``[sweep] adversary`` table as an :class:`AttackConfig`."""
-    if not isinstance(value, dict):
-        fail(f"[sweep] adversary: must be a table such as {{method = \"adam\", restarts = 64, steps = 200}}, "
-             f"got {_show(value)}")
-    for key in value:
-        if key not in ATTACK_KEYS:
-            fail(f"[sweep] adversary.{key}: unknown key{_suggest(key, ATTACK_KEYS)}; allowed: "
-                 f"{', '.join(ATTACK_KEYS)}")
-    try:
-        return AttackConfig(**value)
-    except validate.ConfigError as err:
-        fail(f"[sweep] adversary.{err}")
 
 
 def _adaptive(value, episodes: int, fail) -> Adaptive:

@@ -8,19 +8,20 @@ reads a sweep directory's table (:func:`load_cells`) and prints an outcome
 table in markdown (:func:`outcome_table`). For adaptive sweeps it gives the
 interval that stays valid when it is looked at after every round
 (:func:`sequential_interval`) and the decision it makes (:func:`decide`).
-NumPy, SciPy (a dependency of JAX) and pandas only: the drawing is :mod:`jaxherd.plots`.
+It needs NumPy, SciPy and pandas, and of jaxherd only the JAX-free :mod:`jaxherd.constants`
+and :mod:`jaxherd.validate`; the drawing is :mod:`jaxherd.plots`.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from scipy.special import betaincinv
 
-from jaxherd.spec import load_spec
-from jaxherd.types import OUTCOMES
+from jaxherd.constants import OUTCOMES
 from jaxherd.validate import ConfigError
 
 Z95 = 1.959964
@@ -219,9 +220,13 @@ def aggregate_cells(df: pd.DataFrame, keys, episodes: pd.DataFrame | None = None
 def load_cells(source):
     """A cells table and its axis names, from a sweep directory or a DataFrame.
 
+    The spec is not parsed (nor JAX imported): a directory's axes are the
+    ``axes`` of its ``manifest.json``; a directory written before the manifest
+    had them, like a DataFrame, takes the columns that vary.
+
     Args:
-      source: a sweep directory (``cells.parquet``, ``spec.toml``) or a cells
-        DataFrame (its axes are then the columns that vary, less
+      source: a sweep directory (``cells.parquet``, ``manifest.json``) or a
+        cells DataFrame (its axes are then the columns that vary, less
         :data:`RESULT_COLUMNS`).
 
     Returns:
@@ -238,10 +243,9 @@ def load_cells(source):
     if not (root / "cells.parquet").is_file():
         raise ConfigError(f"heatmap: {root} has no cells.parquet (is it a sweep directory?)")
     df = canonical_columns(pd.read_parquet(root / "cells.parquet"))
-    spec = root / "spec.toml"
-    if spec.is_file():
-        axes = list(load_spec(spec).axis_names)
-    else:
+    manifest = root / "manifest.json"
+    axes = json.loads(manifest.read_text()).get("axes") if manifest.is_file() else None
+    if axes is None:
         axes = load_cells(df)[1]
     episodes = root / "episodes"
     return df, axes, episodes if episodes.is_dir() else None

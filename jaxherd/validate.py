@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from jaxherd.types import (
+from jaxherd.constants import (
     COUNT_PARAMS,
     PARAM_DEFAULTS,
     RANGE_PARAMS,

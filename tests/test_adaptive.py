@@ -15,8 +15,7 @@ import pytest
 from pandas.testing import assert_frame_equal
 from test_sweep import CHUNK, cli_subprocess, sweep_argv, tables
 
-from jaxherd import cli, sweep
-from jaxherd import io as jio
+from jaxherd import cli, faults, sweep
 from jaxherd.spec import SpecError, parse_spec, to_toml, worst_case_cells
 from jaxherd.stats import decide, sequential_interval, wilson_interval
 from jaxherd.sweep.adaptive import axis_grid, refine_cells, worst_case_episodes
@@ -106,7 +105,7 @@ def test_resume_after_sigkill_between_rounds_gives_the_same_tables(runs, specs, 
     _, adaptive, _ = runs
     out, marker = tmp_path / "killed", tmp_path / "killed-once"
     first = "part-L01-R0000-0000-000000.parquet"
-    fault = {jio.FAULT_ENV: str(marker), jio.FAULT_MATCH_ENV: first}
+    fault = {faults.KILL_MID_WRITE_ENV: str(marker), faults.KILL_MATCH_ENV: first}
     proc = cli_subprocess(sweep_argv(specs[0], out), env=fault)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == -signal.SIGKILL, err

@@ -11,7 +11,7 @@ import pandas as pd
 import pyarrow.fs as pafs
 import pytest
 
-from jaxherd import executors, io
+from jaxherd import executors, faults, io
 from jaxherd.executors import ExecutorError, RayExecutor
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,7 +24,7 @@ print("the write finished")
 
 
 def _write_killed(target, marker, match="*"):
-    env = dict(os.environ, **{io.FAULT_ENV: str(marker), io.FAULT_MATCH_ENV: match})
+    env = dict(os.environ, **{faults.KILL_MID_WRITE_ENV: str(marker), faults.KILL_MATCH_ENV: match})
     return subprocess.run([sys.executable, "-c", KILLED_WRITER, str(target)], env=env, cwd=ROOT,
                           capture_output=True, text=True)
 
@@ -173,5 +173,5 @@ def test_resolve_without_ray(monkeypatch):
 
 def test_claim_once(tmp_path):
     marker = tmp_path / "m"
-    assert executors._claim(str(marker)) and marker.exists()
-    assert not executors._claim(str(marker))
+    assert faults.claim(str(marker)) and marker.exists()
+    assert not faults.claim(str(marker))

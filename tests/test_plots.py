@@ -5,6 +5,7 @@ from one recorded paper episode, simulated once per module with the same
 static config as ``jaxherd run`` (so the compiled function is shared).
 """
 
+import json
 import subprocess
 import sys
 
@@ -21,20 +22,6 @@ from jaxherd import cli, figures, geometry, plots, stats
 from jaxherd.batch import simulate
 from jaxherd.types import Config
 from jaxherd.validate import ConfigError
-
-SPEC = """\
-[sweep]
-name = "synthetic"
-episodes_per_cell = 100
-seed = 0
-scenario = "paper"
-[axes]
-alpha_hat = [0.5, 0.6]
-K_p = [1.0, 2.0]
-beacon_speed = [1.0, 2.0]
-[fixed]
-eps_P = 0.5
-"""
 
 
 def hand_table() -> pd.DataFrame:
@@ -216,8 +203,16 @@ def sweep_dir(tmp_path):
     d = tmp_path / "run"
     d.mkdir()
     hand_table().to_parquet(d / "cells.parquet")
-    (d / "spec.toml").write_text(SPEC)
+    (d / "manifest.json").write_text(json.dumps({"axes": ["alpha_hat", "K_p", "beacon_speed"]}))
     return d
+
+
+def test_load_cells_takes_the_axes_from_the_manifest(sweep_dir):
+    # Not from the columns: eps_P and strategy are one value each (an axis of one value stays an axis).
+    (sweep_dir / "manifest.json").write_text(json.dumps({"axes": ["K_p", "eps_P", "alpha_hat"]}))
+    assert stats.load_cells(sweep_dir)[1] == ["K_p", "eps_P", "alpha_hat"]
+    (sweep_dir / "manifest.json").write_text(json.dumps({"spec_name": "written before the axes"}))
+    assert stats.load_cells(sweep_dir)[1] == ["alpha_hat", "K_p", "beacon_speed"]  # the columns that vary
 
 
 def test_heatmap_cli(sweep_dir, tmp_path, capsys):

@@ -16,7 +16,7 @@ import pytest
 from pandas.testing import assert_frame_equal
 from test_sweep import SPEC, assert_same_tables, tables
 
-from jaxherd import cli, executors, sweep
+from jaxherd import cli, executors, faults, sweep
 
 RAY_SPEC = SPEC.replace("N = [3, 4]\n", "")
 TASKS = 5  # 18 episodes in chunks of 4
@@ -88,7 +88,7 @@ def test_ray_tables_equal_local_ones_through_a_file_url(cluster, local, spec_pat
 
 def test_a_worker_killed_mid_sweep_is_retried(cluster, local, spec_path, cache_dir, tmp_path):
     marker = tmp_path / "killed"
-    executor = executors.RayExecutor(cache_dir=str(cache_dir), env={executors.FAULT_ENV: str(marker)})
+    executor = executors.RayExecutor(cache_dir=str(cache_dir), env={faults.KILL_TASK_ENV: str(marker)})
     out = tmp_path / "ray"
     report = sweep.run_sweep(spec_path, out, chunk_size=4, executor=executor)
     assert marker.exists(), "no worker was killed"

@@ -199,6 +199,12 @@ BAD = [
     ("bad_strategy", A + 'strategy = ["paper", "sneak"]\n', "[axes] strategy: attacker strategy 'sneak'"),
     ("axis_and_fixed", A + "K_p = [1.5]\n[fixed]\nK_p = 2.0\n", "[fixed] K_p: also an axis"),
     ("horizon_twice", HEAD + "horizon = 200\n[fixed]\nhorizon = 300\n", "[fixed] horizon: also set"),
+    ("adversary_not_a_table", HEAD + "adversary = 5\n",
+     '[sweep] adversary: must be a table such as {method = "adam", restarts = 64, steps = 200}, got 5'),
+    ("adversary_unknown_key", HEAD + "adversary = {restart = 3}\n",
+     "[sweep] adversary.restart: unknown key (did you mean restarts?); allowed: method, restarts"),
+    ("adversary_bad_value", HEAD + 'adversary = {method = "sgd"}\n',
+     "[sweep] adversary.method: must be one of adam, cem, random, got 'sgd'"),
 ]
 
 

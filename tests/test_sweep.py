@@ -25,8 +25,7 @@ import pandas as pd
 import pytest
 from pandas.testing import assert_frame_equal
 
-from jaxherd import cli, sweep
-from jaxherd import io as jio
+from jaxherd import cli, faults, sweep
 from jaxherd.batch import run_batch, simulate
 from jaxherd.design import design_report
 from jaxherd.spec import load_spec, parse_spec, to_toml
@@ -165,8 +164,31 @@ def test_outputs_spec_copy_and_manifest(base, spec_path):
     assert manifest["lanes"] == 64  # the CPU default (jaxherd.batch.default_lanes)
     assert manifest["devices"] == 1 and manifest["platform"] == "cpu" and manifest["jax"]
     assert manifest["started"] <= manifest["ended"]
+    assert manifest["axes"] == ["alpha_hat", "N", "beacon_speed"]  # the spec's order, not the table's
     assert sorted(p.name for p in (base / "episodes").iterdir()) == [
         f"part-{g:04d}-{k:06d}.parquet" for g in range(2) for k in range(3)]
+
+
+NO_JAX_HEATMAP = """
+import sys
+from jaxherd import cli
+sys.argv = ["jaxherd", "heatmap", *sys.argv[1:]]
+try:
+    cli.entry()
+except SystemExit as done:
+    print("exit", done.code, "loaded", *(m for m in ("jax", "optax", "jaxherd.spec") if m in sys.modules))
+"""
+
+
+def test_a_heatmap_of_a_finished_sweep_imports_neither_jax_nor_optax(base, tmp_path):
+    # The console script's path: the axes come from the manifest, the names from jaxherd.constants.
+    out = tmp_path / "map.png"
+    argv = [str(base), "--x", "alpha_hat", "--y", "beacon_speed", "--metric", "escort_time",
+            "--out", str(out)]
+    proc = subprocess.run([sys.executable, "-c", NO_JAX_HEATMAP, *argv], cwd=ROOT, capture_output=True,
+                          text=True)
+    assert proc.stdout.split()[-3:] == ["exit", "0", "loaded"], proc.stdout + proc.stderr
+    assert out.stat().st_size > 10_000
 
 
 def test_bitwise_equal_across_chunk_sizes_one_compile_per_group(base, spec_path, tmp_path):
@@ -193,7 +215,7 @@ def test_a_chunk_write_killed_mid_file_then_rerun_gives_the_same_tables(base, sp
     # The fault hook of jaxherd.io: the write of group 0's second chunk file stops half-way and the
     # sweep SIGKILLs itself, with the first chunk file whole on disk.
     out, marker = tmp_path / "killed", tmp_path / "killed-once"
-    fault = {jio.FAULT_ENV: str(marker), jio.FAULT_MATCH_ENV: "part-0000-000001.parquet"}
+    fault = {faults.KILL_MID_WRITE_ENV: str(marker), faults.KILL_MATCH_ENV: "part-0000-000001.parquet"}
     proc = cli_subprocess(sweep_argv(spec_path, out), env=fault)
     # While it runs (it takes the lock before it compiles), a second sweep there is refused.
     holder = wait_for_lock(out, proc)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import difflib
 
 import jax
 
@@ -103,3 +104,25 @@ def _unflatten(statics, leaves) -> AttackConfig:
 
 
 jax.tree_util.register_pytree_node(AttackConfig, _flatten, _unflatten)
+
+
+def from_table(table) -> AttackConfig:
+    """The ``adversary`` table of a sweep spec (``[sweep] adversary``) as an :class:`AttackConfig`.
+
+    Raises:
+      jaxherd.validate.ConfigError: one line naming the table (``adversary: ...``) or its
+        key (``adversary.restarts: ...``), an unknown key with the closest known one.
+    """
+    if not isinstance(table, dict):
+        text = repr(table)
+        raise ConfigError('adversary: must be a table such as {method = "adam", restarts = 64, '
+                          f"steps = 200}}, got {text if len(text) <= 60 else text[:57] + '...'}")
+    for key in table:
+        if key not in ATTACK_KEYS:
+            close = difflib.get_close_matches(key, ATTACK_KEYS, n=1)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise ConfigError(f"adversary.{key}: unknown key{hint}; allowed: {', '.join(ATTACK_KEYS)}")
+    try:
+        return AttackConfig(**table)
+    except ConfigError as err:
+        raise ConfigError(f"adversary.{err}") from None

@@ -99,7 +99,8 @@ def clear(out) -> None:
 
 
 def start_manifest(out, plan: Plan, chunks_done: int, executor: str) -> dict:
-    """Start (or continue) ``manifest.json``: versions, devices, spec hash, chunks, lanes, specialisation.
+    """Start (or continue) ``manifest.json``: versions, devices, spec hash, axis names, chunks, lanes,
+    specialisation (the axis names let :func:`jaxherd.stats.load_cells` read the directory unparsed).
 
     An adaptive sweep's episode and chunk totals depend on its decisions: null."""
     uniform = plan.spec.adaptive is None
@@ -115,7 +116,7 @@ def start_manifest(out, plan: Plan, chunks_done: int, executor: str) -> dict:
         jaxlib=jaxlib.__version__,
         platform=dev.platform, device_kind=dev.device_kind, platform_version=dev.client.platform_version,
         devices=jax.device_count(), chunk_size=plan.chunk_size, lanes=plan.lanes,
-        specialised=plan.specialised, cells=plan.spec.num_cells,
+        specialised=plan.specialised, cells=plan.spec.num_cells, axes=list(plan.spec.axis_names),
         episodes=plan.spec.num_episodes if uniform else None,
         chunks_total=plan.num_tasks() if uniform else None, chunks_done=chunks_done,
         started=old.get("started", run["started"]), ended=None, runs=[*old.get("runs", []), run],

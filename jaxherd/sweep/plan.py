@@ -25,8 +25,9 @@ import pandas as pd
 
 from jaxherd import scenarios, sim, validate
 from jaxherd.batch import resolve_lanes, resolve_specialise, specialised_config
+from jaxherd.constants import DEFAULT_CHUNK_SIZE
 from jaxherd.design import design
-from jaxherd.spec import DEFAULT_CHUNK_SIZE, Spec, traced_overrides
+from jaxherd.spec import Spec, traced_overrides
 from jaxherd.types import PARAM_DEFAULTS, PARAM_NAMES, WEIGHT_PARAMS, Config, pack_params
 
 REPLAY_STATICS = ("N", "controller", "horizon", "dt")

@@ -11,7 +11,8 @@ from pathlib import Path
 import pandas as pd
 
 from jaxherd import executors, io, validate
-from jaxherd.spec import DEFAULT_CHUNK_SIZE, Adaptive, load_spec, parse_spec, worst_case_cells
+from jaxherd.constants import DEFAULT_CHUNK_SIZE
+from jaxherd.spec import Adaptive, load_spec, parse_spec, worst_case_cells
 from jaxherd.stats import DECISIONS
 from jaxherd.sweep.adaptive import decision_columns, run_rounds, worst_case_chunks, worst_case_episodes
 from jaxherd.sweep.directory import (
