@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 
 from jaxherd import validate
@@ -24,6 +25,14 @@ from jaxherd.validate import ConfigError
 
 DESIGN_FLAGS = (("--alpha-hat", "alpha_hat"), ("--K-p", "K_p"), ("--eps-P", "eps_P"),
                 ("--V-A", "V_A"), ("--V-D", "V_D"))
+
+
+HEATMAP_FLAGS = {"cells": "heatmap", "x": "--x", "y": "--y", "facet": "--facet", "metric": "--metric",
+                 "out": "--out"}
+"""The flag of each argument of :func:`jaxherd.plots.heatmap` (``cells`` is the command's DIR)."""
+SWEEP_FLAGS = {"out_dir": "--out", "overwrite": "--overwrite", "specialise": "--specialise",
+               "chunk_size": "--chunk-size", "lanes": "--lanes"}
+"""The flag of each argument of :func:`jaxherd.sweep.run_sweep` its refusals name."""
 
 
 class UsageError(Exception):
@@ -182,6 +191,8 @@ def cmd_heatmap(args) -> int:
 def cmd_run(args) -> int:
     from jaxherd.types import STRATEGIES
 
+    if args.plot:
+        validate.check_output_file(args.plot, "--plot")  # before the episode is simulated
     config, res = _episode(args, record=args.plot is not None)
     s = res.summary
     if args.plot:
@@ -285,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_attack)
 
     p = sub.add_parser("heatmap", help="a metric of a sweep over two fields, with the theory drawn on")
-    p.add_argument("dir", help="sweep directory (cells.parquet, spec.toml)")
+    p.add_argument("dir", help="sweep directory (cells.parquet, manifest.json)")
     p.add_argument("--x", required=True, help="field on the horizontal axis, e.g. alpha_hat")
     p.add_argument("--y", required=True, help="field on the vertical axis, e.g. K_p")
     p.add_argument("--metric", default="success_rate",
@@ -293,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "[sweep] adversary: worst_case_held, breach_found, worst_min_J, worst_margin")
     p.add_argument("--facet", help="one panel per value of this field, e.g. strategy")
     p.add_argument("--out", metavar="FILE", help="output .png, .pdf or .svg (default DIR/heatmap_...png)")
-    p.set_defaults(func=cmd_heatmap)
+    p.set_defaults(func=cmd_heatmap, flags=HEATMAP_FLAGS)
 
     p = sub.add_parser("sweep", help="run (or resume) a parameter sweep from a TOML spec")
     p.add_argument("spec", help="sweep spec (TOML), e.g. sweeps/smoke.toml")
@@ -315,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="Ray cluster address for --executor ray (default: RAY_ADDRESS or a new "
                    "local cluster)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.set_defaults(func=cmd_sweep)
+    p.set_defaults(func=cmd_sweep, flags=SWEEP_FLAGS)
     return parser
 
 
@@ -339,12 +350,45 @@ def main(argv=None) -> int:
     every refusal of user input derives from) are usage errors; anything else
     propagates with its traceback, as the bug it is.
     """
+    args = None
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
-    except (UsageError, ConfigError) as err:
+    except UsageError as err:
         print(f"jaxherd: error: {err}", file=sys.stderr)
         return 2
+    except ConfigError as err:
+        print(f"jaxherd: error: {flag_words(err, getattr(args, 'flags', {}))}", file=sys.stderr)
+        return 2
+
+
+def flag_words(err: ConfigError, flags: dict) -> str:
+    """The message of ``err`` in the command line's words: each function argument it names
+    (:attr:`jaxherd.validate.ConfigError.arguments`) replaced by its flag in ``flags``.
+
+    An argument is replaced where it stands as a word before the message's first
+    colon (``out_dir /tmp/x: ...`` -> ``--out /tmp/x: ...``) and, after it, where it
+    is given a value (``lanes=8`` -> ``--lanes 8``, ``overwrite=True`` ->
+    ``--overwrite``, ``specialise=False`` -> ``--no-specialise``).
+    """
+    message = str(err)
+    names = [a for a in err.arguments if a in flags]
+    if not names:
+        return message
+    alternatives = "|".join(re.escape(a) for a in names)
+    subject, colon, rest = message.partition(":")
+    subject = re.sub(rf"(?<![^\s,])({alternatives})(?=[\s,]|$)", lambda m: flags[m[1]], subject)
+
+    def given(m) -> str:
+        flag, value = flags[m[1]], m[2]
+        if value == "True":
+            return flag
+        if value == "False":
+            return f"--no-{flag[2:]}"
+        return f"{flag} {value}"
+
+    rest = re.sub(rf"(?<![^\s(])({alternatives})=([^\s,;)]+)", given, rest)
+    return subject + colon + rest
 
 
 def entry() -> None:

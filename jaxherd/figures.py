@@ -20,7 +20,7 @@ from matplotlib.colors import ListedColormap, to_rgba  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Circle, Polygon  # noqa: E402
 
-from jaxherd import design  # noqa: E402
+from jaxherd import design, validate  # noqa: E402
 from jaxherd.plots import COLUMN_WIDTH, PAPER_RC, TEXT_WIDTH, defender_colour  # noqa: E402
 from jaxherd.types import ESCORT, STATIC, Config, Params  # noqa: E402
 
@@ -185,7 +185,11 @@ def plot_trajectory(frames, obstacles, params: Params, config: Config, path,
 
     Returns:
       ``path`` as a :class:`Path`.
+
+    Raises:
+      jaxherd.validate.ConfigError: a ``path`` that cannot be written (checked before drawing).
     """
+    validate.check_output_file(path, "path")
     tr = episode_track(frames, obstacles, params, config)
     with plt.rc_context(PAPER_RC):
         fig, axes = plt.subplots(1, 2, figsize=(TEXT_WIDTH, 3.6), constrained_layout=True)

@@ -122,6 +122,25 @@ def probe_directory(path: Path) -> None:
     os.rmdir(tempfile.mkdtemp(prefix=".jaxherd-probe-", dir=base))
 
 
+def probe_file(path: Path) -> None:
+    """Raise ``OSError`` unless a file can be written at the local ``path``.
+
+    Its directory must exist (nothing is created); a hidden temporary file is
+    made there and removed, so nothing is left behind.
+    """
+    path = Path(path).absolute()
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, f"{path} is a directory")
+    parent = path.parent
+    if not parent.is_dir():
+        if parent.exists():
+            raise NotADirectoryError(errno.ENOTDIR, f"{parent} is not a directory")
+        raise FileNotFoundError(errno.ENOENT, f"no directory {parent}")
+    fd, tmp = tempfile.mkstemp(prefix=".jaxherd-probe-", dir=parent)
+    os.close(fd)
+    os.unlink(tmp)
+
+
 def temp_path(path):
     """The temporary name :func:`atomic_write` uses for ``path``."""
     return path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")

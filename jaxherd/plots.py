@@ -24,6 +24,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
+from jaxherd import validate  # noqa: E402
 from jaxherd.constants import PARAM_DEFAULTS, beacon_speed_bound  # noqa: E402
 from jaxherd.stats import (  # noqa: E402
     MARGIN_METRICS,
@@ -207,19 +208,23 @@ def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | No
       The :class:`matplotlib.figure.Figure` (close it when done).
 
     Raises:
-      jaxherd.validate.ConfigError: on an unknown field or metric.
+      jaxherd.validate.ConfigError: on an unknown field or metric, or an ``out``
+        that cannot be written (checked before drawing).
     """
     df, axes, episodes_dir = load_cells(cells)
     metric = metric_name(metric)
-    fields = [("--x", x), ("--y", y)] + ([("--facet", facet)] if facet else [])
-    for flag, name in fields:
+    fields = [("x", x), ("y", y)] + ([("facet", facet)] if facet else [])
+    for argument, name in fields:
         if name not in df.columns:
-            raise ConfigError(f"{flag}: no field {name!r} in the cells table; axes: {', '.join(axes)}")
+            raise ConfigError(f"{argument}: no field {name!r} in the cells table; axes: {', '.join(axes)}",
+                              (argument,))
     if len({name for _, name in fields}) < len(fields):
-        raise ConfigError("--x, --y and --facet must be different fields")
+        raise ConfigError("x, y and facet must be different fields", ("x", "y", "facet"))
     for name in ("n", "successes", *([] if metric == "success_rate" else [metric])):
         if name not in df.columns:
-            raise ConfigError(f"heatmap: the cells table has no {name!r} column")
+            raise ConfigError(f"cells: the cells table has no {name!r} column", ("cells",))
+    if out is not None:
+        validate.check_output_file(out, "out")
     if "decision" in df.columns:
         return _adaptive_heatmap(df, axes, x, y, metric, facet, out)
     keys = [x, y] + ([facet] if facet else [])
@@ -377,7 +382,7 @@ def _adaptive_heatmap(df, axes, x, y, metric, facet, out):
     from the decisions, undecided cells marked (see :func:`heatmap`)."""
     others = [a for a in axes if a not in (x, y) and df[a].nunique(dropna=False) > 1]
     if facet or others:
-        raise ConfigError(f"heatmap: an adaptive sweep's cells are decided one by one, not pooled; "
+        raise ConfigError(f"cells: an adaptive sweep's cells are decided one by one, not pooled; "
                           f"draw it over its two axes (it has {', '.join(axes)})")
     base = df[df["level"] == 0]
     fine = 2 ** int(df["level"].max())

@@ -115,7 +115,7 @@ def metric_name(metric: str) -> str:
     if name.startswith("median_"):
         name = name[7:]
     if name not in METRICS:
-        raise ConfigError(f"--metric: must be one of {', '.join(METRICS)}, got {metric!r}")
+        raise ConfigError(f"metric: must be one of {', '.join(METRICS)}, got {metric!r}", ("metric",))
     return name
 
 
@@ -217,7 +217,7 @@ def aggregate_cells(df: pd.DataFrame, keys, episodes: pd.DataFrame | None = None
     return out
 
 
-def load_cells(source):
+def load_cells(cells):
     """A cells table and its axis names, from a sweep directory or a DataFrame.
 
     The spec is not parsed (nor JAX imported): a directory's axes are the
@@ -225,7 +225,7 @@ def load_cells(source):
     had them, like a DataFrame, takes the columns that vary.
 
     Args:
-      source: a sweep directory (``cells.parquet``, ``manifest.json``) or a
+      cells: a sweep directory (``cells.parquet``, ``manifest.json``) or a
         cells DataFrame (its axes are then the columns that vary, less
         :data:`RESULT_COLUMNS`).
 
@@ -235,13 +235,13 @@ def load_cells(source):
     Raises:
       ConfigError: if the directory has no ``cells.parquet``.
     """
-    if isinstance(source, pd.DataFrame):
-        df = canonical_columns(source)
+    if isinstance(cells, pd.DataFrame):
+        df = canonical_columns(cells)
         axes = [c for c in df.columns if c not in RESULT_COLUMNS and df[c].nunique(dropna=False) > 1]
         return df, axes, None
-    root = Path(source)
+    root = Path(cells)
     if not (root / "cells.parquet").is_file():
-        raise ConfigError(f"heatmap: {root} has no cells.parquet (is it a sweep directory?)")
+        raise ConfigError(f"cells: {root} has no cells.parquet (is it a sweep directory?)", ("cells",))
     df = canonical_columns(pd.read_parquet(root / "cells.parquet"))
     manifest = root / "manifest.json"
     axes = json.loads(manifest.read_text()).get("axes") if manifest.is_file() else None

@@ -26,7 +26,20 @@ class ConfigError(ValueError):
     :class:`jaxherd.scenarios.ScenarioError`, :class:`jaxherd.executors.ExecutorError`,
     :class:`jaxherd.sweep.SweepDirError`); ``jaxherd`` reports it as one line
     with exit code 2. Any other exception is a bug and shows its traceback.
+
+    The message speaks the library's words: it names the function's argument
+    (``out_dir /tmp/x: ...``, ``resume with lanes=8``), and ``arguments`` lists
+    the arguments it names so that the command line can put its flags in their
+    place (``--out /tmp/x: ...``, ``resume with --lanes 8``).
+
+    Attributes:
+      arguments: names of the function arguments the message names (empty:
+        it names none, or names them as a spec or a config does).
     """
+
+    def __init__(self, message: str, arguments: tuple = ()):
+        super().__init__(message)
+        self.arguments = tuple(arguments)
 
 # name: (low, high, low inclusive, high inclusive)
 RANGES = {
@@ -243,6 +256,25 @@ MAX_CELLS = 100_000
 
 MAX_EPISODES = 10**13
 """Largest ``cells x episodes_per_cell``: some 300 years at the measured ~1,000 episodes/s."""
+
+
+def check_output_file(path, argument: str) -> None:
+    """Refuse an output file that cannot be written, before the work that makes it.
+
+    Args:
+      path: a local file path (its directory must exist).
+      argument: the function argument that gave it, named in the message.
+
+    Raises:
+      ConfigError: ``{argument} {path}: cannot write a file there ({reason})``.
+    """
+    from jaxherd import io
+
+    try:
+        io.probe_file(path)
+    except OSError as err:
+        raise ConfigError(f"{argument} {path}: cannot write a file there ({err.strerror})",
+                          (argument,)) from None
 
 
 def check_int(name: str, value, label: str | None = None) -> None:

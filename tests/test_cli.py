@@ -127,9 +127,67 @@ def test_an_impossible_out_is_one_line_exit_2_before_any_work(out, tmp_path, cap
     assert not list(tmp_path.glob(".jaxherd-probe-*"))
 
 
+IMPOSSIBLE_FILES = ["/proc/nope.png", "/nonexistent/dir/x.png", "{tmp}/a_file/below.png", "{tmp}/a_dir.png"]
+
+
+@pytest.mark.parametrize("out", IMPOSSIBLE_FILES)
+def test_an_impossible_plot_is_one_line_exit_2_before_the_episode(out, tmp_path, capsys, monkeypatch):
+    (tmp_path / "a_file").write_text("")
+    (tmp_path / "a_dir.png").mkdir()
+    monkeypatch.setattr(cli, "_episode", None)  # simulating is work: it must not be reached
+    out = out.format(tmp=tmp_path)
+    assert cli.main(["run", "--plot", out]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith(f"jaxherd: error: --plot {out}: cannot write a file there (")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_dir.png", "a_file"]  # the probe left nothing
+
+
+@pytest.mark.parametrize("out", IMPOSSIBLE_FILES)
+def test_an_impossible_heatmap_out_is_one_line_exit_2_before_drawing(out, tmp_path, capsys, monkeypatch):
+    import pandas as pd
+
+    from jaxherd import plots
+
+    (tmp_path / "a_file").write_text("")
+    (tmp_path / "a_dir.png").mkdir()
+    sweep_dir = tmp_path / "sweep"
+    sweep_dir.mkdir()
+    pd.DataFrame({"alpha_hat": [0.5, 0.6], "K_p": [2.0, 2.0], "n": [4, 4], "successes": [1, 3]}).to_parquet(
+        sweep_dir / "cells.parquet")
+    monkeypatch.setattr(plots, "aggregate_cells", None)  # drawing is work: it must not be reached
+    out = out.format(tmp=tmp_path)
+    assert cli.main(["heatmap", str(sweep_dir), "--x", "alpha_hat", "--y", "K_p", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith(f"jaxherd: error: --out {out}: cannot write a file there (")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_dir.png", "a_file", "sweep"]
+    assert sorted(p.name for p in sweep_dir.iterdir()) == ["cells.parquet"]
+
+
+def test_library_words_become_flags():
+    from jaxherd.validate import ConfigError
+
+    err = ConfigError("out_dir /data/lanes x: was run with 8 lanes, this run uses 64; resume with lanes=8 "
+                      "or pass overwrite=True", ("out_dir", "lanes", "overwrite", "specialise"))
+    # The path's "lanes" and the message's own "8 lanes" are not arguments: only the subject and name=value.
+    assert cli.flag_words(err, cli.SWEEP_FLAGS) == (
+        "--out /data/lanes x: was run with 8 lanes, this run uses 64; resume with --lanes 8 or pass "
+        "--overwrite")
+    # overwrite is not among the error's arguments: its words stay the library's.
+    err = ConfigError("out_dir d: resume with specialise=False or overwrite=True", ("out_dir", "specialise"))
+    assert cli.flag_words(err, cli.SWEEP_FLAGS) == "--out d: resume with --no-specialise or overwrite=True"
+    err = ConfigError("x, y and facet must be different fields", ("x", "y", "facet"))
+    assert cli.flag_words(err, cli.HEATMAP_FLAGS) == "--x, --y and --facet must be different fields"
+    assert cli.flag_words(err, {}) == str(err)  # another command's flags: the library's words stay
+    assert cli.flag_words(ConfigError("cells: d has no cells.parquet", ("cells",)), cli.HEATMAP_FLAGS) == (
+        "heatmap: d has no cells.parquet")
+
+
 def test_a_writable_out_is_probed_without_a_trace(tmp_path):
     from jaxherd import io
 
     io.probe_directory(tmp_path / "a" / "b")
     io.probe_directory(tmp_path)
+    io.probe_file(tmp_path / "x.png")
     assert list(tmp_path.iterdir()) == []

@@ -190,11 +190,14 @@ def test_the_statistics_import_no_matplotlib():
 
 
 def test_bad_fields_and_metrics():
-    with pytest.raises(ConfigError, match="--y: no field 'nope'"):
+    # The library names heatmap's arguments (jaxherd heatmap says --y, --metric: tests/test_cli.py).
+    with pytest.raises(ConfigError, match="^y: no field 'nope'") as err:
         plots.heatmap(hand_table(), "alpha_hat", "nope")
-    with pytest.raises(ConfigError, match="--metric"):
+    assert err.value.arguments == ("y",)
+    with pytest.raises(ConfigError, match="^metric: must be one of") as err:
         plots.heatmap(hand_table(), "alpha_hat", "K_p", metric="fun_rate")
-    with pytest.raises(ConfigError, match="different"):
+    assert err.value.arguments == ("metric",)
+    with pytest.raises(ConfigError, match="^x, y and facet must be different fields$"):
         plots.heatmap(hand_table(), "alpha_hat", "alpha_hat")
 
 

@@ -39,6 +39,10 @@ class SweepDirError(ConfigError):
     """The output directory cannot take this sweep (one-line message)."""
 
 
+RESUME = ("out_dir", "overwrite", "specialise", "chunk_size", "lanes")
+"""The :func:`jaxherd.sweep.run_sweep` arguments a refusal to resume names."""
+
+
 class SweepLockError(SweepDirError):
     """Another sweep is running in the output directory (one-line message naming its pid and host)."""
 
@@ -54,33 +58,34 @@ def existing_chunks(out, plan: Plan, overwrite: bool) -> set:
     if not out.exists():
         return set()
     if not out.is_dir():
-        raise SweepDirError(f"--out {out}: exists and is not a directory")
+        raise SweepDirError(f"out_dir {out}: exists and is not a directory", ("out_dir",))
     manifest_path = out / "manifest.json"
     if not manifest_path.exists():
         if any(p.name != LOCK_NAME for p in out.iterdir()):
-            raise SweepDirError(f"--out {out}: exists and is not a jaxherd sweep directory "
-                                "(no manifest.json); choose another directory")
+            raise SweepDirError(f"out_dir {out}: exists and is not a jaxherd sweep directory "
+                                "(no manifest.json); choose another directory", ("out_dir",))
         return set()
     if overwrite:
         return set()
     old = io.read_json(manifest_path)
     if old.get("spec_hash") != plan.spec.hash:
-        raise SweepDirError(f"--out {out}: holds a different sweep ({old.get('spec_name')!r}, another spec); "
-                            "pass --overwrite (overwrite=True) to replace it or choose another directory")
+        raise SweepDirError(f"out_dir {out}: holds a different sweep ({old.get('spec_name')!r}, another "
+                            "spec); pass overwrite=True to replace it or choose another directory", RESUME)
     # First: the other step splits the groups, so it changes the chunk size too.
     specialised = old.get("specialised", False)  # every sweep before the option ran the general step
     if specialised != plan.specialised:
-        step, flag = ("specialised", "--specialise") if specialised else ("general", "--no-specialise")
-        raise SweepDirError(f"--out {out}: was run with the {step} step, this run uses the other; "
-                            f"resume with {flag} or pass --overwrite")
+        step = "specialised" if specialised else "general"
+        raise SweepDirError(f"out_dir {out}: was run with the {step} step, this run uses the other; "
+                            f"resume with specialise={specialised} or pass overwrite=True", RESUME)
     if old.get("chunk_size") != plan.chunk_size:
         size = old.get("chunk_size")
-        raise SweepDirError(f"--out {out}: was run with chunk size {size}, this run uses {plan.chunk_size}; "
-                            f"resume with --chunk-size {size} or pass --overwrite")
+        raise SweepDirError(f"out_dir {out}: was run with chunk size {size}, this run uses "
+                            f"{plan.chunk_size}; resume with chunk_size={size} or pass overwrite=True",
+                            RESUME)
     lanes = old.get("lanes", CPU_LANES)  # every sweep before the lanes option ran 64 lanes
     if lanes != plan.lanes:
-        raise SweepDirError(f"--out {out}: was run with {lanes} lanes, this run uses {plan.lanes}; "
-                            f"resume with --lanes {lanes} or pass --overwrite")
+        raise SweepDirError(f"out_dir {out}: was run with {lanes} lanes, this run uses {plan.lanes}; "
+                            f"resume with lanes={lanes} or pass overwrite=True", RESUME)
     parse = parse_chunk_name if plan.spec.adaptive is None else parse_round_chunk_name
     return {p.name for p in (out / "episodes").glob("part-*.parquet") if parse(plan, p.name)}
 
@@ -164,8 +169,8 @@ def _acquire(out, path: Path) -> tuple[int, dict]:
         except BlockingIOError:
             holder = _holder(fd)
             os.close(fd)
-            raise SweepLockError(f"--out {out}: another sweep ({_who(holder)}) is running there; wait for it "
-                                 "to end or choose another directory") from None
+            raise SweepLockError(f"out_dir {out}: another sweep ({_who(holder)}) is running there; wait "
+                                 "for it to end or choose another directory", ("out_dir",)) from None
         except OSError:
             os.close(fd)
             raise

@@ -175,14 +175,16 @@ def run_sweep(spec, out_dir=None, *, chunk_size: int = DEFAULT_CHUNK_SIZE, overw
         out = io.location(out_dir) if out_dir is not None else None
     except (ValueError, OSError) as err:  # pyarrow refuses the URL
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise SweepDirError(f"--out {out_dir}: not a URL pyarrow can open ({reason})") from None
+        raise SweepDirError(f"out_dir {out_dir}: not a URL pyarrow can open ({reason})",
+                            ("out_dir",)) from None
     if out is None and not dry_run:
         raise validate.ConfigError("out_dir: required unless dry_run")
     if isinstance(out, Path):
         try:
             io.probe_directory(out)
         except OSError as err:
-            raise SweepDirError(f"--out {out}: cannot create a directory there ({err.strerror})") from None
+            raise SweepDirError(f"out_dir {out}: cannot create a directory there ({err.strerror})",
+                                ("out_dir",)) from None
     runner = executors.resolve(executor, address)
     plan = plan_sweep(spec, chunk_size, lanes, specialise)
     done = existing_chunks(out, plan, overwrite) if out is not None else set()
