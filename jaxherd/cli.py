@@ -153,10 +153,11 @@ def cmd_attack(args) -> int:
     validate.check_int("seed", args.search_seed, "--search-seed")
     scenario = _scenario(args, {**_parse_set(args.set), **_design_overrides(args)})
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
-    acfg = AttackConfig(method=args.method, restarts=args.restarts, steps=args.steps, segments=args.segments,
-                        window=args.window, objective=args.objective, evade=args.evade)
+    attack_config = AttackConfig(method=args.method, restarts=args.restarts, steps=args.steps,
+                                 segments=args.segments, window=args.window, objective=args.objective,
+                                 evade=args.evade)
     try:
-        report = attack(scenario, acfg, config, args.seed, args.cell, args.search_seed)
+        report = attack(scenario, attack_config, config, args.seed, args.cell, args.search_seed)
     except NoEscort as err:  # a seed whose episode has no escort: nothing to attack
         raise UsageError(str(err)) from None
     s = report.summary

@@ -50,6 +50,9 @@ CONNECT_TIMEOUT_S = 10.0
 FRESH_CLUSTER = ("start one with 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 ray start --head "
                  "--include-dashboard=false', or leave out --address and RAY_ADDRESS for a fresh "
                  "local cluster")
+NEW_LOCAL_CLUSTER = "local"
+"""Ray's address for a new local cluster (``ray.init(address="local")``), accepted as ``address`` and in
+``RAY_ADDRESS``."""
 LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 """Ray binds a new local cluster to the loopback address where this reads 0."""
 CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
@@ -190,8 +193,9 @@ class RayExecutor:
       address: the cluster (``"auto"``, ``"HOST:6379"``, ``"ray://HOST:10001"``);
         None: ``RAY_ADDRESS`` if set, else a new local cluster on this machine,
         bound to the loopback address, without a dashboard (never a cluster an
-        old ``ray start`` left in Ray's address file). Ignored when Ray is
-        already initialised in this process.
+        old ``ray start`` left in Ray's address file). ``"local"`` (Ray's own
+        spelling, here or in ``RAY_ADDRESS``) is that new local cluster too.
+        Ignored when Ray is already initialised in this process.
       connect_timeout: seconds to wait for a cluster's address to answer
         before giving up with one line naming it (None: :data:`CONNECT_TIMEOUT_S`).
       max_retries: times Ray reruns a task whose worker died or raised.
@@ -212,8 +216,9 @@ class RayExecutor:
     name = "ray"
 
     def target(self) -> str | None:
-        """The cluster address to connect to, or None for a new local cluster."""
-        return self.address or os.environ.get("RAY_ADDRESS") or None
+        """The cluster address to connect to, or None for a new local cluster (``"local"``)."""
+        target = self.address or os.environ.get("RAY_ADDRESS") or None
+        return None if target == NEW_LOCAL_CLUSTER else target
 
     def check(self) -> None:
         """Wait (at most :attr:`connect_timeout`) for the cluster's address to accept a connection.
@@ -234,7 +239,8 @@ class RayExecutor:
                 raise ExecutorError(f"--address auto: {' '.join(str(err).split())}") from None
         host, _, port = host_port.rpartition(":")
         if not host or not port.isdigit():
-            raise ExecutorError(f"--address: must be HOST:PORT, ray://HOST:PORT or auto, got {target!r}")
+            raise ExecutorError(f"--address: must be HOST:PORT, ray://HOST:PORT, auto or local, "
+                                f"got {target!r}")
         timeout = CONNECT_TIMEOUT_S if self.connect_timeout is None else self.connect_timeout
         deadline = time.monotonic() + timeout
         while True:

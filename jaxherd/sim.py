@@ -1,5 +1,6 @@
-"""Initial state, the step function and rollouts: pure functions of
-(key, state, static config, traced params)."""
+"""Initial state, the step function and the episode summary: pure functions of
+(key, state, static config, traced params). The rollouts that scan the step are
+:mod:`jaxherd.batch` (and, for the worst-case search, :mod:`jaxherd.adversary.rollout`)."""
 
 from __future__ import annotations
 
@@ -44,9 +45,12 @@ class Frame(NamedTuple):
     alive: jax.Array
 
 
-def beacon_speed(params: Params, V_B_theory):
-    """Beacon speed [m/s]: ``beacon_speed_abs`` if positive, else the fraction
-    ``beacon_speed`` of the Theorem-3 bound (floored at 0: no bound, no motion)."""
+def beacon_speed_mps(params: Params, V_B_theory):
+    """The beacon's speed in m/s: ``beacon_speed_abs`` if positive, else the fraction
+    ``beacon_speed`` of the Theorem-3 bound (floored at 0: no bound, no motion).
+
+    The parameter ``beacon_speed`` (and the table column) is that fraction, not m/s;
+    the speed in m/s is the table's ``V_beacon``."""
     frac = params.beacon_speed * jnp.maximum(V_B_theory, 0.0)
     return jnp.where(params.beacon_speed_abs > 0, params.beacon_speed_abs, frac)
 
@@ -206,7 +210,7 @@ def step_frame(key, state: State, config: Config, params: Params, u_A=None, esco
     k0, k1 = _key_words(key)
     t = state.step.astype(dtype) * dt
     dsn = design.design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, n)
-    V_B = beacon_speed(p, dsn.V_B)
+    V_B = beacon_speed_mps(p, dsn.V_B)
     alpha = p.V_A / p.V_D
     obs = state.obstacles
     x_A, x_D = state.x_A, state.x_D

@@ -246,7 +246,8 @@ INTEGERS = {
     "horizon": (1, 2**24, "step counts up to 2^24 are exact in the float32 times"),
     "chunk_size": (1, 2**20, "a chunk's keys, parameters and summaries are held at once"),
     "lanes": (1, 2**20, "every lane's episode state is held at once"),
-    "N": (3, 8, "a fence needs three sides; the tests simulate N = 3 to 5, the benchmarks N = 8"),
+    "N": (3, 8, "a fence needs three sides; N = 8 is the largest simulated (benchmarks/throughput.py; "
+                "the tests simulate N = 3 to 5 and 7)"),
 }
 """``name: (low, high, why)``: the inclusive range of every integer that reaches
 an episode key, a step counter or an array shape, and the reason for it."""

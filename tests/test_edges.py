@@ -69,7 +69,7 @@ def test_a_ray_address_nobody_answers_is_refused_after_a_bounded_wait(tmp_path, 
 def test_a_bad_ray_address_is_one_line(tmp_path, capsys):
     pytest.importorskip("ray")
     executor = executors.RayExecutor(address="nowhere", connect_timeout=1)
-    message = "--address: must be HOST:PORT, ray://HOST:PORT or auto"
+    message = "--address: must be HOST:PORT, ray://HOST:PORT, auto or local"
     with pytest.raises(executors.ExecutorError, match=message):
         sweep.run_sweep({"sweep": {"episodes_per_cell": 1, "horizon": 10}}, tmp_path / "o", executor=executor)
     assert not (tmp_path / "o").exists()

@@ -150,6 +150,20 @@ def test_describe(monkeypatch):
     assert RayExecutor(address="auto").describe() == "Ray tasks (auto)"
 
 
+def test_ray_address_local_is_a_new_local_cluster(monkeypatch):
+    # Ray's spelling of "start a new local cluster": no address to wait for, so check() needs no Ray.
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    monkeypatch.setenv("RAY_ADDRESS", "local")
+    assert RayExecutor().target() is None and RayExecutor().describe() == "Ray tasks (local cluster)"
+    RayExecutor().check()
+    monkeypatch.delenv("RAY_ADDRESS")
+    assert RayExecutor(address="local").target() is None
+    RayExecutor(address="local").check()
+    monkeypatch.setenv("RAY_ADDRESS", "locale")  # anything else is an address, refused as one
+    with pytest.raises(ExecutorError, match=r"Ray is not installed"):
+        RayExecutor().check()
+
+
 def test_resolve():
     assert executors.resolve("local") == executors.LocalExecutor()
     with pytest.raises(ExecutorError, match=r"^--address: only with --executor ray$"):

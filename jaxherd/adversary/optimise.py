@@ -58,7 +58,7 @@ def _track(theta, r: Rollout, best_t, best_r: Rollout, count):
 
 
 @partial(jax.jit, static_argnames="config")
-def search(key, start: State, config: Config, params: Params, acfg: AttackConfig,
+def search(key, start: State, config: Config, params: Params, attack_config: AttackConfig,
            search_key=None) -> Search:
     """Search the worst attack from ``start`` (one compiled program per method).
 
@@ -66,25 +66,25 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
       key: the episode key (passed to the step).
       start: the formed formation (:func:`escort_start`).
       config, params: the design (params traced: one compile serves every value).
-      acfg: method, budget and surrogate.
+      attack_config: method, budget and surrogate.
       search_key: PRNG key of the restarts and samples (default: ``key``).
 
     Returns:
       A :class:`Search`.
     """
     search_key = key if search_key is None else search_key
-    R, K = acfg.restarts, acfg.segments
+    R, K = attack_config.restarts, attack_config.segments
     dtype = start.x_A.dtype
 
     def evaluate(theta):
-        return attack_rollout(theta, key, start, config, params, acfg)[0]
+        return attack_rollout(theta, key, start, config, params, attack_config)[0]
 
     k_init, k_loop = jax.random.split(search_key)
     theta0 = jax.random.uniform(k_init, (R, K), dtype, 0.0, 2 * jnp.pi)
     veval = jax.vmap(evaluate)
 
-    if acfg.method == "adam":
-        schedule = optax.cosine_decay_schedule(acfg.learning_rate, acfg.steps, alpha=0.05)
+    if attack_config.method == "adam":
+        schedule = optax.cosine_decay_schedule(attack_config.learning_rate, attack_config.steps, alpha=0.05)
         opt = optax.adam(schedule)
         def loss(theta):
             r = evaluate(theta)
@@ -101,10 +101,11 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
 
         init = _initial(theta0, veval)
         carry = (theta0, opt.init(theta0), *init, jnp.zeros((), jnp.int32))
-        (_, _, best_t, best_r, count), history = jax.lax.scan(adam_step, carry, None, length=acfg.steps)
+        (_, _, best_t, best_r, count), history = jax.lax.scan(adam_step, carry, None,
+                                                              length=attack_config.steps)
         return Search(best_t, best_r, history, count)
 
-    if acfg.method == "cem":
+    if attack_config.method == "cem":
         n_elite = max(2, int(round(CEM_ELITE * R)))
 
         def cem_step(carry, k):
@@ -121,7 +122,8 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
         init = _initial(theta0, veval)
         mean = init[0]  # start around the best of a uniform population
         carry = (mean, jnp.full((K,), jnp.pi / 2, dtype), *init, jnp.zeros((), jnp.int32))
-        (_, _, best_t, best_r, count), history = jax.lax.scan(cem_step, carry, jnp.arange(acfg.steps))
+        (_, _, best_t, best_r, count), history = jax.lax.scan(cem_step, carry,
+                                                              jnp.arange(attack_config.steps))
         return Search(best_t, best_r, history, count)
 
     def random_step(carry, k):
@@ -133,7 +135,7 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
     worst = Rollout(jnp.asarray(MASKED, dtype), jnp.asarray(jnp.inf, dtype), jnp.asarray(jnp.inf, dtype),
                     jnp.asarray(RUNNING, jnp.int32))
     carry = (theta0[0], worst, jnp.zeros((), jnp.int32))
-    (best_t, best_r, count), history = jax.lax.scan(random_step, carry, jnp.arange(acfg.steps))
+    (best_t, best_r, count), history = jax.lax.scan(random_step, carry, jnp.arange(attack_config.steps))
     return Search(best_t, best_r, history, count)
 
 

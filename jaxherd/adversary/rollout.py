@@ -45,15 +45,15 @@ def soft_min(m, tau, axis=None):
     return -tau * jax.scipy.special.logsumexp(-m * inv_tau, axis=axis)
 
 
-def attack_velocity(theta, k, state: State, acfg: AttackConfig, params: Params):
+def attack_velocity(theta, k, state: State, attack_config: AttackConfig, params: Params):
     """The attacker's velocity ``[2]`` at escort period ``k`` of an attack ``theta [K]``.
 
-    Heading segment ``segment_of(k)`` at exactly V_A; with ``acfg.evade`` the
+    Heading segment ``segment_of(k)`` at exactly V_A; with ``attack_config.evade`` the
     evasion direction instead whenever a defender is within R_e.
     """
-    angle = theta[segment_of(k, acfg.segments, acfg.window)]
+    angle = theta[segment_of(k, attack_config.segments, attack_config.window)]
     drive = jnp.stack([jnp.cos(angle), jnp.sin(angle)])
-    if acfg.evade:
+    if attack_config.evade:
         f_ev, evading = attackers.evasion(state.x_A, state.x_D, state.escape_range)
         drive = jnp.where(evading, numerics.unit_vector(f_ev), drive)
     return params.V_A * drive
@@ -79,18 +79,18 @@ def margins(state: State, config: Config, params: Params, tau):
     return jnp.min(inside), soft_min(inside, tau), jnp.min(J), soft_min(J, tau), gap
 
 
-def attack_rollout(theta, key, start: State, config: Config, params: Params, acfg: AttackConfig,
+def attack_rollout(theta, key, start: State, config: Config, params: Params, attack_config: AttackConfig,
                    record: bool = False):
-    """Run an attack ``theta [K]`` for ``acfg.window`` periods from ``start``.
+    """Run an attack ``theta [K]`` for ``attack_config.window`` periods from ``start``.
 
     Args:
       theta: heading angles [rad].
       key: the episode key (the step's other random draws; none in the escort).
       start: a state in the escort stage (:func:`escort_start`).
       config, params: as for :func:`jaxherd.sim.step`; ``config.horizon``
-        must exceed ``start.step + acfg.window`` for the window to end in
+        must exceed ``start.step + attack_config.window`` for the window to end in
         RUNNING rather than TIMEOUT.
-      acfg: the attack settings.
+      attack_config: the attack settings.
       record: also return the frames.
 
     Returns:
@@ -98,10 +98,10 @@ def attack_rollout(theta, key, start: State, config: Config, params: Params, acf
       the window, and the stacked :class:`jaxherd.sim.Frame` (None unless
       ``record``).
     """
-    tau = acfg.temperature
+    tau = attack_config.temperature
 
     def body(s, k):
-        u = attack_velocity(theta, k, s, acfg, params)
+        u = attack_velocity(theta, k, s, attack_config, params)
         s1, frame = sim.step_frame(key, s, config, params, u_A=u, escort_only=True)
         m = margins(s1, config, params, tau)
         # A period counts if the episode goes on or breaches in it: the attacker
@@ -109,10 +109,10 @@ def attack_rollout(theta, key, start: State, config: Config, params: Params, acf
         return s1, ((m, s.alive & (s1.alive | (s1.outcome == BREACH))), frame if record else None)
 
     final, (((fence, soft_fence, J, soft_J, gap), live), frames) = jax.lax.scan(
-        body, start, jnp.arange(acfg.window))
-    exact, soft = (fence, soft_fence) if acfg.objective == "fence" else (J, soft_J)
-    barrier = config.dt * jnp.sum(jnp.where(live, jax.nn.relu(acfg.clearance - gap), 0.0))
-    surrogate = soft_min(jnp.where(live, soft, MASKED), tau) + acfg.contact_weight * barrier
+        body, start, jnp.arange(attack_config.window))
+    exact, soft = (fence, soft_fence) if attack_config.objective == "fence" else (J, soft_J)
+    barrier = config.dt * jnp.sum(jnp.where(live, jax.nn.relu(attack_config.clearance - gap), 0.0))
+    surrogate = soft_min(jnp.where(live, soft, MASKED), tau) + attack_config.contact_weight * barrier
     return Rollout(surrogate, jnp.min(jnp.where(live, exact, jnp.inf)),
                    jnp.min(jnp.where(live, J, jnp.inf)), final.outcome), final, frames
 
@@ -134,9 +134,9 @@ def escort_start(scenario: str, key, config: Config, params: Params) -> State:
 
 
 @partial(jax.jit, static_argnames="config")
-def replay_attack(theta, key, start: State, config: Config, params: Params, acfg: AttackConfig):
+def replay_attack(theta, key, start: State, config: Config, params: Params, attack_config: AttackConfig):
     """Replay one attack in the real step and record it: ``(rollout, final_state, frames)``."""
-    return attack_rollout(theta, key, start, config, params, acfg, record=True)
+    return attack_rollout(theta, key, start, config, params, attack_config, record=True)
 
 
 _escort_start = jax.jit(escort_start, static_argnames=("scenario", "config"))

@@ -31,13 +31,13 @@ def outcome_name(code: int) -> str:
     return "running" if code == RUNNING else OUTCOMES[code]
 
 
-def summary_of(replayed: Rollout, found: Search, acfg: AttackConfig) -> dict:
+def summary_of(replayed: Rollout, found: Search, attack_config: AttackConfig) -> dict:
     """The plain-number summary of a search and the replay of its worst attack."""
     code = int(replayed.outcome)
     return dict(worst_margin=float(replayed.margin), worst_min_J=float(replayed.min_J),
                 surrogate=float(replayed.surrogate), outcome=outcome_name(code),
                 breach_found=code == BREACH, breach_rollouts=int(found.breaches),
-                rollouts=acfg.restarts * acfg.steps)
+                rollouts=attack_config.restarts * attack_config.steps)
 
 
 def save_attack(report: AttackReport, out_dir, config: Config, overrides: dict) -> Path:
@@ -68,7 +68,7 @@ def load_attack(path):
       ``worst_margin``) and the :class:`Config`.
     """
     doc = io.read_json(path)
-    acfg = AttackConfig(**{k: doc[k] for k in ATTACK_KEYS})
+    attack_config = AttackConfig(**{k: doc[k] for k in ATTACK_KEYS})
     config = Config(**doc["config"])
     scenario = scenarios.Scenario.resolve(doc["scenario"], doc["overrides"], config.dt)
     params = scenario.params()
@@ -77,7 +77,7 @@ def load_attack(path):
     capture = _record_capture(scenario.name, key, config, params,
                               int(start.step))
     rollout, final, frames = replay_attack(jnp.asarray(doc["theta"], params.V_A.dtype), key, start, config,
-                                           params, acfg)
+                                           params, attack_config)
     frames = jax.tree.map(lambda a, b: np.concatenate([np.asarray(a), np.asarray(b)]), capture, frames)
     summary = dict(outcome_name=outcome_name(int(rollout.outcome)), worst_margin=float(rollout.margin),
                    capture_time=float(start.capture_time),

@@ -91,16 +91,17 @@ def _leaf(value):
     return float(value) if type(value) is int else value
 
 
-def _flatten(acfg: AttackConfig):
-    return tuple(_leaf(getattr(acfg, k)) for k in TRACED), tuple(getattr(acfg, k) for k in STATIC)
+def _flatten(attack_config: AttackConfig):
+    return (tuple(_leaf(getattr(attack_config, k)) for k in TRACED),
+            tuple(getattr(attack_config, k) for k in STATIC))
 
 
 def _unflatten(statics, leaves) -> AttackConfig:
     # Leaves may be tracers (or JAX's placeholders): bypass __init__, whose checks need numbers.
-    acfg = object.__new__(AttackConfig)
+    attack_config = object.__new__(AttackConfig)
     for name, value in (*zip(STATIC, statics, strict=True), *zip(TRACED, leaves, strict=True)):
-        object.__setattr__(acfg, name, value)
-    return acfg
+        object.__setattr__(attack_config, name, value)
+    return attack_config
 
 
 jax.tree_util.register_pytree_node(AttackConfig, _flatten, _unflatten)

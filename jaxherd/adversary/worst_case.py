@@ -25,25 +25,25 @@ class NoEscort(ValueError):
     """
 
 
-def check_window(acfg: AttackConfig, config: Config) -> None:
+def check_window(attack_config: AttackConfig, config: Config) -> None:
     """Raise unless the attack window fits in the episode horizon at all (whatever the capture takes).
 
     Raises:
       jaxherd.validate.ConfigError: ``window: ...``, one line.
     """
-    if acfg.window >= config.horizon:
-        raise ConfigError(f"window: {acfg.window} periods must end before the episode horizon "
+    if attack_config.window >= config.horizon:
+        raise ConfigError(f"window: {attack_config.window} periods must end before the episode horizon "
                           f"{config.horizon} (and after the capture stage)")
 
 
-def attack(scenario: str | scenarios.Scenario = "paper", acfg: AttackConfig | None = None,
+def attack(scenario: str | scenarios.Scenario = "paper", attack_config: AttackConfig | None = None,
            config: Config | None = None, seed: int = 0, cell: int = 0, search_seed: int = 0,
            **overrides) -> AttackReport:
     """Search the worst attack on one design, the way ``jaxherd attack`` does.
 
     Args:
       scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`.
-      acfg: the search (default ``AttackConfig()``).
+      attack_config: the search (default ``AttackConfig()``).
       config: static configuration (default ``Config()``).
       seed, cell: the episode whose capture stage forms the formation.
       search_seed: seed of the restarts and samples.
@@ -59,13 +59,13 @@ def attack(scenario: str | scenarios.Scenario = "paper", acfg: AttackConfig | No
     """
     config = Config() if config is None else config
     resolved = scenarios.Scenario.resolve(scenario, overrides, config.dt)
-    report = attack_design(resolved.name, resolved.params(), acfg, config, seed, cell,
+    report = attack_design(resolved.name, resolved.params(), attack_config, config, seed, cell,
                            jax.random.key(search_seed))
     report.summary["search_seed"] = search_seed
     return report
 
 
-def attack_design(scenario: str, params: Params, acfg: AttackConfig | None = None,
+def attack_design(scenario: str, params: Params, attack_config: AttackConfig | None = None,
                   config: Config | None = None, seed: int = 0, cell: int = 0,
                   search_key=None) -> AttackReport:
     """Search the worst attack on the design ``params`` (what a sweep cell runs).
@@ -79,7 +79,7 @@ def attack_design(scenario: str, params: Params, acfg: AttackConfig | None = Non
     Args:
       scenario: scenario name or spec path (its world builds the episode).
       params: the design, with the scenario's values already in it.
-      acfg, config: as for :func:`attack`.
+      attack_config, config: as for :func:`attack`.
       seed, cell: the episode whose capture stage forms the formation.
       search_key: PRNG key of the restarts and samples (None: the episode key).
 
@@ -97,20 +97,20 @@ def attack_design(scenario: str, params: Params, acfg: AttackConfig | None = Non
         anything runs when it cannot fit at all (:func:`check_window`,
         ``window: ...``), else once the capture's length is known (``horizon: ...``).
     """
-    acfg = AttackConfig() if acfg is None else acfg
+    attack_config = AttackConfig() if attack_config is None else attack_config
     config = Config() if config is None else config
-    check_window(acfg, config)
+    check_window(attack_config, config)
     key = episode_key(seed, cell, 0)
     start = _escort_start(scenario, key, config, params)
     if not (bool(start.alive) and int(start.stage) == ESCORT):
         raise NoEscort(f"the episode (seed {seed}, cell {cell}) ended in {OUTCOMES[int(start.outcome)]} "
                        "before its escort started: nothing to attack")
-    if int(start.step) + acfg.window >= config.horizon:
+    if int(start.step) + attack_config.window >= config.horizon:
         raise ConfigError(f"horizon: capture took {int(start.step)} periods; the attack window of "
-                          f"{acfg.window} must end before the episode horizon {config.horizon}")
-    found = search(key, start, config, params, acfg, key if search_key is None else search_key)
-    replayed = replay_attack(found.theta, key, start, config, params, acfg)[0]
-    summary = summary_of(replayed, found, acfg)
+                          f"{attack_config.window} must end before the episode horizon {config.horizon}")
+    found = search(key, start, config, params, attack_config, key if search_key is None else search_key)
+    replayed = replay_attack(found.theta, key, start, config, params, attack_config)[0]
+    summary = summary_of(replayed, found, attack_config)
     summary.update(scenario=scenario, seed=seed, cell=cell, escort_start_step=int(start.step),
-                   **dataclasses.asdict(acfg))
+                   **dataclasses.asdict(attack_config))
     return AttackReport(summary, np.asarray(found.theta), np.asarray(found.history))

@@ -302,7 +302,7 @@ def _cell_table(spec: Spec, cells: list, groups: list, params: dict, specialised
         d = design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, g.config.N)
         for k in DERIVED:
             derived[k][g.cells] = np.asarray(getattr(d, k))
-        derived["V_beacon"][g.cells] = np.asarray(sim.beacon_speed(p, d.V_B))
+        derived["V_beacon"][g.cells] = np.asarray(sim.beacon_speed_mps(p, d.V_B))
     for k in DERIVED:
         table[k] = derived[k]
     alpha_V = params["V_A"] / params["V_D"]
