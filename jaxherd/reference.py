@@ -6,9 +6,11 @@ order of operations, the same outcome priority and freeze-when-dead rule, the
 same counter-based ``hash_uniform`` draws), but it is written for ONE episode,
 with Python control flow where the JAX code selects with ``where``.
 
-It imports numpy only (no jax), so it can serve as an independent baseline:
-the constants it shares with the JAX code are repeated here and the tests
-check that they agree. It builds a paper episode's initial state itself
+It imports numpy only (no jax, nothing of jaxherd), so it can serve as an
+independent baseline: the constants it shares with the JAX code are repeated
+here and the tests check that they agree, and what the package enumerates
+(the assignment's permutations, the crossing test of two paths) is written
+apart here (docs/testing.md). It builds a paper episode's initial state itself
 (:func:`paper_initial_state`), from the layout and the uniform draws the
 reset makes with ``jax.random``, given as inputs.
 
@@ -19,9 +21,6 @@ as float64 arrays, counters as int32 (``att_count`` uint32), flags as bool;
 """
 
 from __future__ import annotations
-
-import itertools
-from functools import cache
 
 import numpy as np
 
@@ -272,8 +271,8 @@ def design(p: _P, n: int) -> dict:
     return dict(eps_D=eps_D, l_xi_min=l_xi_min, eps_B=eps_B, V_B=V_B)
 
 
-def beacon_speed(p: _P, V_B_theory):
-    """``beacon_speed_abs`` if positive, else ``beacon_speed`` times max(V_B, 0)."""
+def beacon_speed_mps(p: _P, V_B_theory):
+    """The beacon's speed [m/s]: ``beacon_speed_abs`` if positive, else ``beacon_speed`` times max(V_B, 0)."""
     if p.beacon_speed_abs > 0:
         return p.beacon_speed_abs
     return p.beacon_speed * np.maximum(V_B_theory, 0.0)
@@ -342,28 +341,30 @@ def repulsion(points, centres, obs: dict, gain, reach, d_floor=1e-2):
 
 # --- capture stage ----------------------------------------------------------
 
-@cache
-def _permutations(n: int) -> np.ndarray:
-    return np.array(list(itertools.permutations(range(n))), dtype=np.int32)
-
-
-def _cross(a, b):
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
 def segments_cross(a, b, c, d):
-    """Whether segments ab and cd cross properly (shared end points do not count)."""
-    o1 = _cross(b - a, c - a)
-    o2 = _cross(b - a, d - a)
-    o3 = _cross(d - c, a - c)
-    o4 = _cross(d - c, b - c)
-    return (o1 * o2 < 0) & (o3 * o4 < 0)
+    """Whether segments ab and cd cross at a point inside both (touching or collinear ones do not).
+
+    Written apart from :func:`jaxherd.assignment.segments_cross` (which compares
+    the sides each segment's ends lie on): the crossing point
+    ``a + t (b - a) = c + s (d - c)`` by Cramer's rule, with both ``t`` and
+    ``s`` strictly between 0 and 1, compared without dividing.
+    """
+    r, q, w = b - a, d - c, c - a
+    den = r[..., 0] * q[..., 1] - r[..., 1] * q[..., 0]  # 0: parallel or collinear
+    t_num = w[..., 0] * q[..., 1] - w[..., 1] * q[..., 0]  # t = t_num / den
+    s_num = w[..., 0] * r[..., 1] - w[..., 1] * r[..., 0]  # s = s_num / den
+    sign, size = np.sign(den), np.abs(den)
+    return ((size > 0) & (t_num * sign > 0) & (t_num * sign < size)
+            & (s_num * sign > 0) & (s_num * sign < size))
 
 
 def assign_exact(x_D, targets, V_D, crossing_penalty=CROSSING_PENALTY) -> np.ndarray:
-    """Exact min over all N! permutations of travel time + penalty per crossing pair.
+    """Exact min over all N! assignments of travel time + penalty per crossing pair.
 
-    Ties go to the first permutation in ``itertools.permutations`` order.
+    A depth-first search: defender 0 takes each free target in increasing
+    order, then defender 1, and so on, so the complete assignments come in
+    lexicographic order and a tie goes to the first of them (the order in which
+    :func:`jaxherd.assignment.assign_exact` enumerates its permutations).
 
     Args:
       x_D: defenders ``[N, 2]``.
@@ -376,18 +377,28 @@ def assign_exact(x_D, targets, V_D, crossing_penalty=CROSSING_PENALTY) -> np.nda
     """
     n = x_D.shape[0]
     cost = safe_norm(x_D[:, None, :] - targets[None, :, :]) / V_D
-    # crosses[i, j, k, l]: path x_D[i] -> targets[j] crosses path x_D[k] -> targets[l].
+    # crosses[k, l, i, j]: path x_D[k] -> targets[l] crosses path x_D[i] -> targets[j].
     crosses = segments_cross(x_D[:, None, None, None, :], targets[None, :, None, None, :],
                              x_D[None, None, :, None, :], targets[None, None, None, :, :])
-    rows = np.arange(n)
-    iu, ku = np.triu_indices(n, k=1)
-    perms = _permutations(n)
-    total = np.empty(len(perms))
-    for m, perm in enumerate(perms):
-        linear = np.sum(cost[rows, perm])
-        n_cross = np.sum(crosses[iu, perm[iu], ku, perm[ku]])
-        total[m] = linear + crossing_penalty * n_cross
-    return perms[np.argmin(total)].copy()
+    slot: list[int] = []
+    best = [np.inf, None]
+
+    def extend(travel: float, crossings: int) -> None:
+        i = len(slot)
+        if i == n:
+            total = travel + crossing_penalty * crossings
+            if total < best[0]:  # strictly: the first of equal totals stays
+                best[:] = [total, list(slot)]
+            return
+        for j in range(n):
+            if j not in slot:
+                new = sum(bool(crosses[k, slot[k], i, j]) for k in range(i))
+                slot.append(j)
+                extend(travel + cost[i, j], crossings + new)
+                slot.pop()
+
+    extend(0.0, 0)
+    return np.asarray(best[1], np.int32)
 
 
 def assign_hungarian(x_D, targets, V_D) -> np.ndarray:
@@ -823,7 +834,7 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
     n, dt = config.N, config.dt
     t = np.float64(state["step"]) * dt
     dsn = design(p, n)
-    V_B = beacon_speed(p, dsn["V_B"])
+    V_B = beacon_speed_mps(p, dsn["V_B"])
     alpha = p.V_A / p.V_D
     obs = state["obstacles"]
     centres = state["centres"]

@@ -190,19 +190,43 @@ def test_hash_uniform_and_segments_are_exact(x64, params, key_words):
     assert {-1, 0, 1, 2} <= set(vertex.tolist())
 
 
-@pytest.mark.parametrize("n", [3, 4])
+@pytest.mark.parametrize("n", [3, 4, 5])
 def test_assign_exact_matches(x64, n):
     rng = np.random.default_rng(n)
     x_D = rng.uniform(-5.0, 5.0, (150, n, 2))
     targets = rng.uniform(-5.0, 5.0, (150, n, 2))
-    # An exact tie (every path of length exactly 1, none crossing): first argmin = identity.
+    # An exact tie (every path of length exactly 5, none crossing): first argmin = identity.
     x_D[0] = 0.0
-    targets[0] = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])[:n]
+    targets[0] = np.array([[5.0, 0.0], [0.0, 5.0], [-5.0, 0.0], [0.0, -5.0], [3.0, 4.0]])[:n]
+    if n == 3:
+        # A tie that is not the identity: defender 0 stands on target 2; defenders 1 and 2 stand
+        # together, 5 m (exactly) from targets 0 and 1, and their paths share a start, so they never
+        # cross: [2, 0, 1] and [2, 1, 0] tie exactly, and the first in lexicographic order wins.
+        x_D[1] = [[-3.0, 4.0], [0.0, 0.0], [0.0, 0.0]]
+        targets[1] = [[3.0, 4.0], [0.0, 5.0], [-3.0, 4.0]]
     fn = jax.jit(jax.vmap(assignment.assign_exact, in_axes=(0, 0, None, None)))
     want = np.asarray(fn(x_D, targets, 3.0, capture.CROSSING_PENALTY))
     got = np.stack([reference.assign_exact(x_D[b], targets[b], 3.0) for b in range(len(x_D))])
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got[0], np.arange(n))
+    if n == 3:
+        np.testing.assert_array_equal(got[1], [2, 0, 1])
+
+
+def test_segments_cross_matches_the_package(x64):
+    # Written apart (Cramer's rule vs the sides of the ends): the same verdict on random segments,
+    # and no crossing for touching, collinear, overlapping or zero-length ones.
+    rng = np.random.default_rng(11)
+    a, b, c, d = rng.uniform(-1.0, 1.0, (4, 20_000, 2))
+    want = np.asarray(assignment.segments_cross(*map(jnp.asarray, (a, b, c, d))))
+    np.testing.assert_array_equal(reference.segments_cross(a, b, c, d), want)
+    assert 0.1 < want.mean() < 0.5  # both verdicts occur
+    o, e, f = np.array([0.0, 0.0]), np.array([2.0, 0.0]), np.array([1.0, 1.0])
+    assert reference.segments_cross(o, 2 * f, e, np.array([0.0, 2.0]))  # the diagonals of a square cross
+    for seg in ((o, e, e, f), (o, e, np.array([1.0, 0.0]), f), (o, e, np.array([1.0, 0.0]), 3 * e),
+                (o, e, f, f), (o, e, np.array([1.0, 0.0]), np.array([1.0, 0.0]))):
+        assert not reference.segments_cross(*seg)
+        assert not bool(assignment.segments_cross(*map(jnp.asarray, seg)))
 
 
 def test_paper_scenario_from_start(key, key_words, params, initial):
