@@ -20,7 +20,7 @@ import re
 import sys
 
 from jaxherd import validate
-from jaxherd.constants import DEFAULT_CHUNK_SIZE
+from jaxherd.constants import CONTROLLERS, DEFAULT_CHUNK_SIZE, PARAMETER, STATIC_DEFAULTS
 from jaxherd.validate import ConfigError
 
 DESIGN_FLAGS = (("--alpha-hat", "alpha_hat"), ("--K-p", "K_p"), ("--eps-P", "eps_P"),
@@ -62,10 +62,17 @@ def _design_overrides(args) -> dict:
     return {name: getattr(args, name) for _, name in DESIGN_FLAGS if getattr(args, name) is not None}
 
 
+def _help(name: str) -> str:
+    """A parameter's help text, from its row of :data:`jaxherd.constants.PARAMETERS`."""
+    p = PARAMETER[name]
+    unit = f" [{p.unit}]" if p.unit not in ("1", "count") else ""
+    return f"{p.doc}{unit}, in {p.allowed()} (default {p.default:g})"
+
+
 def _add_design_flags(p):
-    p.add_argument("--N", type=int, default=3, help="number of defenders (3 to 8)")
+    p.add_argument("--N", type=int, default=STATIC_DEFAULTS["N"], help=_help("N"))
     for flag, name in DESIGN_FLAGS:
-        p.add_argument(flag, dest=name, type=float, default=None)
+        p.add_argument(flag, dest=name, type=float, default=None, help=_help(name))
 
 
 def cmd_design(args) -> int:
@@ -244,12 +251,12 @@ def _add_episode_flags(p):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cell", type=int, default=0, help="sweep cell index (replays a sweep row)")
     p.add_argument("--episode", type=int, default=0, help="episode index within the cell")
-    p.add_argument("--controller", choices=("corrected", "printed"), default="corrected")
-    p.add_argument("--horizon", type=int, default=4000, help="control periods (default 4000)")
-    p.add_argument("--dt", type=float, default=0.05,
-                   help="control period [s] (default 0.05; at most eps_P / V_A)")
+    p.add_argument("--controller", choices=CONTROLLERS, default=STATIC_DEFAULTS["controller"])
+    p.add_argument("--horizon", type=int, default=STATIC_DEFAULTS["horizon"], help=_help("horizon"))
+    p.add_argument("--dt", type=float, default=STATIC_DEFAULTS["dt"], help=_help("dt"))
     _add_design_flags(p)
-    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="any traced parameter (docs/model.md#parameters), repeatable")
 
 
 def _add_specialise_flag(p, default: str):

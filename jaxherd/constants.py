@@ -10,6 +10,9 @@ neither JAX nor optax.
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 
 OUTCOMES = (
@@ -43,46 +46,210 @@ PPC_LAWS = ("standard", "inverse")
 ABLATIONS = ("e_h_sign", "gv_axis", "ellD_sign", "fence_ff", "ppc_law", "protected_sign", "signed_distances")
 """Corrections of the corrected controller that ``Config.ablate`` can remove, one at a time
 (:mod:`jaxherd.escort`)."""
+ASSIGNMENTS = ("auto", "exact", "hungarian")
 
 
-PARAM_DEFAULTS = dict(
-    V_A=1.2, V_D=3.0, alpha_hat=0.65, K_p=2.0, eps_P=0.5,
-    kappa=1.0, K_inf=0.8, K_delta=0.5,
-    K_a=4.0, K_r=1.0, Gamma_cap=8.0, K_int=2.0, Gamma_int=1.0, capture_tol=0.15,
-    K_h=3.0, K_v=3.0,
-    K_Ta=0.1, K_Pr=200.0, K_r_ect=10.0, Gamma_ect=8.0,
-    agent_radius=0.1,
-    R_e=0.8, att_speed=1.0, hold_min=0.5, hold_max=2.0, vertex_prob=0.5,
-    att_avoid_range=1.0,
-    x_P=(5.0, 20.0), r_P=3.0, x_T=(20.0, 20.0), r_T=2.5,
-    beacon_speed=1.0, beacon_speed_abs=0.0,
-    obstacle_jitter=0.5, random_phase=1.0,
-    **{f"w_{name}": float(name == "paper") for name in STRATEGIES},  # the paper's attacker
-    arena_lo=(-5.0, -5.0), arena_hi=(30.0, 30.0),
-    P_dist=(0.0, 5.0), P_bearing=(0.0, 6.283185307179586),
-    T_dist=(12.0, 16.0), T_bearing=(-0.7853981633974483, 0.7853981633974483),
-    A_dist=(12.0, 18.0), A_bearing=(1.5707963267948966, 4.71238898038469),
-    D_ring=(4.0, 5.5), D_jitter=0.3, D_box_prob=0.25, D_box=6.0,
-    n_static=(2.0, 4.0), n_sine=(0.0, 2.0), n_bounce=(0.0, 1.0), n_waypoint=(0.0, 1.0),
-    r_static=(0.6, 1.4), r_moving=(0.4, 0.8), sine_amp=(1.0, 3.0),
-    v_sine=(0.1, 0.4), v_bounce=(0.1, 0.4), v_waypoint=(0.1, 0.4),
-    obs_gap=0.5,
+class Parameter(NamedTuple):
+    """One parameter, one row: every fact jaxherd keeps about it (:data:`PARAMETERS`).
+
+    Attributes:
+      name: as specs, ``--set``, :func:`jaxherd.types.make_params` and the tables give it.
+      default: a number or a pair (``vector``: [x, y]; ``range`` and ``count``: [lo, hi]);
+        for a static field, its :class:`jaxherd.types.Config` default.
+      low, high, closed: the allowed values of a number (of each end of a pair):
+        ``closed`` says which ends are allowed, ``"()"``, ``"[)"``, ``"(]"`` or ``"[]"``.
+      unit: SI; ``1`` a ratio, share or flag, ``gain`` a controller gain
+        (docs/controller.md), ``count`` a whole number.
+      owner: ``design``, ``controller``, ``attacker``, ``world`` (both worlds),
+        ``paper world``, ``random world`` or ``run``.
+      shape: ``number``; ``vector`` (a pair [x, y]); ``range`` (a number or a pair
+        [lo, hi], drawn per episode); ``count`` (a range of whole numbers); every
+        one of them traced. ``static``: a :class:`jaxherd.types.Config` field, each
+        value compiling its own step.
+      doc: what it is, in one line.
+      label: its axis label in a plot (matplotlib mathtext); empty: the name.
+      choices: the values a static choice may take (``low`` and ``high`` unused).
+    """
+
+    name: str
+    default: object
+    low: float
+    high: float
+    closed: str
+    unit: str
+    owner: str
+    shape: str
+    doc: str
+    label: str = ""
+    choices: tuple = ()
+
+    @property
+    def traced(self) -> bool:
+        return self.shape != "static"
+
+    def allowed(self) -> str:
+        """The allowed values in interval notation (or the choices)."""
+        if self.choices:
+            return ", ".join(repr(c) for c in self.choices)
+        if self.shape == "vector":
+            return "finite [x, y]"
+        low, high = (str(v) if isinstance(v, int) else f"{v:g}" for v in (self.low, self.high))
+        return f"{self.closed[0]}{low}, {high}{self.closed[1]}"
+
+
+_INF = math.inf
+_ROWS = [
+    # name, default, low, high, closed, unit, owner, shape, doc[, label]
+    ("V_A", 1.2, 0.0, _INF, "()", "m/s", "design", "number", "attacker speed bound",
+     r"attacker speed $\bar V_A$ [m/s]"),
+    ("V_D", 3.0, 0.0, _INF, "()", "m/s", "design", "number", "defender speed bound (above V_A)",
+     r"defender speed $\bar V_D$ [m/s]"),
+    ("alpha_hat", 0.65, 0.0, 1.0, "()", "1", "design", "number", "design speed ratio (above V_A / V_D)",
+     r"design speed ratio $\hat\alpha_V$"),
+    ("K_p", 2.0, 0.0, _INF, "()", "1", "design", "number", "zoom factor of the extended pursuit circle",
+     r"zoom factor $K_p$"),
+    ("eps_P", 0.5, 0.0, _INF, "()", "m", "design", "number", "pursuit-circle radius",
+     r"pursuit-circle radius $\epsilon_P$ [m]"),
+    ("kappa", 1.0, 0.0, _INF, "()", "1/s", "controller", "number", "prescribed-performance decay rate"),
+    ("K_inf", 0.8, 0.0, 1.0, "()", "1", "controller", "number", "terminal funnel width"),
+    ("K_delta", 0.5, 0.0, 1.0, "()", "1", "controller", "number", "split of the vertical tolerance"),
+    ("K_a", 4.0, 0.0, _INF, "()", "gain", "controller", "number", "capture attraction gain"),
+    ("K_r", 1.0, 0.0, _INF, "[)", "gain", "controller", "number", "capture obstacle-repulsion gain"),
+    ("Gamma_cap", 8.0, 0.0, _INF, "()", "m", "controller", "number", "capture obstacle-repulsion range"),
+    ("K_int", 2.0, 0.0, _INF, "[)", "gain", "controller", "number", "inter-defender repulsion gain"),
+    ("Gamma_int", 1.0, 0.0, _INF, "()", "m", "controller", "number", "inter-defender repulsion range"),
+    ("capture_tol", 0.15, 0.0, _INF, "()", "m", "controller", "number",
+     "capture complete: every defender this close to its target"),
+    ("K_h", 3.0, 0.0, _INF, "()", "gain", "controller", "number", "game-layer horizontal gain"),
+    ("K_v", 3.0, 0.0, _INF, "()", "gain", "controller", "number", "game-layer vertical gain"),
+    ("K_Ta", 0.1, 0.0, _INF, "[)", "gain", "controller", "number", "plan-layer attraction to the safe area"),
+    ("K_Pr", 200.0, 0.0, _INF, "[)", "gain", "controller", "number",
+     "plan-layer repulsion from the protected area"),
+    ("K_r_ect", 10.0, 0.0, _INF, "[)", "gain", "controller", "number", "plan-layer obstacle repulsion gain"),
+    ("Gamma_ect", 8.0, 0.0, _INF, "()", "m", "controller", "number", "plan-layer obstacle-repulsion range"),
+    ("agent_radius", 0.1, 0.0, _INF, "()", "m", "world", "number",
+     "radius of every agent (contact and collision)"),
+    ("R_e", 0.8, 0.0, _INF, "()", "m", "attacker", "range", "attacker's escape range",
+     r"escape range $R_e$ [m]"),
+    ("att_speed", 1.0, 0.0, 1.0, "(]", "1", "attacker", "range", "attacker speed as a fraction of V_A"),
+    ("hold_min", 0.5, 0.0, _INF, "()", "s", "attacker", "number",
+     "attacker breakthrough heading held for at least this long"),
+    ("hold_max", 2.0, 0.0, _INF, "()", "s", "attacker", "number", "... and at most this long"),
+    ("vertex_prob", 0.5, 0.0, 1.0, "[]", "1", "attacker", "number",
+     "share of breakthrough headings aimed at a fence vertex"),
+    ("att_avoid_range", 1.0, 0.0, _INF, "()", "m", "attacker", "number",
+     "attacker's obstacle-avoidance range"),
+    ("x_P", (5.0, 20.0), -_INF, _INF, "()", "m", "paper world", "vector", "protected-area centre"),
+    ("r_P", 3.0, 0.0, _INF, "()", "m", "world", "range", "protected-area radius"),
+    ("x_T", (20.0, 20.0), -_INF, _INF, "()", "m", "paper world", "vector", "safe-area centre"),
+    ("r_T", 2.5, 0.0, _INF, "()", "m", "world", "range", "safe-area radius"),
+    ("beacon_speed", 1.0, 0.0, _INF, "[)", "1", "controller", "number",
+     "beacon speed as a fraction of the Theorem-3 bound", r"beacon speed / $\bar V_B$"),
+    ("beacon_speed_abs", 0.0, 0.0, _INF, "[)", "m/s", "controller", "number",
+     "beacon speed in m/s; used instead when > 0", "beacon speed [m/s]"),
+    ("obstacle_jitter", 0.5, 0.0, _INF, "[)", "m", "paper world", "number",
+     "obstacle centres jittered by +- this per axis"),
+    ("random_phase", 1.0, 0.0, 1.0, "[]", "1", "paper world", "number",
+     "1 draws the moving obstacles' phases, 0 keeps them"),
+    *((f"w_{name}", float(name == "paper"), 0.0, _INF, "[)", "1", "attacker", "number",
+       f"weight of the {name} strategy (the weights are normalised at reset)") for name in STRATEGIES),
+    ("arena_lo", (-5.0, -5.0), -_INF, _INF, "()", "m", "random world", "vector",
+     "lower-left corner of the arena"),
+    ("arena_hi", (30.0, 30.0), -_INF, _INF, "()", "m", "random world", "vector",
+     "upper-right corner of the arena"),
+    ("P_dist", (0.0, 5.0), 0.0, _INF, "[)", "m", "random world", "range",
+     "protected-area centre from the arena centre"),
+    ("P_bearing", (0.0, 6.283185307179586), -_INF, _INF, "()", "rad", "random world", "range",
+     "... at this bearing"),
+    ("T_dist", (12.0, 16.0), 0.0, _INF, "()", "m", "random world", "range",
+     "safe-area centre from the protected-area centre"),
+    ("T_bearing", (-0.7853981633974483, 0.7853981633974483), -_INF, _INF, "()", "rad", "random world",
+     "range", "... at this bearing from the direction to the arena centre"),
+    ("A_dist", (12.0, 18.0), 0.0, _INF, "()", "m", "random world", "range",
+     "attacker start from the protected-area centre"),
+    ("A_bearing", (1.5707963267948966, 4.71238898038469), -_INF, _INF, "()", "rad", "random world", "range",
+     "... at this bearing from the direction to the safe area"),
+    ("D_ring", (4.0, 5.5), 0.0, _INF, "()", "m", "random world", "range",
+     "defender ring radius around the protected-area centre"),
+    ("D_jitter", 0.3, 0.0, _INF, "[)", "rad", "random world", "number",
+     "defender bearings jittered by +- this on the ring"),
+    ("D_box_prob", 0.25, 0.0, 1.0, "[]", "1", "random world", "number",
+     "probability of defender starts uniform in a box instead of a ring"),
+    ("D_box", 6.0, 0.0, _INF, "()", "m", "random world", "number",
+     "half-width of that box, centred on the protected area"),
+    ("n_static", (2.0, 4.0), 0.0, _INF, "[)", "count", "random world", "count", "static obstacles"),
+    ("n_sine", (0.0, 2.0), 0.0, _INF, "[)", "count", "random world", "count",
+     "sinusoidal back-and-forth obstacles"),
+    ("n_bounce", (0.0, 1.0), 0.0, _INF, "[)", "count", "random world", "count",
+     "constant-velocity obstacles bouncing off the arena walls"),
+    ("n_waypoint", (0.0, 1.0), 0.0, _INF, "[)", "count", "random world", "count",
+     "obstacles cycling through random waypoints"),
+    ("r_static", (0.6, 1.4), 0.0, _INF, "()", "m", "random world", "range", "static obstacle radius"),
+    ("r_moving", (0.4, 0.8), 0.0, _INF, "()", "m", "random world", "range", "moving obstacle radius"),
+    ("sine_amp", (1.0, 3.0), 0.0, _INF, "()", "m", "random world", "range", "sinusoidal amplitude"),
+    ("v_sine", (0.1, 0.4), 0.0, _INF, "[)", "m/s", "random world", "range",
+     "peak speed of a sinusoidal obstacle"),
+    ("v_bounce", (0.1, 0.4), 0.0, _INF, "[)", "m/s", "random world", "range", "speed of a bouncing obstacle"),
+    ("v_waypoint", (0.1, 0.4), 0.0, _INF, "[)", "m/s", "random world", "range",
+     "speed of a waypoint obstacle"),
+    ("obs_gap", 0.5, 0.0, _INF, "[)", "m", "random world", "number",
+     "smallest gap between an obstacle and a start, an area or another obstacle"),
+    # Static: the jaxherd.types.Config fields a spec or the command line sets.
+    ("N", 3, 3, 8, "[]", "count", "design", "static", "number of defenders (fence sides)", "defenders N"),
+    ("horizon", 4000, 1, 2**24, "[]", "count", "run", "static", "control periods simulated"),
+    ("dt", 0.05, 0.0, _INF, "()", "s", "run", "static", "control period (at most eps_P / V_A)"),
+]
+_CHOICES = [
+    # name, default, choices, owner, doc
+    ("controller", "corrected", CONTROLLERS, "controller",
+     "the corrected controller (docs/controller.md) or the game and plan layers as printed"),
+    ("ppc_law", None, (None, *PPC_LAWS), "controller",
+     "prescribed-performance law; None: standard for the corrected controller, inverse for the printed"),
+    ("assignment", "auto", ASSIGNMENTS, "controller",
+     "defender-to-target assignment; auto: exact for N <= 6, Hungarian beyond"),
+    ("ablate", "", ("", *ABLATIONS), "controller", "one correction removed from the corrected controller"),
+]
+
+PARAMETERS = (
+    *(Parameter(*row) for row in _ROWS),
+    *(Parameter(name, default, 0.0, 0.0, "", "", owner, "static", doc, choices=choices)
+      for name, default, choices, owner, doc in _CHOICES),
 )
+"""Every parameter, one row each: the defaults (:data:`PARAM_DEFAULTS`, the
+:class:`jaxherd.types.Config` defaults), the checks (:mod:`jaxherd.validate`),
+the plot labels (:mod:`jaxherd.plots`), the command line's help and the table of
+docs/model.md (:func:`parameter_table`, which a test holds to it) come from
+here. Adding a parameter is adding its row, and the code that reads it."""
 
-VECTOR_PARAMS = ("x_P", "x_T", "arena_lo", "arena_hi")
+PARAMETER = {p.name: p for p in PARAMETERS}
+""":data:`PARAMETERS` by name."""
+
+PARAM_DEFAULTS = {p.name: p.default for p in PARAMETERS if p.traced}
+"""The traced parameters' defaults, by name (Table I and docs/controller.md for the paper world, a
+moderate random world for :func:`jaxherd.worlds.sample_world`)."""
+
+STATIC_DEFAULTS = {p.name: p.default for p in PARAMETERS if not p.traced}
+"""The :class:`jaxherd.types.Config` defaults of the static parameters."""
+
+VECTOR_PARAMS = tuple(p.name for p in PARAMETERS if p.shape == "vector")
 """Fields that are a pair [x, y]."""
 
-RANGE_PARAMS = (
-    "R_e", "att_speed", "r_P", "r_T",
-    "P_dist", "P_bearing", "T_dist", "T_bearing", "A_dist", "A_bearing", "D_ring",
-    "n_static", "n_sine", "n_bounce", "n_waypoint",
-    "r_static", "r_moving", "sine_amp", "v_sine", "v_bounce", "v_waypoint",
-)
+RANGE_PARAMS = tuple(p.name for p in PARAMETERS if p.shape in ("range", "count"))
 """Fields drawn per episode: a number (fixed) or a pair [lo, hi] (uniform in
 between); a leaf is ``[]`` or ``[2]``. Each episode's draw lives in its State."""
 
-COUNT_PARAMS = ("n_static", "n_sine", "n_bounce", "n_waypoint")
+COUNT_PARAMS = tuple(p.name for p in PARAMETERS if p.shape == "count")
 """Range fields whose values must be whole numbers."""
+
+
+def parameter_table() -> str:
+    """The parameter table of docs/model.md, in markdown, from :data:`PARAMETERS`."""
+    lines = ["| name | default | allowed | unit | traced | owner | what |", "|---|---|---|---|---|---|---|"]
+    for p in PARAMETERS:
+        default = list(p.default) if isinstance(p.default, tuple) else p.default
+        lines.append(f"| `{p.name}` | `{default!r}` | {p.allowed()} | {p.unit} | "
+                     f"{'yes' if p.traced else 'static'} | {p.owner} | {p.doc} |")
+    return "\n".join(lines)
 
 WEIGHT_PARAMS = tuple(f"w_{name}" for name in STRATEGIES)
 """Strategy weight names, in the order of STRATEGIES: ``Params.weights`` by name."""

@@ -25,7 +25,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
 from jaxherd import validate  # noqa: E402
-from jaxherd.constants import PARAM_DEFAULTS, beacon_speed_bound  # noqa: E402
+from jaxherd.constants import PARAM_DEFAULTS, PARAMETERS, beacon_speed_bound  # noqa: E402
 from jaxherd.stats import (  # noqa: E402
     MARGIN_METRICS,
     RATE_METRICS,
@@ -66,10 +66,7 @@ BEACON_LINE = dict(color="#CC79A7", lw=1.6, ls="--")
 ALPHA_LABEL = r"$\hat\alpha_V = \alpha_V$: no guarantee below"
 BOUND_LABEL = r"Theorem-3 bound $\bar V_B$: no guarantee above"
 LABELS = {
-    "alpha_hat": r"design speed ratio $\hat\alpha_V$", "K_p": r"zoom factor $K_p$",
-    "eps_P": r"pursuit-circle radius $\epsilon_P$ [m]", "beacon_speed": r"beacon speed / $\bar V_B$",
-    "beacon_speed_abs": "beacon speed [m/s]", "V_A": r"attacker speed $\bar V_A$ [m/s]",
-    "V_D": r"defender speed $\bar V_D$ [m/s]", "N": "defenders N", "R_e": r"escape range $R_e$ [m]",
+    **{p.name: p.label for p in PARAMETERS if p.label},  # the parameters' rows
     "success_rate": "success rate", "capture_time": "median capture time [s]",
     "escort_time": "median escort time of successes [s]",
     "worst_case_held": "worst case held (no breach found)", "breach_found": "breach found by the search",

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 
 from jaxherd.constants import (  # noqa: F401  (re-exported: the names beside the structures they index)
     ABLATIONS,
+    ASSIGNMENTS,
     BOUNCE,
     BREACH,
     CAPTURE,
@@ -40,6 +41,7 @@ from jaxherd.constants import (  # noqa: F401  (re-exported: the names beside th
     RUNNING,
     SINE,
     STATIC,
+    STATIC_DEFAULTS,
     STRATEGIES,
     SUCCESS,
     TIMEOUT,
@@ -81,14 +83,14 @@ class Config:
     single-episode programs call it), never the user.
     """
 
-    N: int = 3
-    M: int = 8
-    horizon: int = 4000
-    dt: float = 0.05
-    controller: str = "corrected"
-    ppc_law: str | None = None
-    assignment: str = "auto"
-    ablate: str = ""
+    N: int = STATIC_DEFAULTS["N"]
+    M: int = 8  # set by the scenario (its obstacle slots), not a parameter
+    horizon: int = STATIC_DEFAULTS["horizon"]
+    dt: float = STATIC_DEFAULTS["dt"]
+    controller: str = STATIC_DEFAULTS["controller"]
+    ppc_law: str | None = STATIC_DEFAULTS["ppc_law"]
+    assignment: str = STATIC_DEFAULTS["assignment"]
+    ablate: str = STATIC_DEFAULTS["ablate"]
     strategies: tuple = STRATEGIES
     obstacle_kinds: tuple = OBSTACLE_KINDS
 
@@ -105,7 +107,7 @@ class Config:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
         if self.ppc_law is not None and self.ppc_law not in PPC_LAWS:
             raise ValueError(f"ppc_law must be one of {PPC_LAWS}, got {self.ppc_law!r}")
-        if self.assignment not in ("auto", "exact", "hungarian"):
+        if self.assignment not in ASSIGNMENTS:
             raise ValueError(f"assignment must be auto, exact or hungarian, got {self.assignment!r}")
         if self.ablate and (self.ablate not in ABLATIONS or self.controller != "corrected"):
             raise ValueError(f"ablate must be one of {ABLATIONS}, with the corrected controller, "

@@ -11,12 +11,12 @@ import math
 from jaxherd.constants import (
     COUNT_PARAMS,
     PARAM_DEFAULTS,
+    PARAMETER,
+    PARAMETERS,
     RANGE_PARAMS,
     VECTOR_PARAMS,
     WEIGHT_PARAMS,
 )
-
-INF = math.inf
 
 
 class ConfigError(ValueError):
@@ -41,61 +41,10 @@ class ConfigError(ValueError):
         super().__init__(message)
         self.arguments = tuple(arguments)
 
-# name: (low, high, low inclusive, high inclusive)
-RANGES = {
-    "V_A": (0.0, INF, False, False),
-    "V_D": (0.0, INF, False, False),
-    "alpha_hat": (0.0, 1.0, False, False),
-    "K_p": (0.0, INF, False, False),
-    "eps_P": (0.0, INF, False, False),
-    "kappa": (0.0, INF, False, False),
-    "K_inf": (0.0, 1.0, False, False),
-    "K_delta": (0.0, 1.0, False, False),
-    "K_a": (0.0, INF, False, False),
-    "K_r": (0.0, INF, True, False),
-    "Gamma_cap": (0.0, INF, False, False),
-    "K_int": (0.0, INF, True, False),
-    "Gamma_int": (0.0, INF, False, False),
-    "capture_tol": (0.0, INF, False, False),
-    "K_h": (0.0, INF, False, False),
-    "K_v": (0.0, INF, False, False),
-    "K_Ta": (0.0, INF, True, False),
-    "K_Pr": (0.0, INF, True, False),
-    "K_r_ect": (0.0, INF, True, False),
-    "Gamma_ect": (0.0, INF, False, False),
-    "agent_radius": (0.0, INF, False, False),
-    "R_e": (0.0, INF, False, False),
-    "att_speed": (0.0, 1.0, False, True),
-    "hold_min": (0.0, INF, False, False),
-    "hold_max": (0.0, INF, False, False),
-    "vertex_prob": (0.0, 1.0, True, True),
-    "att_avoid_range": (0.0, INF, False, False),
-    "r_P": (0.0, INF, False, False),
-    "r_T": (0.0, INF, False, False),
-    "beacon_speed": (0.0, INF, True, False),
-    "beacon_speed_abs": (0.0, INF, True, False),
-    "obstacle_jitter": (0.0, INF, True, False),
-    "random_phase": (0.0, 1.0, True, True),
-    **{w: (0.0, INF, True, False) for w in WEIGHT_PARAMS},
-    "P_dist": (0.0, INF, True, False),
-    "P_bearing": (-INF, INF, False, False),
-    "T_dist": (0.0, INF, False, False),
-    "T_bearing": (-INF, INF, False, False),
-    "A_dist": (0.0, INF, False, False),
-    "A_bearing": (-INF, INF, False, False),
-    "D_ring": (0.0, INF, False, False),
-    "D_jitter": (0.0, INF, True, False),
-    "D_box_prob": (0.0, 1.0, True, True),
-    "D_box": (0.0, INF, False, False),
-    **{n: (0.0, INF, True, False) for n in COUNT_PARAMS},
-    "r_static": (0.0, INF, False, False),
-    "r_moving": (0.0, INF, False, False),
-    "sine_amp": (0.0, INF, False, False),
-    "v_sine": (0.0, INF, True, False),
-    "v_bounce": (0.0, INF, True, False),
-    "v_waypoint": (0.0, INF, True, False),
-    "obs_gap": (0.0, INF, True, False),
-}
+RANGES = {p.name: (p.low, p.high, p.closed[0] == "[", p.closed[1] == "]")
+          for p in PARAMETERS if p.traced and p.shape != "vector"}
+"""``name: (low, high, low inclusive, high inclusive)``: the allowed values of every traced
+number, from its row of :data:`jaxherd.constants.PARAMETERS`."""
 
 
 def describe(name: str) -> str:
@@ -243,11 +192,12 @@ INTEGERS = {
     "cell": (0, 2**31 - 1, "an int32 index folded into the key"),
     "episode": (0, 2**31 - 1, "an int32 index folded into the key"),
     "episodes_per_cell": (1, 2**31 - 1, "the episode index is an int32"),
-    "horizon": (1, 2**24, "step counts up to 2^24 are exact in the float32 times"),
+    "horizon": (PARAMETER["horizon"].low, PARAMETER["horizon"].high,
+                "step counts up to 2^24 are exact in the float32 times"),
     "chunk_size": (1, 2**20, "a chunk's keys, parameters and summaries are held at once"),
     "lanes": (1, 2**20, "every lane's episode state is held at once"),
-    "N": (3, 8, "a fence needs three sides; N = 8 is the largest simulated (benchmarks/throughput.py; "
-                "the tests simulate N = 3 to 5 and 7)"),
+    "N": (PARAMETER["N"].low, PARAMETER["N"].high, "a fence needs three sides; N = 8 is the largest "
+          "simulated (benchmarks/throughput.py; the tests simulate N = 3 to 5 and 7)"),
 }
 """``name: (low, high, why)``: the inclusive range of every integer that reaches
 an episode key, a step counter or an array shape, and the reason for it."""

@@ -179,3 +179,12 @@ def test_the_checks_catch_what_they_claim(tmp_path):
                                             "c.md: no such file", f"{UP_LINK}: outside the repository"]
     assert [(n, name) for n, name, _ in outside_references(OUTSIDE_SAMPLE)] == [(1, OUTSIDE_NAMES[0]),
                                                                               (3, OUTSIDE_NAMES[3])]
+
+
+def test_the_parameter_table_of_the_docs_is_the_one_of_the_code():
+    from jaxherd.constants import parameter_table
+
+    text = (ROOT / "docs" / "model.md").read_text()
+    begin, end = "<!-- parameter table: begin -->\n", "\n<!-- parameter table: end -->"
+    table = text.split(begin, 1)[1].split(end, 1)[0]
+    assert table == parameter_table()

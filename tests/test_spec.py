@@ -49,6 +49,25 @@ def test_defaults_and_no_axes_is_one_cell():
     assert spec.cells() == [{}] and spec.config({}) == Config()
 
 
+def test_every_parameter_has_one_row_that_sets_its_default_and_its_check():
+    from jaxherd import validate
+    from jaxherd.constants import PARAMETER, PARAMETERS, STATIC_DEFAULTS
+
+    traced = [p.name for p in PARAMETERS if p.traced]
+    assert traced == list(PARAM_NAMES) and len(set(p.name for p in PARAMETERS)) == len(PARAMETERS)
+    assert {*PARAM_NAMES} - {*WEIGHT_PARAMS} | {"weights"} == set(Params._fields)
+    assert Config() == Config(**STATIC_DEFAULTS) and set(STATIC_DEFAULTS) <= set(STATIC_KEYS)
+    for p in PARAMETERS:
+        if p.traced:
+            validate.check_value(p.name, list(p.default) if isinstance(p.default, tuple) else p.default)
+    # A row's ends are the check's: K_inf is "()" on [0, 1], vertex_prob "[]".
+    assert PARAMETER["K_inf"].allowed() == "(0, 1)" and validate.describe("K_inf") == "(0, 1)"
+    with pytest.raises(validate.ConfigError, match=r"^K_inf: must be in \(0, 1\), got 1.0$"):
+        validate.check_value("K_inf", 1.0)
+    validate.check_value("vertex_prob", 1.0)
+    assert validate.INTEGERS["N"][:2] == (3, 8) and PARAMETER["N"].allowed() == "[3, 8]"
+
+
 def test_every_params_field_and_static_key_is_allowed():
     # The allowed keys follow the parameter names: a new Params field (or a strategy's weight) is a
     # valid axis with no edit here; Params.weights is given by its w_* names.
