@@ -18,8 +18,8 @@ _API = {
     "jaxherd.batch": ("EpisodeResult", "broadcast_params", "episode_key", "record_episode", "run_batch",
                       "run_cell", "simulate"),
     "jaxherd.scenarios": ("Scenario", "episode_params"),
-    "jaxherd.types": ("OUTCOMES", "STRATEGIES", "Config", "Params", "State", "Summary", "make_params",
-                      "strategy_weights"),
+    "jaxherd.constants": ("OUTCOMES", "STRATEGIES", "strategy_weights"),  # no JAX
+    "jaxherd.types": ("Config", "Params", "State", "Summary", "make_params"),
     "jaxherd.sim": ("step",),
     "jaxherd.design": ("design_report",),
     "jaxherd.spec": ("load_spec",),

@@ -24,7 +24,9 @@ interrupted sweep is finished by running the same command again. ``DIR`` may be
 a URL (``s3://...``, ``file:///...``; see :mod:`jaxherd.io`), and the chunks
 may run as Ray tasks (:mod:`jaxherd.executors`): the same files, the same bits.
 
-One concept a file; everything below is importable from ``jaxherd.sweep``:
+One concept a file; everything below is importable from ``jaxherd.sweep`` (each name
+is imported from its module on first use, so importing one module of the package
+runs no other):
 
 - ``run.py``: :func:`run_sweep` and its :class:`SweepReport` (plan, check,
   lock, run the chunks through an executor, write the tables).
@@ -48,23 +50,25 @@ The statistics (:func:`wilson_interval`, pooling of cells) are
 :mod:`jaxherd.stats`, shared with the plots.
 """
 
-from jaxherd.stats import Z95, wilson_interval
-from jaxherd.sweep.adaptive import decision_columns, refine_cells, run_rounds, worst_case_episodes
-from jaxherd.sweep.directory import LOCK_NAME, SweepDirError, SweepLockError, existing_chunks
-from jaxherd.sweep.estimate import CALIBRATION_HORIZON, WEEK_S
-from jaxherd.sweep.execute import run_chunk, write_chunk
-from jaxherd.sweep.plan import REPLAY_STATICS, Group, Plan, Round, chunk_name, plan_sweep, strategy_label
-from jaxherd.sweep.progress import Progress
-from jaxherd.sweep.reproduce import replay, replay_command
-from jaxherd.sweep.run import SweepReport, run_sweep
-from jaxherd.sweep.tables import (
-    ADVERSARY_COLUMNS,
-    CELL_ONLY,
-    SUMMARY_COLUMNS,
-    adversary_columns,
-    cells_table,
-    episode_rows,
-)
+import importlib
+
+_API = {
+    "jaxherd.stats": ("Z95", "wilson_interval"),
+    "jaxherd.sweep.adaptive": ("decision_columns", "refine_cells", "run_rounds", "worst_case_episodes"),
+    "jaxherd.sweep.directory": ("LOCK_NAME", "SweepDirError", "SweepLockError", "existing_chunks"),
+    "jaxherd.sweep.estimate": ("CALIBRATION_HORIZON", "WEEK_S"),
+    "jaxherd.sweep.execute": ("run_chunk", "write_chunk"),
+    "jaxherd.sweep.plan": ("REPLAY_STATICS", "Group", "Plan", "Round", "chunk_name", "plan_sweep",
+                           "strategy_label"),
+    "jaxherd.sweep.progress": ("Progress",),
+    "jaxherd.sweep.reproduce": ("replay", "replay_command"),
+    "jaxherd.sweep.run": ("SweepReport", "run_sweep"),
+    "jaxherd.sweep.tables": ("ADVERSARY_COLUMNS", "CELL_ONLY", "SUMMARY_COLUMNS", "adversary_columns",
+                             "cells_table", "episode_rows"),
+}
+_MODULE_OF = {name: module for module, names in _API.items() for name in names}
+_SUBMODULES = ("adaptive", "directory", "estimate", "execute", "plan", "progress", "reproduce", "run",
+               "tables")
 
 __all__ = [
     "ADVERSARY_COLUMNS", "CALIBRATION_HORIZON", "CELL_ONLY", "LOCK_NAME", "REPLAY_STATICS", "SUMMARY_COLUMNS",
@@ -73,3 +77,20 @@ __all__ = [
     "plan_sweep", "refine_cells", "replay", "replay_command", "run_chunk", "run_rounds", "run_sweep",
     "strategy_label", "wilson_interval", "worst_case_episodes", "write_chunk",
 ]
+
+
+def __getattr__(name):
+    # Each name is imported from its module on first use, like jaxherd's own: importing one
+    # module of the package (jaxherd.executors imports jaxherd.sweep.execute) runs no other.
+    if name in _SUBMODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__():
+    return sorted([*globals(), *__all__])
