@@ -16,14 +16,23 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 
 from jaxherd import validate
-from jaxherd.spec import DEFAULT_CHUNK_SIZE
+from jaxherd.constants import CONTROLLERS, DEFAULT_CHUNK_SIZE, PARAMETER, STATIC_DEFAULTS
 from jaxherd.validate import ConfigError
 
 DESIGN_FLAGS = (("--alpha-hat", "alpha_hat"), ("--K-p", "K_p"), ("--eps-P", "eps_P"),
                 ("--V-A", "V_A"), ("--V-D", "V_D"))
+
+
+HEATMAP_FLAGS = {"cells": "heatmap", "x": "--x", "y": "--y", "facet": "--facet", "metric": "--metric",
+                 "out": "--out"}
+"""The flag of each argument of :func:`jaxherd.plots.heatmap` (``cells`` is the command's DIR)."""
+SWEEP_FLAGS = {"out_dir": "--out", "overwrite": "--overwrite", "specialise": "--specialise",
+               "chunk_size": "--chunk-size", "lanes": "--lanes"}
+"""The flag of each argument of :func:`jaxherd.sweep.run_sweep` its refusals name."""
 
 
 class UsageError(Exception):
@@ -53,10 +62,17 @@ def _design_overrides(args) -> dict:
     return {name: getattr(args, name) for _, name in DESIGN_FLAGS if getattr(args, name) is not None}
 
 
+def _help(name: str) -> str:
+    """A parameter's help text, from its row of :data:`jaxherd.constants.PARAMETERS`."""
+    p = PARAMETER[name]
+    unit = f" [{p.unit}]" if p.unit not in ("1", "count") else ""
+    return f"{p.doc}{unit}, in {p.allowed()} (default {p.default:g})"
+
+
 def _add_design_flags(p):
-    p.add_argument("--N", type=int, default=3, help="number of defenders (3 to 8)")
+    p.add_argument("--N", type=int, default=STATIC_DEFAULTS["N"], help=_help("N"))
     for flag, name in DESIGN_FLAGS:
-        p.add_argument(flag, dest=name, type=float, default=None)
+        p.add_argument(flag, dest=name, type=float, default=None, help=_help(name))
 
 
 def cmd_design(args) -> int:
@@ -144,10 +160,11 @@ def cmd_attack(args) -> int:
     validate.check_int("seed", args.search_seed, "--search-seed")
     scenario = _scenario(args, {**_parse_set(args.set), **_design_overrides(args)})
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
-    acfg = AttackConfig(method=args.method, restarts=args.restarts, steps=args.steps, segments=args.segments,
-                        window=args.window, objective=args.objective, evade=args.evade)
+    attack_config = AttackConfig(method=args.method, restarts=args.restarts, steps=args.steps,
+                                 segments=args.segments, window=args.window, objective=args.objective,
+                                 evade=args.evade)
     try:
-        report = attack(scenario, acfg, config, args.seed, args.cell, args.search_seed)
+        report = attack(scenario, attack_config, config, args.seed, args.cell, args.search_seed)
     except NoEscort as err:  # a seed whose episode has no escort: nothing to attack
         raise UsageError(str(err)) from None
     s = report.summary
@@ -182,6 +199,8 @@ def cmd_heatmap(args) -> int:
 def cmd_run(args) -> int:
     from jaxherd.types import STRATEGIES
 
+    if args.plot:
+        validate.check_output_file(args.plot, "--plot")  # before the episode is simulated
     config, res = _episode(args, record=args.plot is not None)
     s = res.summary
     if args.plot:
@@ -232,12 +251,12 @@ def _add_episode_flags(p):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cell", type=int, default=0, help="sweep cell index (replays a sweep row)")
     p.add_argument("--episode", type=int, default=0, help="episode index within the cell")
-    p.add_argument("--controller", choices=("corrected", "printed"), default="corrected")
-    p.add_argument("--horizon", type=int, default=4000, help="control periods (default 4000)")
-    p.add_argument("--dt", type=float, default=0.05,
-                   help="control period [s] (default 0.05; at most eps_P / V_A)")
+    p.add_argument("--controller", choices=CONTROLLERS, default=STATIC_DEFAULTS["controller"])
+    p.add_argument("--horizon", type=int, default=STATIC_DEFAULTS["horizon"], help=_help("horizon"))
+    p.add_argument("--dt", type=float, default=STATIC_DEFAULTS["dt"], help=_help("dt"))
     _add_design_flags(p)
-    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="any traced parameter (docs/model.md#parameters), repeatable")
 
 
 def _add_specialise_flag(p, default: str):
@@ -285,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_attack)
 
     p = sub.add_parser("heatmap", help="a metric of a sweep over two fields, with the theory drawn on")
-    p.add_argument("dir", help="sweep directory (cells.parquet, spec.toml)")
+    p.add_argument("dir", help="sweep directory (cells.parquet, manifest.json)")
     p.add_argument("--x", required=True, help="field on the horizontal axis, e.g. alpha_hat")
     p.add_argument("--y", required=True, help="field on the vertical axis, e.g. K_p")
     p.add_argument("--metric", default="success_rate",
@@ -293,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "[sweep] adversary: worst_case_held, breach_found, worst_min_J, worst_margin")
     p.add_argument("--facet", help="one panel per value of this field, e.g. strategy")
     p.add_argument("--out", metavar="FILE", help="output .png, .pdf or .svg (default DIR/heatmap_...png)")
-    p.set_defaults(func=cmd_heatmap)
+    p.set_defaults(func=cmd_heatmap, flags=HEATMAP_FLAGS)
 
     p = sub.add_parser("sweep", help="run (or resume) a parameter sweep from a TOML spec")
     p.add_argument("spec", help="sweep spec (TOML), e.g. sweeps/smoke.toml")
@@ -315,7 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="Ray cluster address for --executor ray (default: RAY_ADDRESS or a new "
                    "local cluster)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.set_defaults(func=cmd_sweep)
+    p.set_defaults(func=cmd_sweep, flags=SWEEP_FLAGS)
     return parser
 
 
@@ -339,21 +358,59 @@ def main(argv=None) -> int:
     every refusal of user input derives from) are usage errors; anything else
     propagates with its traceback, as the bug it is.
     """
+    args = None
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
-    except (UsageError, ConfigError) as err:
+    except UsageError as err:
         print(f"jaxherd: error: {err}", file=sys.stderr)
         return 2
+    except ConfigError as err:
+        print(f"jaxherd: error: {flag_words(err, getattr(args, 'flags', {}))}", file=sys.stderr)
+        return 2
+
+
+def flag_words(err: ConfigError, flags: dict) -> str:
+    """The message of ``err`` in the command line's words: each function argument it names
+    (:attr:`jaxherd.validate.ConfigError.arguments`) replaced by its flag in ``flags``.
+
+    An argument is replaced where it stands as a word before the message's first
+    colon (``out_dir /tmp/x: ...`` -> ``--out /tmp/x: ...``) and, after it, where it
+    is given a value (``lanes=8`` -> ``--lanes 8``, ``overwrite=True`` ->
+    ``--overwrite``, ``specialise=False`` -> ``--no-specialise``).
+    """
+    message = str(err)
+    names = [a for a in err.arguments if a in flags]
+    if not names:
+        return message
+    alternatives = "|".join(re.escape(a) for a in names)
+    subject, colon, rest = message.partition(":")
+    subject = re.sub(rf"(?<![^\s,])({alternatives})(?=[\s,]|$)", lambda m: flags[m[1]], subject)
+
+    def given(m) -> str:
+        flag, value = flags[m[1]], m[2]
+        if value == "True":
+            return flag
+        if value == "False":
+            return f"--no-{flag[2:]}"
+        return f"{flag} {value}"
+
+    rest = re.sub(rf"(?<![^\s(])({alternatives})=([^\s,;)]+)", given, rest)
+    return subject + colon + rest
 
 
 def entry() -> None:
     """The console script: every core in use, the persistent compilation cache
-    (:func:`jaxherd.executors.use_compilation_cache`), then :func:`main`."""
+    (``$JAX_COMPILATION_CACHE_DIR``, else :func:`jaxherd.executors.default_cache_dir`), then :func:`main`.
+
+    JAX is not imported here: it reads the cache directory from the environment
+    when a command first imports it, and a command that needs no JAX
+    (``jaxherd heatmap``) never does.
+    """
     from jaxherd import executors
 
     _use_every_core()
-    executors.use_compilation_cache()
+    os.environ.setdefault(executors.CACHE_ENV, executors.default_cache_dir())
     sys.exit(main())
 
 

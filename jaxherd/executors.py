@@ -34,7 +34,6 @@ import dataclasses
 import logging
 import os
 import re
-import signal
 import socket
 import time
 import warnings
@@ -42,6 +41,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol
 
+from jaxherd import faults
 from jaxherd.validate import ConfigError
 
 EXECUTORS = ("local", "ray")
@@ -50,14 +50,12 @@ CONNECT_TIMEOUT_S = 10.0
 FRESH_CLUSTER = ("start one with 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 ray start --head "
                  "--include-dashboard=false', or leave out --address and RAY_ADDRESS for a fresh "
                  "local cluster")
+NEW_LOCAL_CLUSTER = "local"
+"""Ray's address for a new local cluster (``ray.init(address="local")``), accepted as ``address`` and in
+``RAY_ADDRESS``."""
 LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 """Ray binds a new local cluster to the loopback address where this reads 0."""
 CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
-FAULT_ENV = "JAXHERD_FAULT_KILL_ONCE"
-"""Fault injection, for the tests only: when a worker's environment names a file
-here, the first task that starts in a process that has already run a chunk
-creates that file and SIGKILLs its own process (once per file), so Ray has to
-retry the task on a new worker."""
 
 _chunks_run_here = 0  # chunks this (worker) process has run; read by the fault-injection hook
 
@@ -195,8 +193,9 @@ class RayExecutor:
       address: the cluster (``"auto"``, ``"HOST:6379"``, ``"ray://HOST:10001"``);
         None: ``RAY_ADDRESS`` if set, else a new local cluster on this machine,
         bound to the loopback address, without a dashboard (never a cluster an
-        old ``ray start`` left in Ray's address file). Ignored when Ray is
-        already initialised in this process.
+        old ``ray start`` left in Ray's address file). ``"local"`` (Ray's own
+        spelling, here or in ``RAY_ADDRESS``) is that new local cluster too.
+        Ignored when Ray is already initialised in this process.
       connect_timeout: seconds to wait for a cluster's address to answer
         before giving up with one line naming it (None: :data:`CONNECT_TIMEOUT_S`).
       max_retries: times Ray reruns a task whose worker died or raised.
@@ -217,8 +216,9 @@ class RayExecutor:
     name = "ray"
 
     def target(self) -> str | None:
-        """The cluster address to connect to, or None for a new local cluster."""
-        return self.address or os.environ.get("RAY_ADDRESS") or None
+        """The cluster address to connect to, or None for a new local cluster (``"local"``)."""
+        target = self.address or os.environ.get("RAY_ADDRESS") or None
+        return None if target == NEW_LOCAL_CLUSTER else target
 
     def check(self) -> None:
         """Wait (at most :attr:`connect_timeout`) for the cluster's address to accept a connection.
@@ -239,7 +239,8 @@ class RayExecutor:
                 raise ExecutorError(f"--address auto: {' '.join(str(err).split())}") from None
         host, _, port = host_port.rpartition(":")
         if not host or not port.isdigit():
-            raise ExecutorError(f"--address: must be HOST:PORT, ray://HOST:PORT or auto, got {target!r}")
+            raise ExecutorError(f"--address: must be HOST:PORT, ray://HOST:PORT, auto or local, "
+                                f"got {target!r}")
         timeout = CONNECT_TIMEOUT_S if self.connect_timeout is None else self.connect_timeout
         deadline = time.monotonic() + timeout
         while True:
@@ -352,18 +353,7 @@ def _task(plan, group, k, episodes_dir) -> int:
     from jaxherd.sweep.execute import write_chunk
 
     use_compilation_cache()
-    marker = os.environ.get(FAULT_ENV)
-    if marker and _chunks_run_here and _claim(marker):
-        os.kill(os.getpid(), signal.SIGKILL)
+    faults.kill_task_once(_chunks_run_here)
     n = write_chunk(plan, group, k, episodes_dir, jax.local_devices()[:1])
     _chunks_run_here += 1
     return n
-
-
-def _claim(path: str) -> bool:
-    """Create ``path`` if it does not exist yet; True if this call created it."""
-    try:
-        os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-    except FileExistsError:
-        return False
-    return True

@@ -24,7 +24,8 @@ import pandas as pd  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
-from jaxherd.design import beacon_speed_bound  # noqa: E402
+from jaxherd import validate  # noqa: E402
+from jaxherd.constants import PARAM_DEFAULTS, PARAMETERS, beacon_speed_bound  # noqa: E402
 from jaxherd.stats import (  # noqa: E402
     MARGIN_METRICS,
     RATE_METRICS,
@@ -35,7 +36,6 @@ from jaxherd.stats import (  # noqa: E402
     metric_name,
     wilson_interval,
 )
-from jaxherd.types import PARAM_DEFAULTS  # noqa: E402
 from jaxherd.validate import ConfigError  # noqa: E402
 
 COLUMN_WIDTH = 3.5
@@ -66,10 +66,7 @@ BEACON_LINE = dict(color="#CC79A7", lw=1.6, ls="--")
 ALPHA_LABEL = r"$\hat\alpha_V = \alpha_V$: no guarantee below"
 BOUND_LABEL = r"Theorem-3 bound $\bar V_B$: no guarantee above"
 LABELS = {
-    "alpha_hat": r"design speed ratio $\hat\alpha_V$", "K_p": r"zoom factor $K_p$",
-    "eps_P": r"pursuit-circle radius $\epsilon_P$ [m]", "beacon_speed": r"beacon speed / $\bar V_B$",
-    "beacon_speed_abs": "beacon speed [m/s]", "V_A": r"attacker speed $\bar V_A$ [m/s]",
-    "V_D": r"defender speed $\bar V_D$ [m/s]", "N": "defenders N", "R_e": r"escape range $R_e$ [m]",
+    **{p.name: p.label for p in PARAMETERS if p.label},  # the parameters' rows
     "success_rate": "success rate", "capture_time": "median capture time [s]",
     "escort_time": "median escort time of successes [s]",
     "worst_case_held": "worst case held (no breach found)", "breach_found": "breach found by the search",
@@ -208,19 +205,23 @@ def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | No
       The :class:`matplotlib.figure.Figure` (close it when done).
 
     Raises:
-      jaxherd.validate.ConfigError: on an unknown field or metric.
+      jaxherd.validate.ConfigError: on an unknown field or metric, or an ``out``
+        that cannot be written (checked before drawing).
     """
     df, axes, episodes_dir = load_cells(cells)
     metric = metric_name(metric)
-    fields = [("--x", x), ("--y", y)] + ([("--facet", facet)] if facet else [])
-    for flag, name in fields:
+    fields = [("x", x), ("y", y)] + ([("facet", facet)] if facet else [])
+    for argument, name in fields:
         if name not in df.columns:
-            raise ConfigError(f"{flag}: no field {name!r} in the cells table; axes: {', '.join(axes)}")
+            raise ConfigError(f"{argument}: no field {name!r} in the cells table; axes: {', '.join(axes)}",
+                              (argument,))
     if len({name for _, name in fields}) < len(fields):
-        raise ConfigError("--x, --y and --facet must be different fields")
+        raise ConfigError("x, y and facet must be different fields", ("x", "y", "facet"))
     for name in ("n", "successes", *([] if metric == "success_rate" else [metric])):
         if name not in df.columns:
-            raise ConfigError(f"heatmap: the cells table has no {name!r} column")
+            raise ConfigError(f"cells: the cells table has no {name!r} column", ("cells",))
+    if out is not None:
+        validate.check_output_file(out, "out")
     if "decision" in df.columns:
         return _adaptive_heatmap(df, axes, x, y, metric, facet, out)
     keys = [x, y] + ([facet] if facet else [])
@@ -378,7 +379,7 @@ def _adaptive_heatmap(df, axes, x, y, metric, facet, out):
     from the decisions, undecided cells marked (see :func:`heatmap`)."""
     others = [a for a in axes if a not in (x, y) and df[a].nunique(dropna=False) > 1]
     if facet or others:
-        raise ConfigError(f"heatmap: an adaptive sweep's cells are decided one by one, not pooled; "
+        raise ConfigError(f"cells: an adaptive sweep's cells are decided one by one, not pooled; "
                           f"draw it over its two axes (it has {', '.join(axes)})")
     base = df[df["level"] == 0]
     fine = 2 ** int(df["level"].max())

@@ -11,7 +11,7 @@ import pandas as pd
 import pyarrow.fs as pafs
 import pytest
 
-from jaxherd import executors, io
+from jaxherd import executors, faults, io
 from jaxherd.executors import ExecutorError, RayExecutor
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,7 +24,7 @@ print("the write finished")
 
 
 def _write_killed(target, marker, match="*"):
-    env = dict(os.environ, **{io.FAULT_ENV: str(marker), io.FAULT_MATCH_ENV: match})
+    env = dict(os.environ, **{faults.KILL_MID_WRITE_ENV: str(marker), faults.KILL_MATCH_ENV: match})
     return subprocess.run([sys.executable, "-c", KILLED_WRITER, str(target)], env=env, cwd=ROOT,
                           capture_output=True, text=True)
 
@@ -151,6 +151,20 @@ def test_describe(monkeypatch):
     assert RayExecutor(address="auto").describe() == "Ray tasks (auto)"
 
 
+def test_ray_address_local_is_a_new_local_cluster(monkeypatch):
+    # Ray's spelling of "start a new local cluster": no address to wait for, so check() needs no Ray.
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    monkeypatch.setenv("RAY_ADDRESS", "local")
+    assert RayExecutor().target() is None and RayExecutor().describe() == "Ray tasks (local cluster)"
+    RayExecutor().check()
+    monkeypatch.delenv("RAY_ADDRESS")
+    assert RayExecutor(address="local").target() is None
+    RayExecutor(address="local").check()
+    monkeypatch.setenv("RAY_ADDRESS", "locale")  # anything else is an address, refused as one
+    with pytest.raises(ExecutorError, match=r"Ray is not installed"):
+        RayExecutor().check()
+
+
 def test_resolve():
     assert executors.resolve("local") == executors.LocalExecutor()
     with pytest.raises(ExecutorError, match=r"^--address: only with --executor ray$"):
@@ -174,5 +188,5 @@ def test_resolve_without_ray(monkeypatch):
 
 def test_claim_once(tmp_path):
     marker = tmp_path / "m"
-    assert executors._claim(str(marker)) and marker.exists()
-    assert not executors._claim(str(marker))
+    assert faults.claim(str(marker)) and marker.exists()
+    assert not faults.claim(str(marker))

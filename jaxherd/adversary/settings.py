@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import difflib
 
 import jax
 
@@ -90,16 +91,39 @@ def _leaf(value):
     return float(value) if type(value) is int else value
 
 
-def _flatten(acfg: AttackConfig):
-    return tuple(_leaf(getattr(acfg, k)) for k in TRACED), tuple(getattr(acfg, k) for k in STATIC)
+def _flatten(attack_config: AttackConfig):
+    return (tuple(_leaf(getattr(attack_config, k)) for k in TRACED),
+            tuple(getattr(attack_config, k) for k in STATIC))
 
 
 def _unflatten(statics, leaves) -> AttackConfig:
     # Leaves may be tracers (or JAX's placeholders): bypass __init__, whose checks need numbers.
-    acfg = object.__new__(AttackConfig)
+    attack_config = object.__new__(AttackConfig)
     for name, value in (*zip(STATIC, statics, strict=True), *zip(TRACED, leaves, strict=True)):
-        object.__setattr__(acfg, name, value)
-    return acfg
+        object.__setattr__(attack_config, name, value)
+    return attack_config
 
 
 jax.tree_util.register_pytree_node(AttackConfig, _flatten, _unflatten)
+
+
+def from_table(table) -> AttackConfig:
+    """The ``adversary`` table of a sweep spec (``[sweep] adversary``) as an :class:`AttackConfig`.
+
+    Raises:
+      jaxherd.validate.ConfigError: one line naming the table (``adversary: ...``) or its
+        key (``adversary.restarts: ...``), an unknown key with the closest known one.
+    """
+    if not isinstance(table, dict):
+        text = repr(table)
+        raise ConfigError('adversary: must be a table such as {method = "adam", restarts = 64, '
+                          f"steps = 200}}, got {text if len(text) <= 60 else text[:57] + '...'}")
+    for key in table:
+        if key not in ATTACK_KEYS:
+            close = difflib.get_close_matches(key, ATTACK_KEYS, n=1)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise ConfigError(f"adversary.{key}: unknown key{hint}; allowed: {', '.join(ATTACK_KEYS)}")
+    try:
+        return AttackConfig(**table)
+    except ConfigError as err:
+        raise ConfigError(f"adversary.{err}") from None

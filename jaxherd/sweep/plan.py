@@ -25,8 +25,9 @@ import pandas as pd
 
 from jaxherd import scenarios, sim, validate
 from jaxherd.batch import resolve_lanes, resolve_specialise, specialised_config
+from jaxherd.constants import DEFAULT_CHUNK_SIZE
 from jaxherd.design import design
-from jaxherd.spec import DEFAULT_CHUNK_SIZE, Spec, traced_overrides
+from jaxherd.spec import Spec, traced_overrides
 from jaxherd.types import PARAM_DEFAULTS, PARAM_NAMES, WEIGHT_PARAMS, Config, pack_params
 
 REPLAY_STATICS = ("N", "controller", "horizon", "dt")
@@ -301,7 +302,7 @@ def _cell_table(spec: Spec, cells: list, groups: list, params: dict, specialised
         d = design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, g.config.N)
         for k in DERIVED:
             derived[k][g.cells] = np.asarray(getattr(d, k))
-        derived["V_beacon"][g.cells] = np.asarray(sim.beacon_speed(p, d.V_B))
+        derived["V_beacon"][g.cells] = np.asarray(sim.beacon_speed_mps(p, d.V_B))
     for k in DERIVED:
         table[k] = derived[k]
     alpha_V = params["V_A"] / params["V_D"]
