@@ -145,7 +145,8 @@ def cmd_attack(args) -> int:
     scenario = _scenario(args, {**_parse_set(args.set), **_design_overrides(args)})
     config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
     acfg = AttackConfig(method=args.method, restarts=args.restarts, steps=args.steps, segments=args.segments,
-                        window=args.window, objective=args.objective, evade=args.evade)
+                        window=args.window, objective=args.objective, evade=args.evade,
+                        no_contact=args.no_contact, law=args.law)
     try:
         report = attack(scenario, acfg, config, args.seed, args.cell, args.search_seed)
     except NoEscort as err:  # a seed whose episode has no escort: nothing to attack
@@ -160,6 +161,8 @@ def cmd_attack(args) -> int:
     print(f"worst margin   {s['worst_margin']:.4f} m ({s['objective']})   min_J {s['worst_min_J']:.4f}")
     print(f"outcome        {s['outcome']} (replayed)   breach found: {'yes' if s['breach_found'] else 'no'} "
           f"({s['breach_rollouts']} breaching rollouts)")
+    print(f"contacts       {s['contact_rollouts']} of {s['rollouts']} rollouts, "
+          f"{s['attacker_closed_rollouts']} of them closed by the attacker")
     if path:
         print(f"saved          {path} (jaxherd figure --attack {path} --out DIR)")
     return 0
@@ -279,6 +282,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", type=int, default=400, help="escort periods searched (default 400)")
     p.add_argument("--objective", choices=("fence", "J"), default="fence")
     p.add_argument("--evade", action="store_true", help="the attacker evades defenders within R_e")
+    p.add_argument("--law", choices=("headings", "farthest", "shadow", "feint"), default="headings",
+                   help="attack parametrisation: open-loop headings (default) or a closed-loop law")
+    p.add_argument("--no-contact", action="store_true",
+                   help="the attacker's velocity passes through the no-contact safety filter")
     p.add_argument("--search-seed", type=int, default=0)
     p.add_argument("--out", metavar="DIR", help="save the worst attack as DIR/attack.json")
     p.add_argument("--json", action="store_true")

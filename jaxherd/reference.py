@@ -79,7 +79,7 @@ _BOOL_FIELDS = frozenset({"alive", "mask"})
 
 SUMMARY_FIELDS = ("outcome", "steps", "capture_time", "escort_time", "min_J", "min_J_hat",
                   "breaches", "pc_events", "event_time", "min_clearance", "min_gap", "peak_speed",
-                  "strategy", "escape_range", "speed_fraction")
+                  "strategy", "escape_range", "speed_fraction", "contact_speed_A", "contact_speed_D")
 """Keys of :func:`summarize`'s dict (the fields of :class:`jaxherd.types.Summary`)."""
 
 
@@ -603,6 +603,29 @@ def attacker_velocity(x_A, x_D, slot, escorting, B, vertex, angle, count, state:
     return state["speed_fraction"] * p.V_A * unit_vector(heading + AVOID_WEIGHT * f_obs)
 
 
+def no_contact(u, x_A, x_D, v_D, p: _P, dt):
+    """The attacker's no-contact safety filter (the reference of ``adversary.safety.no_contact``).
+
+    The nearest velocity to ``u`` in the speed disc with no component toward any defender within
+    ``agent_radius + (V_A + V_D) dt``, now or where last period's velocity ``v_D`` takes it by the
+    period's end: the Euclidean projection onto a 2-D cone, searched over its candidate points
+    (``u``, ``u`` on each constraint's line, the origin).
+    """
+    u = np.asarray(u, np.float64)
+    x_D = np.asarray(x_D, np.float64)
+    reach = p.agent_radius + (p.V_A + p.V_D) * dt
+    toward = []
+    for x, v in zip(x_D, np.asarray(v_D, np.float64), strict=True):
+        if np.linalg.norm(x - x_A) < reach:
+            toward += [r / np.linalg.norm(r) for r in (x - x_A, x + dt * v - x_A) if np.linalg.norm(r) > 0]
+    candidates = [u] + [u - (t @ u) * t for t in toward] + [np.zeros(2)]
+    tol = 1e-5 * float(p.V_A)
+    feasible = [c for c in candidates if all(t @ c <= tol for t in toward)]
+    best = min(feasible, key=lambda c: float((c - u) @ (c - u)))
+    norm = np.linalg.norm(best)
+    return best if norm <= p.V_A else best * (p.V_A / norm)
+
+
 # --- continuous-time events --------------------------------------------------
 # Written apart from jaxherd.events: the textbook quadratic formula with
 # Python branches where the JAX code selects branch-free.
@@ -678,6 +701,17 @@ def judge_period(state, p: _P, n, start, end, centres1, escorting, eps_B, n_out)
     s, _, code = happened[0]
     others = [t for t, _, c in happened if c != code]
     return dict(event=code, s=s, breach=breach, lead=others[0] - s if others else None)
+
+
+def contact_speeds(start, end, u_A, u_D, radius):
+    """At the first attacker-defender contact of a period (ties: the lower index), the attacker's
+    and the defender's velocity components toward each other along the line between them."""
+    (x_A, x_D), (x_A1, x_D1) = start, end
+    times = [entry_time(x_A, x_A1, x_D[i], x_D1[i], radius) for i in range(len(x_D))]
+    i = min((s, i) for i, s in enumerate(times) if s is not None)[1]
+    d = x_A - x_D[i] + times[i] * ((x_A1 - x_D1[i]) - (x_A - x_D[i]))
+    toward = d / np.linalg.norm(d)  # from the defender to the attacker
+    return -(toward @ u_A), toward @ u_D[i]
 
 
 def swept_minima(state, start, end, centres1, s_end):
@@ -807,6 +841,7 @@ def paper_initial_state(config, params, draws: dict) -> dict:
         alive=np.bool_(True), outcome=np.int32(RUNNING),
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=np.int32(0),
         event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
+        contact_speed_A=zero, contact_speed_D=zero,
     )
 
 
@@ -816,7 +851,7 @@ def _scalar(value, dtype):
     return np.asarray(value, dtype)
 
 
-def _step(k0, k1, state: dict, config, p: _P) -> dict:
+def _step(k0, k1, state: dict, config, p: _P, u_A=None) -> dict:
     if not state["alive"]:
         # A finished episode is frozen.
         return dict(state)
@@ -865,8 +900,10 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
         att_count = (np.asarray([att_count], np.uint32) + np.uint32(1))[0]
     if escorting:
         att_timer = att_timer - dt
-    u_A = attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count, state,
-                            centres, obs, p)
+    if u_A is None:
+        u_A = attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count, state,
+                                centres, obs, p)
+    u_A = np.asarray(u_A, np.float64)
 
     ev = edge_variables(x_A, x_D, B_e, t_e, n_e)
     J = judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
@@ -900,6 +937,9 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
         min_J_hat = np.minimum(min_J_hat, np.min(J_hat))
     min_clearance = np.minimum(state["min_clearance"], clearance) if finite else state["min_clearance"]
     min_gap = np.minimum(state["min_gap"], gap) if finite else state["min_gap"]
+    speeds_A, speeds_D = state["contact_speed_A"], state["contact_speed_D"]
+    if outcome == CONTACT:
+        speeds_A, speeds_D = contact_speeds((x_A, x_D), (x_A1, x_D1), u_A, u_D, p.agent_radius)
     return dict(
         step=_scalar(int(state["step"]) + 1, np.int32), x_A=x_A1, x_D=x_D1,
         stage=_scalar(ESCORT if escorting else CAPTURE, np.int32), r_pc=np.array(r_pc, np.float64),
@@ -920,10 +960,11 @@ def _step(k0, k1, state: dict, config, p: _P) -> dict:
         breaches=_scalar(int(state["breaches"]) + breached, np.int32),
         min_clearance=_scalar(min_clearance, np.float64), min_gap=_scalar(min_gap, np.float64),
         peak_speed=_scalar(np.maximum(state["peak_speed"], np.max(safe_norm(u_D))), np.float64),
+        contact_speed_A=_scalar(speeds_A, np.float64), contact_speed_D=_scalar(speeds_D, np.float64),
     )
 
 
-def step(key_words, state: dict, config, params) -> dict:
+def step(key_words, state: dict, config, params, u_A=None) -> dict:
     """Advance one episode by one control period (the reference of ``sim.step``).
 
     Args:
@@ -931,13 +972,14 @@ def step(key_words, state: dict, config, params) -> dict:
       state: the current state dict (see :func:`state_from_jax`).
       config: a :class:`jaxherd.types.Config`.
       params: a :class:`jaxherd.types.Params` (jax or numpy leaves).
+      u_A: the attacker's velocity this period ``[2]`` instead of its strategy's (None: the strategy).
 
     Returns:
       The next state dict; a finished episode (``alive`` False) comes back unchanged.
     """
     k0, k1 = _key(key_words)
     with np.errstate(all="ignore"):  # IEEE semantics without warnings, as in JAX
-        return _step(k0, k1, state, config, _as_params(params))
+        return _step(k0, k1, state, config, _as_params(params), u_A)
 
 
 def rollout(key_words, state: dict, config, params, steps: int):
@@ -973,4 +1015,5 @@ def summarize(state: dict, config) -> dict:
         min_clearance=state["min_clearance"], min_gap=state["min_gap"],
         peak_speed=state["peak_speed"], strategy=state["strategy"],
         escape_range=state["escape_range"], speed_fraction=state["speed_fraction"],
+        contact_speed_A=state["contact_speed_A"], contact_speed_D=state["contact_speed_D"],
     )

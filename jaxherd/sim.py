@@ -97,6 +97,7 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
         alive=jnp.asarray(True), outcome=jnp.asarray(RUNNING, jnp.int32),
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=jnp.zeros((), jnp.int32),
         event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
+        contact_speed_A=zero, contact_speed_D=zero,
     )
 
 
@@ -113,13 +114,15 @@ class Judged(NamedTuple):
     breached: jax.Array  # bool: the attacker left the fence before any earlier event
     clearance: jax.Array  # smallest agent-to-obstacle boundary distance until the period's end
     gap: jax.Array  # smallest attacker-defender distance until the period's end
+    contact_speeds: jax.Array  # [2] attacker's and defender's speed toward each other at the first contact
 
 
 EVENT_PRIORITY = (COLLISION, CONTACT, INTRUSION, BREACH, SUCCESS)
 """Events of a period, in the order that resolves an exact tie in time."""
 
 
-def _judge(state: State, config: Config, p: Params, start, end, centres1, escorting, eps_B, n_out):
+def _judge(state: State, config: Config, p: Params, start, end, centres1, escorting, eps_B, n_out,
+           velocities):
     """The outcome of one period, judged in continuous time (:mod:`jaxherd.events`).
 
     Args:
@@ -127,6 +130,7 @@ def _judge(state: State, config: Config, p: Params, start, end, centres1, escort
       centres1: obstacle centres at the end ``[M, 2]`` (those at the start are ``state.centres``).
       escorting: bool, the period is in the escort stage (breach and arrival count).
       eps_B, n_out: the fence's circumradius and outward edge normals ``[N, 2]``.
+      velocities: ``(u_A [2], u_D [N, 2])``, the velocities of the period.
 
     Returns:
       ``(outcome, s_end, judged)``: the outcome code (RUNNING if nothing
@@ -177,11 +181,17 @@ def _judge(state: State, config: Config, p: Params, start, end, centres1, escort
     for m, (rel0, rel1) in enumerate(rel):
         dist = events.min_distance(rel0, rel1, s_end) - obs.radius[m]
         clearance = jnp.minimum(clearance, jnp.where(obs.mask[m], dist, geometry.FAR))
+    # Who closed the gap: both velocities along the line between the pair at its first contact.
+    u_A, u_D = velocities
+    j = jnp.argmin(s_contact)
+    s_j = jnp.minimum(s_contact[j], 1.0)
+    toward = numerics.unit_vector(gap0[j] + s_j * (gap1[j] - gap0[j]))  # from the defender to the attacker
     judged = Judged(
         finite=finite,
         breached=finite & (s_breach <= s_end),
         clearance=jnp.min(clearance),
         gap=jnp.min(events.min_distance(gap0, gap1, s_end)),
+        contact_speeds=jnp.stack([-(toward @ u_A), toward @ u_D[j]]),
     )
     return outcome, s_end, judged
 
@@ -268,7 +278,7 @@ def step_frame(key, state: State, config: Config, params: Params, u_A=None, esco
     centres2 = world.obstacle_centres(obs, (state.step + 2).astype(dtype) * dt, config.obstacle_kinds)
     obs_dist, obs_unit = world.agent_geometry(x_A1, x_D1, centres1, obs)
     outcome, s_end, judged = _judge(state, config, p, (x_A, x_D, c_F), (x_A1, x_D1, c_F1), centres1,
-                                    escorting, dsn.eps_B, n_all)
+                                    escorting, dsn.eps_B, n_all, (u_A, u_D))
 
     speeds = numerics.safe_norm(u_D)
     new = State(
@@ -290,6 +300,8 @@ def step_frame(key, state: State, config: Config, params: Params, u_A=None, esco
                                 state.min_clearance),
         min_gap=jnp.where(judged.finite, jnp.minimum(state.min_gap, judged.gap), state.min_gap),
         peak_speed=jnp.maximum(state.peak_speed, jnp.max(speeds)),
+        contact_speed_A=jnp.where(outcome == CONTACT, judged.contact_speeds[0], state.contact_speed_A),
+        contact_speed_D=jnp.where(outcome == CONTACT, judged.contact_speeds[1], state.contact_speed_D),
     )
     # A finished episode is frozen: every leaf keeps its final value.
     new = jax.tree.map(lambda a, b: jnp.where(state.alive, a, b), new, state)
@@ -326,4 +338,5 @@ def summarize(state: State, config: Config) -> Summary:
         min_clearance=state.min_clearance, min_gap=state.min_gap,
         peak_speed=state.peak_speed, strategy=state.strategy, escape_range=state.escape_range,
         speed_fraction=state.speed_fraction,
+        contact_speed_A=state.contact_speed_A, contact_speed_D=state.contact_speed_D,
     )

@@ -345,6 +345,8 @@ class State(NamedTuple):
     min_clearance: jax.Array  # min agent-to-obstacle boundary distance, swept over each period
     min_gap: jax.Array  # min attacker-defender centre distance, swept over each period
     peak_speed: jax.Array  # max defender speed
+    contact_speed_A: jax.Array  # at the contact that ended the episode (0 if none): the attacker's ...
+    contact_speed_D: jax.Array  # ... and that defender's velocity component toward the other [m/s]
 
 
 class Summary(NamedTuple):
@@ -365,3 +367,5 @@ class Summary(NamedTuple):
     strategy: jax.Array  # int32 index into STRATEGIES
     escape_range: jax.Array  # the attacker's R_e
     speed_fraction: jax.Array  # the attacker's speed as a fraction of V_A
+    contact_speed_A: jax.Array  # [m/s] at the contact that ended the episode (0 if none): the attacker's
+    contact_speed_D: jax.Array  # ... and the defender's velocity component along the line toward the other

@@ -28,7 +28,8 @@ DEFENDERS = jnp.array([[0.0, 0.0], [10.0, 10.0], [-10.0, 10.0]])
 def _judge(state, start, end, centres1, escorting, config=CONFIG, params=PARAMS):
     dsn = design.design(params.alpha_hat, params.K_p, params.eps_P, params.V_A, params.V_D, config.N)
     n_out = geometry.edge_frames(config.N)[1]
-    return sim._judge(state, config, params, start, end, centres1, escorting, dsn.eps_B, n_out)
+    velocities = tuple((b - a) / config.dt for a, b in zip(start[:2], end[:2], strict=True))
+    return sim._judge(state, config, params, start, end, centres1, escorting, dsn.eps_B, n_out, velocities)
 
 
 @jax.jit
@@ -72,9 +73,13 @@ def test_moving_defender_meets_the_attacker_between_samples():
     d0 = DEFENDERS.at[0].set(jnp.array([0.075, 0.0]))
     d1 = DEFENDERS.at[0].set(jnp.array([-0.075, 0.0]))
     assert sampled_distance(a0 - np.asarray(d0[0])) > R and sampled_distance(a1 - np.asarray(d1[0])) > R
-    outcome, s, _ = judge(a0, a1, d0, d1)
+    outcome, s, judged = judge(a0, a1, d0, d1)
     # Relative position (-0.105 + 0.21 s, 0.02): the same entry as above.
     assert outcome == CONTACT and s == pytest.approx((0.105 - np.sqrt(0.0096)) / 0.21, abs=1e-5)
+    # At the entry the line from the defender to the attacker is (-sqrt(0.0096), 0.02) / 0.1: the
+    # attacker (1.2, 0) m/s closes at 1.2 sqrt(0.96) along it, the defender (-3, 0) at 3 sqrt(0.96).
+    np.testing.assert_allclose(np.asarray(judged.contact_speeds), [1.2 * np.sqrt(0.96), 3 * np.sqrt(0.96)],
+                               rtol=1e-4)
 
 
 def test_attacker_crosses_the_protected_area_and_back_out():

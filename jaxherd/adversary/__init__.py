@@ -62,6 +62,7 @@ replaying) and :mod:`~jaxherd.adversary.worst_case` (:func:`attack`,
 :func:`attack_design`: one design's search, start to report).
 """
 
+from jaxherd.adversary.laws import LAWS, segment_of
 from jaxherd.adversary.optimise import CEM_ELITE, CEM_MIN_STD, Search, search
 from jaxherd.adversary.rollout import (
     MASKED,
@@ -71,7 +72,6 @@ from jaxherd.adversary.rollout import (
     escort_start,
     margins,
     replay_attack,
-    segment_of,
     soft_min,
 )
 from jaxherd.adversary.saved import AttackReport, load_attack, outcome_name, save_attack, summary_of
@@ -79,7 +79,7 @@ from jaxherd.adversary.settings import ATTACK_KEYS, METHODS, OBJECTIVES, TRACED,
 from jaxherd.adversary.worst_case import NoEscort, attack, attack_design, check_window
 
 __all__ = [
-    "ATTACK_KEYS", "CEM_ELITE", "CEM_MIN_STD", "MASKED", "METHODS", "OBJECTIVES", "TRACED",
+    "ATTACK_KEYS", "CEM_ELITE", "CEM_MIN_STD", "LAWS", "MASKED", "METHODS", "OBJECTIVES", "TRACED",
     "AttackConfig", "AttackReport", "NoEscort", "Rollout", "Search",
     "attack", "attack_design", "attack_rollout", "attack_velocity", "check_window", "escort_start",
     "load_attack", "margins", "outcome_name", "replay_attack", "save_attack", "search", "segment_of",

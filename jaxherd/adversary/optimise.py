@@ -13,9 +13,10 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from jaxherd.adversary import laws
 from jaxherd.adversary.rollout import MASKED, Rollout, attack_rollout
 from jaxherd.adversary.settings import AttackConfig
-from jaxherd.types import BREACH, RUNNING, Config, Params, State
+from jaxherd.types import BREACH, CONTACT, RUNNING, Config, Params, State
 
 CEM_ELITE = 0.125
 """Share of the population kept as elites by the cross-entropy method."""
@@ -30,6 +31,7 @@ class Search(NamedTuple):
     rollout: Rollout  # its evaluation
     history: jax.Array  # [steps] best exact margin so far, after each step
     breaches: jax.Array  # int32 rollouts (of restarts * steps) that ended in BREACH
+    contacts: jax.Array  # int32 [2] rollouts that ended in CONTACT, and those of them the attacker closed
 
 
 def _better(a: Rollout, b: Rollout):
@@ -49,12 +51,21 @@ def _best(theta, r: Rollout):
     return theta[i], jax.tree.map(lambda x: x[i], r)
 
 
+def attacker_closed(r: Rollout):
+    """Whether a rollout ended in a contact the attacker closed: its speed toward the defender was
+    the larger share of the closing speed at the contact instant."""
+    return (r.outcome == CONTACT) & (r.contact_speeds[..., 0] > r.contact_speeds[..., 1])
+
+
 def _track(theta, r: Rollout, best_t, best_r: Rollout, count):
-    """Fold a population's rollouts into the worst case so far and the count of breaching rollouts."""
+    """Fold a population's rollouts into the worst case so far and the counts ``[3]`` of rollouts
+    that breached, ended in contact, and ended in a contact the attacker closed."""
     t_i, r_i = _best(theta, r)
     keep = _better(r_i, best_r)
     best_r = jax.tree.map(lambda a, b: jnp.where(keep, a, b), r_i, best_r)
-    return jnp.where(keep, t_i, best_t), best_r, count + jnp.sum(r.outcome == BREACH)
+    counted = jnp.stack([jnp.sum(r.outcome == BREACH), jnp.sum(r.outcome == CONTACT),
+                         jnp.sum(attacker_closed(r))]).astype(jnp.int32)
+    return jnp.where(keep, t_i, best_t), best_r, count + counted
 
 
 @partial(jax.jit, static_argnames="config")
@@ -73,14 +84,15 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
       A :class:`Search`.
     """
     search_key = key if search_key is None else search_key
-    R, K = acfg.restarts, acfg.segments
+    R, K = acfg.restarts, laws.size(acfg.law, acfg.segments)
     dtype = start.x_A.dtype
+    lo, hi = laws.bounds(acfg.law, acfg.segments, dtype)
 
     def evaluate(theta):
         return attack_rollout(theta, key, start, config, params, acfg)[0]
 
     k_init, k_loop = jax.random.split(search_key)
-    theta0 = jax.random.uniform(k_init, (R, K), dtype, 0.0, 2 * jnp.pi)
+    theta0 = _uniform(k_init, (R, K), dtype, acfg.law, lo, hi)
     veval = jax.vmap(evaluate)
 
     if acfg.method == "adam":
@@ -100,9 +112,9 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
             return (optax.apply_updates(theta, updates), opt_state, best_t, best_r, count), best_r.margin
 
         init = _initial(theta0, veval)
-        carry = (theta0, opt.init(theta0), *init, jnp.zeros((), jnp.int32))
+        carry = (theta0, opt.init(theta0), *init, jnp.zeros(3, jnp.int32))
         (_, _, best_t, best_r, count), history = jax.lax.scan(adam_step, carry, None, length=acfg.steps)
-        return Search(best_t, best_r, history, count)
+        return Search(best_t, best_r, history, count[0], count[1:])
 
     if acfg.method == "cem":
         n_elite = max(2, int(round(CEM_ELITE * R)))
@@ -120,21 +132,28 @@ def search(key, start: State, config: Config, params: Params, acfg: AttackConfig
 
         init = _initial(theta0, veval)
         mean = init[0]  # start around the best of a uniform population
-        carry = (mean, jnp.full((K,), jnp.pi / 2, dtype), *init, jnp.zeros((), jnp.int32))
+        carry = (mean, (hi - lo) / 4, *init, jnp.zeros(3, jnp.int32))
         (_, _, best_t, best_r, count), history = jax.lax.scan(cem_step, carry, jnp.arange(acfg.steps))
-        return Search(best_t, best_r, history, count)
+        return Search(best_t, best_r, history, count[0], count[1:])
 
     def random_step(carry, k):
         best_t, best_r, count = carry
-        theta = jax.random.uniform(jax.random.fold_in(k_loop, k), (R, K), dtype, 0.0, 2 * jnp.pi)
+        theta = _uniform(jax.random.fold_in(k_loop, k), (R, K), dtype, acfg.law, lo, hi)
         best_t, best_r, count = _track(theta, veval(theta), best_t, best_r, count)
         return (best_t, best_r, count), best_r.margin
 
     worst = Rollout(jnp.asarray(MASKED, dtype), jnp.asarray(jnp.inf, dtype), jnp.asarray(jnp.inf, dtype),
-                    jnp.asarray(RUNNING, jnp.int32))
-    carry = (theta0[0], worst, jnp.zeros((), jnp.int32))
+                    jnp.asarray(RUNNING, jnp.int32), jnp.zeros(2, dtype))
+    carry = (theta0[0], worst, jnp.zeros(3, jnp.int32))
     (best_t, best_r, count), history = jax.lax.scan(random_step, carry, jnp.arange(acfg.steps))
-    return Search(best_t, best_r, history, count)
+    return Search(best_t, best_r, history, count[0], count[1:])
+
+
+def _uniform(key, shape, dtype, law: str, lo, hi):
+    """Uniform parameters in ``[lo, hi)`` (the headings' exactly as drawn before there were laws)."""
+    if law == "headings":
+        return jax.random.uniform(key, shape, dtype, 0.0, 2 * jnp.pi)
+    return jax.random.uniform(key, shape, dtype, lo, hi)
 
 
 def _initial(theta0, veval):

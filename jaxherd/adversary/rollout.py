@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxherd import attackers, design, geometry, numerics, scenarios, sim
+from jaxherd.adversary import laws, safety
 from jaxherd.adversary.settings import AttackConfig
 from jaxherd.types import BREACH, ESCORT, Config, Params, State
 
@@ -27,11 +28,7 @@ class Rollout(NamedTuple):
     margin: jax.Array  # exact min of the margin over the live steps
     min_J: jax.Array  # exact min of J (alpha_V) over the live steps and defenders
     outcome: jax.Array  # int32 outcome code at the end of the window (RUNNING: held)
-
-
-def segment_of(k, segments: int, window: int):
-    """Heading segment of escort period ``k``: K equal spans of the window."""
-    return jnp.minimum((k * segments) // window, segments - 1)
+    contact_speeds: jax.Array  # [2] at a contact: the attacker's and the defender's speed toward the other
 
 
 def soft_min(m, tau, axis=None):
@@ -45,18 +42,24 @@ def soft_min(m, tau, axis=None):
     return -tau * jax.scipy.special.logsumexp(-m * inv_tau, axis=axis)
 
 
-def attack_velocity(theta, k, state: State, acfg: AttackConfig, params: Params):
-    """The attacker's velocity ``[2]`` at escort period ``k`` of an attack ``theta [K]``.
+def attack_velocity(theta, k, state: State, acfg: AttackConfig, params: Params, dt, v_D):
+    """The attacker's velocity ``[2]`` at escort period ``k`` of an attack ``theta [P]``.
 
-    Heading segment ``segment_of(k)`` at exactly V_A; with ``acfg.evade`` the
-    evasion direction instead whenever a defender is within R_e.
+    The drive of ``acfg.law`` (:mod:`jaxherd.adversary.laws`; for the
+    open-loop ``headings``, segment ``segment_of(k)``'s heading) at exactly
+    V_A; with ``acfg.evade`` the evasion direction instead whenever a
+    defender is within R_e; with ``acfg.no_contact`` the result passes
+    through the safety filter (:func:`jaxherd.adversary.safety.no_contact`,
+    period ``dt``, the defenders' last velocities ``v_D [N, 2]``).
     """
-    angle = theta[segment_of(k, acfg.segments, acfg.window)]
-    drive = jnp.stack([jnp.cos(angle), jnp.sin(angle)])
+    drive = laws.LAWS[acfg.law].drive(theta, k, state, params, acfg.segments, acfg.window, dt)
     if acfg.evade:
         f_ev, evading = attackers.evasion(state.x_A, state.x_D, state.escape_range)
         drive = jnp.where(evading, numerics.unit_vector(f_ev), drive)
-    return params.V_A * drive
+    u = params.V_A * drive
+    if acfg.no_contact:
+        u = safety.no_contact(u, state.x_A, state.x_D, v_D, params, dt)
+    return u
 
 
 def margins(state: State, config: Config, params: Params, tau):
@@ -100,21 +103,26 @@ def attack_rollout(theta, key, start: State, config: Config, params: Params, acf
     """
     tau = acfg.temperature
 
-    def body(s, k):
-        u = attack_velocity(theta, k, s, acfg, params)
+    def body(carry, k):
+        s, v_D = carry  # v_D: the defenders' velocities of the last period (the safety filter's)
+        u = attack_velocity(theta, k, s, acfg, params, config.dt, v_D)
         s1, frame = sim.step_frame(key, s, config, params, u_A=u, escort_only=True)
         m = margins(s1, config, params, tau)
         # A period counts if the episode goes on or breaches in it: the attacker
         # meeting a defender on the fence line (contact) is no breach margin.
-        return s1, ((m, s.alive & (s1.alive | (s1.outcome == BREACH))), frame if record else None)
+        live = s.alive & (s1.alive | (s1.outcome == BREACH))
+        return (s1, frame.u_D), ((m, live), frame if record else None)
 
-    final, (((fence, soft_fence, J, soft_J, gap), live), frames) = jax.lax.scan(
-        body, start, jnp.arange(acfg.window))
+    (final, _), (((fence, soft_fence, J, soft_J, gap), live), frames) = jax.lax.scan(
+        body, (start, jnp.zeros_like(start.x_D)), jnp.arange(acfg.window))
     exact, soft = (fence, soft_fence) if acfg.objective == "fence" else (J, soft_J)
-    barrier = config.dt * jnp.sum(jnp.where(live, jax.nn.relu(acfg.clearance - gap), 0.0))
-    surrogate = soft_min(jnp.where(live, soft, MASKED), tau) + acfg.contact_weight * barrier
+    surrogate = soft_min(jnp.where(live, soft, MASKED), tau)
+    if not acfg.no_contact:  # a filtered attacker never closes on a defender: no barrier to keep it off
+        barrier = config.dt * jnp.sum(jnp.where(live, jax.nn.relu(acfg.clearance - gap), 0.0))
+        surrogate = surrogate + acfg.contact_weight * barrier
     return Rollout(surrogate, jnp.min(jnp.where(live, exact, jnp.inf)),
-                   jnp.min(jnp.where(live, J, jnp.inf)), final.outcome), final, frames
+                   jnp.min(jnp.where(live, J, jnp.inf)), final.outcome,
+                   jnp.stack([final.contact_speed_A, final.contact_speed_D])), final, frames
 
 
 def escort_start(scenario: str, key, config: Config, params: Params) -> State:

@@ -34,9 +34,12 @@ def outcome_name(code: int) -> str:
 def summary_of(replayed: Rollout, found: Search, acfg: AttackConfig) -> dict:
     """The plain-number summary of a search and the replay of its worst attack."""
     code = int(replayed.outcome)
+    speed_A, speed_D = (float(v) for v in replayed.contact_speeds)
     return dict(worst_margin=float(replayed.margin), worst_min_J=float(replayed.min_J),
                 surrogate=float(replayed.surrogate), outcome=outcome_name(code),
                 breach_found=code == BREACH, breach_rollouts=int(found.breaches),
+                contact_rollouts=int(found.contacts[0]), attacker_closed_rollouts=int(found.contacts[1]),
+                contact_speed_A=speed_A, contact_speed_D=speed_D,
                 rollouts=acfg.restarts * acfg.steps)
 
 
@@ -68,7 +71,7 @@ def load_attack(path):
       ``worst_margin``) and the :class:`Config`.
     """
     doc = io.read_json(path)
-    acfg = AttackConfig(**{k: doc[k] for k in ATTACK_KEYS})
+    acfg = AttackConfig(**{k: doc[k] for k in ATTACK_KEYS if k in doc})  # an older file lacks the newer keys
     config = Config(**doc["config"])
     scenario = scenarios.Scenario.resolve(doc["scenario"], doc["overrides"], config.dt)
     params = scenario.params()

@@ -6,6 +6,7 @@ import dataclasses
 
 import jax
 
+from jaxherd.adversary.laws import LAWS
 from jaxherd.validate import ConfigError
 
 METHODS = ("adam", "cem", "random")
@@ -29,7 +30,7 @@ class AttackConfig:
       restarts: random starts (Adam), population (CEM) or samples per step (random).
       steps: optimiser steps, CEM generations or random rounds; every method
         runs ``restarts * steps`` rollouts.
-      segments: K, the heading segments of the attack.
+      segments: K, the heading segments of the open-loop attack (``law="headings"``).
       window: escort control periods searched from the formed formation.
       objective: ``"fence"`` or ``"J"``.
       temperature: soft-min temperature tau [m] (traced).
@@ -40,6 +41,13 @@ class AttackConfig:
         the time integral of the intrusion into the clearance [m s] (traced).
       evade: the attacker evades defenders within R_e (the risk-averse
         attacker of Section V) instead of driving its headings regardless.
+      no_contact: the attacker's velocity passes through the no-contact
+        safety filter (:mod:`jaxherd.adversary.safety`): it never closes on a
+        defender; the surrogate then has no contact barrier
+        (``clearance`` and ``contact_weight`` are unused).
+      law: the attack parametrisation searched (:data:`jaxherd.adversary.LAWS`):
+        ``"headings"`` (open loop: K headings) or a closed-loop feedback law
+        whose gains are searched (``"farthest"``, ``"shadow"``, ``"feint"``).
     """
 
     method: str = "adam"
@@ -53,10 +61,14 @@ class AttackConfig:
     clearance: float = 0.3
     contact_weight: float = 1.0
     evade: bool = False
+    no_contact: bool = False
+    law: str = "headings"
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ConfigError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.law not in LAWS:
+            raise ConfigError(f"law: must be one of {', '.join(LAWS)}, got {self.law!r}")
         if self.objective not in OBJECTIVES:
             raise ConfigError(f"objective: must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         for name in ("restarts", "steps", "segments", "window"):
@@ -74,8 +86,9 @@ class AttackConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
                 raise ConfigError(f"{name}: must be a number > 0, got {value!r}")
-        if not isinstance(self.evade, bool):
-            raise ConfigError(f"evade: must be true or false, got {self.evade!r}")
+        for name in ("evade", "no_contact"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name}: must be true or false, got {getattr(self, name)!r}")
 
 
 ATTACK_KEYS = tuple(f.name for f in dataclasses.fields(AttackConfig))

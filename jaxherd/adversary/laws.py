@@ -1,0 +1,138 @@
+"""The attack parametrisations the search tunes (``AttackConfig.law``): one table, a few lines each.
+
+``headings`` is open loop: K heading angles, one per equal span of the window,
+a replayed path. The others are closed loop: feedback laws of the state the
+attacker sees (the fence's beacons from its centre, which defender guards
+which edge), whose few gains the search tunes, so a found attack is a
+strategy that reacts to the defenders. The guards and the fence are read from
+the state of the dual-stage controller (``State.slot``, ``State.c_F``): the
+controller protocol that would report them is not in this tree.
+
+Every law returns the attacker's drive direction (a unit vector, or zero);
+:func:`jaxherd.adversary.attack_velocity` drives it at V_A, then applies the
+evasion (``evade``) and the safety filter (``no_contact``). Choices between
+edges are an ``argmax`` (a step function of the parameters, like the events):
+the gradient is a subgradient there, and the cross-entropy and random methods
+need none.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from jaxherd import design, geometry, numerics
+from jaxherd.types import Params, State
+
+
+class Law(NamedTuple):
+    """One attack parametrisation: its parameters and how they drive the attacker."""
+
+    names: tuple  # the parameters, in order (empty: K heading angles, ``AttackConfig.segments``)
+    lo: tuple  # range the search draws its starting parameters from ...
+    hi: tuple  # ... (and the cross-entropy method's first spread, a quarter of it)
+    drive: Callable  # (theta, k, state, params, segments, window, dt) -> unit direction [2]
+
+
+def _fence(state: State, params: Params):
+    """The fence the attacker sees: beacons ``[N, 2]``, edge directions and outward normals
+    ``[N, 2]``, and each edge's guarding defender ``[N, 2]``."""
+    n = state.x_D.shape[0]
+    dsn = design.design(params.alpha_hat, params.K_p, params.eps_P, params.V_A, params.V_D, n)
+    B = geometry.beacons(state.c_F, dsn.eps_B, n)
+    t_all, n_all = geometry.edge_frames(n, state.x_A.dtype)
+    guard = state.x_D[jnp.argsort(state.slot)]  # guard[e]: the defender whose slot is edge e
+    return B, t_all, n_all, guard
+
+
+def _advantage(points, guard, x_A, params: Params):
+    """How much sooner the attacker reaches each point than the point's guard [s] ``[...]``."""
+    return (numerics.safe_norm(points - guard) / params.V_D
+            - numerics.safe_norm(points - x_A) / params.V_A)
+
+
+def segment_of(k, segments: int, window: int):
+    """Heading segment of escort period ``k``: K equal spans of the window."""
+    return jnp.minimum((k * segments) // window, segments - 1)
+
+
+def _headings(theta, k, state, params, segments, window, dt):
+    angle = theta[segment_of(k, segments, window)]
+    return jnp.stack([jnp.cos(angle), jnp.sin(angle)])
+
+
+def _farthest(theta, k, state, params, segments, window, dt):
+    # Aim at the fence point with the largest time advantage over its guard: on each edge, a point
+    # ``inset`` (fraction of the edge) in from either vertex; within ``switch`` m of that edge's
+    # line, bend toward its outward normal by ``gain``; rotate the whole by ``bias`` rad.
+    inset, switch, gain, bias = theta
+    B, _, n_all, guard = _fence(state, params)
+    B1 = jnp.roll(B, -1, axis=0)
+    f = jnp.clip(inset, 0.0, 0.5)
+    points = jnp.concatenate([B + f * (B1 - B), B1 - f * (B1 - B)])  # [2N, 2]
+    best = jnp.argmax(_advantage(points, jnp.concatenate([guard, guard]), state.x_A, params))
+    e, target = best % B.shape[0], points[best]
+    inside = -jnp.sum((state.x_A - B[e]) * n_all[e])
+    bend = gain * jnp.maximum(1.0 - numerics.safe_div(inside, jnp.abs(switch), fallback=1.0), 0.0)
+    drive = numerics.unit_vector(numerics.unit_vector(target - state.x_A) + bend * n_all[e])
+    c, s = jnp.cos(bias), jnp.sin(bias)
+    return jnp.stack([c * drive[0] - s * drive[1], s * drive[0] + c * drive[1]])
+
+
+def _shadow(theta, k, state, params, segments, window, dt):
+    # Shadow the widest gap: on the edge whose guard is worst placed (least J, alpha_V), slide
+    # along it away from the guard (weight ``slide``) while holding ``standoff`` m inside its line
+    # (gain ``hold`` per metre); dash out along its normal once that J is below ``trigger`` m.
+    standoff, hold, slide, trigger = theta
+    B, t_all, n_all, guard = _fence(state, params)
+    ev = geometry.edge_variables(state.x_A, guard, B, t_all, n_all)
+    J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], params.V_A / params.V_D)
+    e = jnp.argmin(J)
+    away = -jnp.sign(ev["e_h"][e]) * t_all[e]  # e_h = <x_D - x_A, t>: the guard is ahead along t if > 0
+    shadowing = slide * away + hold * (standoff - ev["l_a"][e]) * -n_all[e]
+    return jnp.where(J[e] < trigger, n_all[e], numerics.unit_vector(shadowing))
+
+
+def _feint(theta, k, state, params, segments, window, dt):
+    # Feint between two fence points (perimeter coordinates ``a`` and ``b``: edge index plus the
+    # fraction along it), switching every half ``period`` s; after ``commit`` s, go for whichever
+    # of the two the attacker now reaches sooner than its guard does.
+    a, b, period, commit = theta
+    B, _, _, guard = _fence(state, params)
+    n = B.shape[0]
+    B1 = jnp.roll(B, -1, axis=0)
+    where_ = jnp.stack([a, b])
+    edge = jnp.floor(where_).astype(jnp.int32) % n
+    frac = where_ - jnp.floor(where_)
+    points = B[edge] + frac[:, None] * (B1[edge] - B[edge])  # [2, 2]
+    t = k * dt
+    phase = jnp.floor(numerics.safe_div(2.0 * t, jnp.abs(period), fallback=0.0)).astype(jnp.int32) % 2
+    best = jnp.argmax(_advantage(points, guard[edge], state.x_A, params))
+    pick = jnp.where(t >= commit, best, phase)
+    return numerics.unit_vector(points[pick] - state.x_A)
+
+
+LAWS = {
+    "headings": Law((), (0.0,), (2 * jnp.pi,), _headings),
+    "farthest": Law(("inset", "switch", "gain", "bias"), (0.0, 0.0, 0.0, -0.5), (0.5, 1.5, 3.0, 0.5),
+                    _farthest),
+    "shadow": Law(("standoff", "hold", "slide", "trigger"), (0.0, 0.0, 0.0, -0.5), (1.0, 5.0, 2.0, 0.5),
+                  _shadow),
+    "feint": Law(("a", "b", "period", "commit"), (0.0, 0.0, 0.2, 0.0), (3.0, 3.0, 4.0, 10.0), _feint),
+}
+"""The attack parametrisations by name (``AttackConfig.law``)."""
+
+
+def size(law: str, segments: int) -> int:
+    """The number of parameters of a law (``segments`` for the open-loop headings)."""
+    return len(LAWS[law].names) or segments
+
+
+def bounds(law: str, segments: int, dtype):
+    """``(lo [P], hi [P])``: the range the search draws a law's starting parameters from."""
+    spec = LAWS[law]
+    p = size(law, segments)
+    return (jnp.broadcast_to(jnp.asarray(spec.lo, dtype), (p,)),
+            jnp.broadcast_to(jnp.asarray(spec.hi, dtype), (p,)))
