@@ -607,8 +607,8 @@ def no_contact(u, x_A, x_D, v_D, p: _P, dt):
     """The attacker's no-contact safety filter (the reference of ``adversary.safety.no_contact``).
 
     The nearest velocity to ``u`` in the speed disc with no component toward any defender within
-    ``agent_radius + (V_A + V_D) dt``, now or where last period's velocity ``v_D`` takes it by the
-    period's end: the Euclidean projection onto a 2-D cone, searched over its candidate points
+    ``agent_radius + (V_A + V_D) dt``, now or where its velocity ``v_D`` of the period takes it by
+    the period's end: the Euclidean projection onto a 2-D cone, searched over its candidate points
     (``u``, ``u`` on each constraint's line, the origin).
     """
     u = np.asarray(u, np.float64)
@@ -851,7 +851,7 @@ def _scalar(value, dtype):
     return np.asarray(value, dtype)
 
 
-def _step(k0, k1, state: dict, config, p: _P, u_A=None) -> dict:
+def _step(k0, k1, state: dict, config, p: _P, u_A=None, u_A_filter=None) -> dict:
     if not state["alive"]:
         # A finished episode is frozen.
         return dict(state)
@@ -904,6 +904,8 @@ def _step(k0, k1, state: dict, config, p: _P, u_A=None) -> dict:
         u_A = attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count, state,
                                 centres, obs, p)
     u_A = np.asarray(u_A, np.float64)
+    if u_A_filter is not None:
+        u_A = u_A_filter(u_A, x_A, x_D, u_D)
 
     ev = edge_variables(x_A, x_D, B_e, t_e, n_e)
     J = judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
@@ -964,7 +966,7 @@ def _step(k0, k1, state: dict, config, p: _P, u_A=None) -> dict:
     )
 
 
-def step(key_words, state: dict, config, params, u_A=None) -> dict:
+def step(key_words, state: dict, config, params, u_A=None, u_A_filter=None) -> dict:
     """Advance one episode by one control period (the reference of ``sim.step``).
 
     Args:
@@ -973,13 +975,15 @@ def step(key_words, state: dict, config, params, u_A=None) -> dict:
       config: a :class:`jaxherd.types.Config`.
       params: a :class:`jaxherd.types.Params` (jax or numpy leaves).
       u_A: the attacker's velocity this period ``[2]`` instead of its strategy's (None: the strategy).
+      u_A_filter: a function ``(u_A, x_A, x_D, u_D) -> u_A`` applied to it once the defenders'
+        velocities are known (e.g. :func:`no_contact`), or None.
 
     Returns:
       The next state dict; a finished episode (``alive`` False) comes back unchanged.
     """
     k0, k1 = _key(key_words)
     with np.errstate(all="ignore"):  # IEEE semantics without warnings, as in JAX
-        return _step(k0, k1, state, config, _as_params(params), u_A)
+        return _step(k0, k1, state, config, _as_params(params), u_A, u_A_filter)
 
 
 def rollout(key_words, state: dict, config, params, steps: int):

@@ -196,12 +196,17 @@ def _judge(state: State, config: Config, p: Params, start, end, centres1, escort
     return outcome, s_end, judged
 
 
-def step_frame(key, state: State, config: Config, params: Params, u_A=None, escort_only: bool = False):
+def step_frame(key, state: State, config: Config, params: Params, u_A=None, escort_only: bool = False,
+               u_A_filter=None):
     """One control period: :func:`step`, which returns the new state, and the period's
     :class:`Frame` (what a recording keeps).
 
     ``u_A`` (``[2]``, optional) is the attacker's velocity this period, used
     instead of its strategy (:mod:`jaxherd.adversary`); None is the strategy.
+    ``u_A_filter`` (optional, a function ``(u_A, x_A, x_D, u_D) -> u_A``)
+    passes the attacker's velocity through a filter once the defenders'
+    velocities of the period ``u_D`` are known (the no-contact filter of
+    :mod:`jaxherd.adversary.safety`); None leaves it as it is.
 
     ``escort_only`` (static) leaves out the capture stage's work (event test,
     assignment, capture-complete test, tracking), for a state in the escort
@@ -264,6 +269,8 @@ def step_frame(key, state: State, config: Config, params: Params, u_A=None, esco
         u_A = attackers.attacker_velocity(x_A, x_D, slot, escorting, B, att_vertex, att_angle, att_count,
                                           traits, state.x_P, state.obs_dist[0], state.obs_unit[0], p,
                                           config.strategies)
+    if u_A_filter is not None:
+        u_A = u_A_filter(u_A, x_A, x_D, u_D)
 
     J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
     J_hat = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], p.alpha_hat)

@@ -25,7 +25,8 @@ _rollouts = jax.jit(jax.vmap(lambda theta, start, params, acfg: adversary.attack
 
 @pytest.fixture(scope="module")
 def filtered():
-    """4,096 random commands and defender layouts (two of three defenders near), filtered."""
+    """4,096 random commands, defender layouts (two of three defenders near) and defender
+    velocities of the period, filtered."""
     k_u, k_d, k_v = jax.random.split(jax.random.key(3), 3)
     u = jax.random.uniform(k_u, (4096, 2), minval=-1.5 * V_A, maxval=1.5 * V_A)
     x_D = jax.random.uniform(k_d, (4096, 3, 2), minval=-0.3, maxval=0.3).at[:, 2].add(5.0)
@@ -36,7 +37,7 @@ def filtered():
 
 
 def _toward(x_D, v_D):
-    """The constraint directions of one layout (the near defenders', now and where they head)."""
+    """The constraint directions of one layout (the near defenders', now and at the period's end)."""
     rel = [r for x, w in zip(x_D, v_D, strict=True) if np.linalg.norm(x) < REACH for r in (x, x + DT * w)]
     return np.array([r / np.linalg.norm(r) for r in rel]).reshape(-1, 2)
 
@@ -78,9 +79,9 @@ def test_filter_jacobian_is_the_projection_and_finite_at_zero_distance():
 @pytest.mark.slow
 def test_a_filtered_attacker_never_closes_on_a_defender():
     """Over 2,048 random heading sequences (K = 16, 10 s) at three times the bound, where the
-    fence outruns the attacker, and 512 on the paper design: at every contact the defender's
-    speed toward the attacker is the larger part of the closing speed. Unfiltered, the attacker
-    closes many of its contacts itself."""
+    fence outruns the attacker, and 512 on the paper design: at every contact the attacker's
+    velocity has no component toward the defender (to rounding), so the defender closed the gap.
+    Unfiltered, the attacker closes many of its contacts itself."""
     for beacon_speed, count in ((3.0, 2048), (1.0, 512)):
         params = scenarios.scenario_params("paper", beacon_speed=beacon_speed)
         start = _escort_start("paper", KEY, CONFIG, params)
@@ -91,11 +92,10 @@ def test_a_filtered_attacker_never_closes_on_a_defender():
             contact = np.asarray(r.outcome) == CONTACT
             speeds = np.asarray(r.contact_speeds)[contact]
             assert contact.sum() > 100
-            closed_by_attacker = speeds[:, 0] >= speeds[:, 1]
             if no_contact:
-                assert not closed_by_attacker.any() and np.all(speeds[:, 1] > 0)
+                assert np.all(speeds[:, 0] <= 1e-4) and np.all(speeds[:, 1] > 0)
             else:
-                assert closed_by_attacker.sum() > 10
+                assert np.sum(speeds[:, 0] > speeds[:, 1]) > 10  # the attacker's doing
 
 
 @pytest.mark.slow

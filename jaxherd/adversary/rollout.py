@@ -42,24 +42,27 @@ def soft_min(m, tau, axis=None):
     return -tau * jax.scipy.special.logsumexp(-m * inv_tau, axis=axis)
 
 
-def attack_velocity(theta, k, state: State, acfg: AttackConfig, params: Params, dt, v_D):
+def attack_velocity(theta, k, state: State, acfg: AttackConfig, params: Params, dt):
     """The attacker's velocity ``[2]`` at escort period ``k`` of an attack ``theta [P]``.
 
     The drive of ``acfg.law`` (:mod:`jaxherd.adversary.laws`; for the
     open-loop ``headings``, segment ``segment_of(k)``'s heading) at exactly
     V_A; with ``acfg.evade`` the evasion direction instead whenever a
-    defender is within R_e; with ``acfg.no_contact`` the result passes
-    through the safety filter (:func:`jaxherd.adversary.safety.no_contact`,
-    period ``dt``, the defenders' last velocities ``v_D [N, 2]``).
+    defender is within R_e. The safety filter (``acfg.no_contact``) is
+    applied inside the step (:func:`attack_filter`).
     """
     drive = laws.LAWS[acfg.law].drive(theta, k, state, params, acfg.segments, acfg.window, dt)
     if acfg.evade:
         f_ev, evading = attackers.evasion(state.x_A, state.x_D, state.escape_range)
         drive = jnp.where(evading, numerics.unit_vector(f_ev), drive)
-    u = params.V_A * drive
-    if acfg.no_contact:
-        u = safety.no_contact(u, state.x_A, state.x_D, v_D, params, dt)
-    return u
+    return params.V_A * drive
+
+
+def attack_filter(acfg: AttackConfig, params: Params, dt):
+    """The step's ``u_A_filter`` of an attack: the no-contact filter, or None."""
+    if not acfg.no_contact:
+        return None
+    return lambda u, x_A, x_D, u_D: safety.no_contact(u, x_A, x_D, u_D, params, dt)
 
 
 def margins(state: State, config: Config, params: Params, tau):
@@ -103,18 +106,19 @@ def attack_rollout(theta, key, start: State, config: Config, params: Params, acf
     """
     tau = acfg.temperature
 
-    def body(carry, k):
-        s, v_D = carry  # v_D: the defenders' velocities of the last period (the safety filter's)
-        u = attack_velocity(theta, k, s, acfg, params, config.dt, v_D)
-        s1, frame = sim.step_frame(key, s, config, params, u_A=u, escort_only=True)
+    u_filter = attack_filter(acfg, params, config.dt)
+
+    def body(s, k):
+        u = attack_velocity(theta, k, s, acfg, params, config.dt)
+        s1, frame = sim.step_frame(key, s, config, params, u_A=u, escort_only=True, u_A_filter=u_filter)
         m = margins(s1, config, params, tau)
         # A period counts if the episode goes on or breaches in it: the attacker
         # meeting a defender on the fence line (contact) is no breach margin.
         live = s.alive & (s1.alive | (s1.outcome == BREACH))
-        return (s1, frame.u_D), ((m, live), frame if record else None)
+        return s1, ((m, live), frame if record else None)
 
-    (final, _), (((fence, soft_fence, J, soft_J, gap), live), frames) = jax.lax.scan(
-        body, (start, jnp.zeros_like(start.x_D)), jnp.arange(acfg.window))
+    final, (((fence, soft_fence, J, soft_J, gap), live), frames) = jax.lax.scan(
+        body, start, jnp.arange(acfg.window))
     exact, soft = (fence, soft_fence) if acfg.objective == "fence" else (J, soft_J)
     surrogate = soft_min(jnp.where(live, soft, MASKED), tau)
     if not acfg.no_contact:  # a filtered attacker never closes on a defender: no barrier to keep it off

@@ -10,17 +10,18 @@ disc ``|u| <= V_A``.
 Near is within ``agent_radius + (V_A + V_D) dt`` at the start of the period
 (the issue's ``agent_radius + V_A dt`` covers a standing defender only; this
 is the farthest a defender can be and still meet the attacker within the
-period). "Toward" is read on two lines per near defender: the line to it now,
-and the line to where it will be at the period's end if it keeps last
-period's velocity. A contact is judged along the line at the contact
-instant, which turns within the period as the defender moves; a velocity
-with no component toward either end of that arc (shorter than a half-turn)
-has none toward any line in it, so the second line is what keeps a
-tangential escape from turning into an approach by the contact. The
-defenders' velocities of the period itself are computed inside the step
-after the attacker's input arrives: the filter uses last period's and sits
-in the attack rollout, before the step (the first period of an attack takes
-the defenders as standing).
+period). "Toward" is read on two lines per near defender: the line to it now
+(``x_D - x_A``) and the line to where its velocity of the period ``u_D``
+takes it by the period's end (``x_D + dt u_D - x_A``). That is exact: with
+``d(s) = x_A(s) - x_D(s) = d0 + s dt (u - u_D)`` the relative position at
+fraction ``s`` of the period,
+``u . d(s) = (1 - s) u . d0 + s u . (d0 - dt u_D) + s dt |u|^2``, so a
+velocity with no component toward either line has none toward the defender
+at any instant of the period, the contact instant included (where the line
+has turned with the defender's motion). The defenders' velocities of the
+period are computed inside the step after the attacker's input arrives, so
+the filter runs inside the step (:func:`jaxherd.sim.step_frame`'s
+``u_A_filter``), after the controller and before the integration.
 
 The set is a cone (half-planes through the origin) cut by a disc centred on
 the origin, so it always holds ``u = 0``, and the projection is
@@ -56,8 +57,8 @@ def near_defenders(x_A, x_D, v_D, params: Params, dt):
     """The constraints of one period: ``(near [2N] bool, toward [2N, 2])``.
 
     Each defender gives two: the unit vector from the attacker toward it now
-    and toward where it will be at the period's end if it keeps last
-    period's velocity ``v_D``; both are on while it is near now.
+    and toward where its velocity of the period ``v_D`` takes it by the
+    period's end; both are on while it is near now.
     """
     rel = jnp.concatenate([x_D - x_A, x_D + dt * v_D - x_A])
     reach = params.agent_radius + (params.V_A + params.V_D) * dt
@@ -71,13 +72,13 @@ def no_contact(u, x_A, x_D, v_D, params: Params, dt):
     Args:
       u: commanded velocity ``[2]``.
       x_A, x_D: attacker ``[2]`` and defender ``[N, 2]`` positions at the start of the period.
-      v_D: the defenders' velocities of the last period ``[N, 2]``.
+      v_D: the defenders' velocities of the period ``[N, 2]``.
       params: the design (``agent_radius``, ``V_A``, ``V_D``).
       dt: the control period [s].
 
     Returns:
       ``[2]``: the nearest velocity to ``u`` with ``|v| <= V_A`` and no
-      component toward a near defender, now or where it is headed (to
+      component toward a near defender at any instant of the period (to
       :data:`FEASIBLE_TOL` V_A).
     """
     near, toward = near_defenders(x_A, x_D, v_D, params, dt)

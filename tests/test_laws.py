@@ -1,0 +1,79 @@
+"""Closed-loop attack laws: the table of parametrisations, and a law that beats the open-loop search."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxherd import adversary, design, geometry, scenarios
+from jaxherd.adversary.laws import LAWS, bounds, size
+from jaxherd.adversary.rollout import _escort_start
+from jaxherd.batch import episode_key
+from jaxherd.cli import main
+from jaxherd.spec import SpecError, parse_spec
+from jaxherd.types import Config
+
+CONFIG = Config()
+KEY = episode_key(0, 0, 0)
+
+
+@pytest.fixture(scope="module")
+def start():
+    params = scenarios.scenario_params("paper")
+    return params, _escort_start("paper", KEY, CONFIG, params)
+
+
+def test_every_law_drives_a_unit_direction_from_its_parameter_range(start):
+    params, s = start
+    for name, law in LAWS.items():
+        lo, hi = bounds(name, 16, jnp.float32)
+        assert lo.shape == hi.shape == (size(name, 16),) and bool(jnp.all(lo < hi))
+        theta = jax.random.uniform(jax.random.key(0), (64, size(name, 16)), minval=lo, maxval=hi)
+        drive = jax.jit(jax.vmap(lambda t, k, law=law: law.drive(t, k, s, params, 16, 200, CONFIG.dt)))(
+            theta, jnp.arange(64))
+        norm = np.linalg.norm(np.asarray(drive), axis=1)
+        np.testing.assert_allclose(norm, 1.0, atol=1e-5, err_msg=name)
+
+
+def test_feint_switches_between_its_two_fence_points_every_half_period(start):
+    params, s = start
+    dsn = design.design(params.alpha_hat, params.K_p, params.eps_P, params.V_A, params.V_D, CONFIG.N)
+    B = np.asarray(geometry.beacons(s.c_F, dsn.eps_B, CONFIG.N))
+    x_A = np.asarray(s.x_A)
+    # a = 0.5: the middle of edge 0; b = 2.25: a quarter along edge 2 (B_2 to B_0); period 1 s.
+    to_a, to_b = (B[0] + B[1]) / 2 - x_A, B[2] + 0.25 * (B[0] - B[2]) - x_A
+    theta = jnp.asarray([0.5, 2.25, 1.0, 100.0])  # commit after the window: a pure feint
+    drive = jax.jit(lambda k: LAWS["feint"].drive(theta, k, s, params, 16, 200, CONFIG.dt))
+    for k, aim in ((0, to_a), (9, to_a), (10, to_b), (19, to_b), (20, to_a)):  # dt 0.05: 10 periods a half
+        got = np.asarray(drive(k))
+        np.testing.assert_allclose(got, aim / np.linalg.norm(aim), atol=1e-5, err_msg=f"period {k}")
+
+
+def test_bad_laws_are_one_line_errors(capsys):
+    with pytest.raises(ValueError, match="^law: must be one of headings, farthest, shadow, feint"):
+        adversary.AttackConfig(law="zigzag")
+    with pytest.raises(SpecError, match=r"adversary\.law: must be one of"):
+        parse_spec({"sweep": {"episodes_per_cell": 1, "adversary": {"law": "zigzag"}}})
+    with pytest.raises(SpecError, match=r"adversary\.no_contact: must be true or false"):
+        parse_spec({"sweep": {"episodes_per_cell": 1, "adversary": {"no_contact": "yes"}}})
+    spec = parse_spec({"sweep": {"episodes_per_cell": 1, "adversary": {"law": "shadow", "no_contact": True}}})
+    assert spec.adversary.law == "shadow" and spec.adversary.no_contact
+    assert main(["attack", "--law", "zigzag"]) == 2
+
+
+@pytest.mark.slow
+def test_a_closed_loop_law_breaches_where_the_open_loop_search_does_not(capsys):
+    """At three times the bound, careful attackers (no contact), 64 x 4 random parameter sets each:
+    shadowing the widest gap breaches the fence, 16 random headings do not."""
+    flags = ["attack", "--method", "random", "--restarts", "64", "--steps", "4", "--segments", "16",
+             "--window", "200", "--set", "beacon_speed=3.0", "--no-contact", "--json"]
+    assert main([*flags, "--law", "shadow"]) == 0
+    shadow = json.loads(capsys.readouterr().out)
+    assert shadow["breach_found"] and shadow["law"] == "shadow" and shadow["no_contact"]
+    assert shadow["attacker_closed_rollouts"] == 0
+    assert main(flags) == 0
+    headings = json.loads(capsys.readouterr().out)
+    assert not headings["breach_found"] and headings["breach_rollouts"] == 0
+    assert headings["worst_margin"] > 0.01 > shadow["worst_margin"]
