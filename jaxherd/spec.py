@@ -186,7 +186,7 @@ class Spec:
         return dict(name=self.name, episodes_per_cell=self.episodes_per_cell, seed=self.seed,
                     scenario=self.scenario, horizon=self.horizon, dt=self.dt,
                     axes=[[n, list(v)] for n, v in self.axes], fixed=dict(sorted(self.fixed.items())),
-                    **({} if self.adversary is None else {"adversary": dataclasses.asdict(self.adversary)}),
+                    **({} if self.adversary is None else {"adversary": self.adversary.canonical()}),
                     **({} if self.duration is None else {"duration": self.duration}),
                     **({} if self.adaptive is None else {"adaptive": dataclasses.asdict(self.adaptive)}))
 

@@ -77,3 +77,12 @@ def test_a_closed_loop_law_breaches_where_the_open_loop_search_does_not(capsys):
     headings = json.loads(capsys.readouterr().out)
     assert not headings["breach_found"] and headings["breach_rollouts"] == 0
     assert headings["worst_margin"] > 0.01 > shadow["worst_margin"]
+
+
+def test_a_spec_keeps_its_hash_unless_it_sets_the_new_fields():
+    raw = {"sweep": {"episodes_per_cell": 1, "adversary": {"method": "cem"}}}
+    base = parse_spec(raw)
+    assert "law" not in base.canonical()["adversary"] and "no_contact" not in base.canonical()["adversary"]
+    for new in ({"no_contact": True}, {"law": "feint"}):
+        changed = parse_spec({"sweep": {"episodes_per_cell": 1, "adversary": {"method": "cem", **new}}})
+        assert changed.hash != base.hash and changed.canonical()["adversary"].items() >= new.items()

@@ -64,6 +64,12 @@ class AttackConfig:
     no_contact: bool = False
     law: str = "headings"
 
+    def canonical(self) -> dict:
+        """The settings as plain data for a sweep spec's hash: the fields added after the hash
+        was first taken (:data:`LATER`) only where they differ from their defaults, so an
+        earlier spec keeps its hash."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k not in LATER or v != LATER[k]}
+
     def __post_init__(self):
         if self.method not in METHODS:
             raise ConfigError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
@@ -90,6 +96,9 @@ class AttackConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{name}: must be true or false, got {getattr(self, name)!r}")
 
+
+LATER = dict(no_contact=False, law="headings")
+"""Fields added to :class:`AttackConfig` after sweep specs were first hashed, with their defaults."""
 
 ATTACK_KEYS = tuple(f.name for f in dataclasses.fields(AttackConfig))
 """Keys of an ``adversary`` table in a sweep spec (and of :class:`AttackConfig`)."""
