@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 
 import jax
 import numpy as np
 
 from jaxherd import scenarios
 from jaxherd.adversary.optimise import search
-from jaxherd.adversary.rollout import _escort_start, replay_attack
+from jaxherd.adversary.rollout import _escort_start, attack_rollout, replay_attack
 from jaxherd.adversary.saved import AttackReport, summary_of
 from jaxherd.adversary.settings import AttackConfig
 from jaxherd.batch import episode_key
@@ -114,3 +115,68 @@ def attack_design(scenario: str, params: Params, acfg: AttackConfig | None = Non
     summary.update(scenario=scenario, seed=seed, cell=cell, escort_start_step=int(start.step),
                    **dataclasses.asdict(acfg))
     return AttackReport(summary, np.asarray(found.theta), np.asarray(found.history))
+
+
+def attack_cells(scenario: str, params: Params, cells, acfg: AttackConfig | None = None,
+                 config: Config | None = None, seed: int = 0) -> list:
+    """:func:`attack_design` of several cells of one static group at once: one vmapped search.
+
+    The cells' formations (:func:`jaxherd.adversary.escort_start`), searches
+    (keyed by each cell's episode key, as :func:`attack_design` keys them) and
+    replays run as one program over a leading cell axis. A cell whose episode
+    ended before its escort is a masked lane: it is searched along with the
+    others (on its frozen state, at no risk) and reported as a
+    :class:`NoEscort` instead of a summary.
+
+    Args:
+      scenario: scenario name or spec path.
+      params: the cells' designs, every leaf with a leading axis ``[C]``.
+      cells: ``[C]`` the cell indices (the episodes ``(seed, cell, 0)``).
+      acfg, config, seed: as for :func:`attack_design`.
+
+    Returns:
+      ``[C]``: each cell's :class:`AttackReport`, or its :class:`NoEscort`.
+
+    Raises:
+      jaxherd.validate.ConfigError: as for :func:`attack_design` (the first cell whose window does not fit).
+    """
+    acfg = AttackConfig() if acfg is None else acfg
+    config = Config() if config is None else config
+    check_window(acfg, config)
+    cells = [int(c) for c in cells]
+    keys = jax.vmap(lambda c: episode_key(seed, c, 0))(jax.numpy.asarray(cells))
+    starts = _group_starts(scenario, keys, config, params)
+    escorted = np.asarray(starts.alive) & (np.asarray(starts.stage) == ESCORT)
+    steps = np.asarray(starts.step)
+    for ok, step in zip(escorted, steps, strict=True):
+        if ok and int(step) + acfg.window >= config.horizon:
+            raise ConfigError(f"horizon: capture took {int(step)} periods; the attack window of "
+                              f"{acfg.window} must end before the episode horizon {config.horizon}")
+    found, replayed = _group_search(keys, starts, config, params, acfg)
+    out = []
+    for i, c in enumerate(cells):
+        if not escorted[i]:
+            ended = OUTCOMES[int(starts.outcome[i])]
+            out.append(NoEscort(f"the episode (seed {seed}, cell {c}) ended in {ended} "
+                                "before its escort started: nothing to attack"))
+            continue
+        f_i, r_i = jax.tree.map(lambda a, i=i: a[i], (found, replayed))
+        summary = summary_of(r_i, f_i, acfg)
+        summary.update(scenario=scenario, seed=seed, cell=c, escort_start_step=int(steps[i]),
+                       **dataclasses.asdict(acfg))
+        out.append(AttackReport(summary, np.asarray(f_i.theta), np.asarray(f_i.history)))
+    return out
+
+
+@partial(jax.jit, static_argnames=("scenario", "config"))
+def _group_starts(scenario, keys, config, params):
+    return jax.vmap(lambda k, p: _escort_start(scenario, k, config, p))(keys, params)
+
+
+@partial(jax.jit, static_argnames="config")
+def _group_search(keys, starts, config, params, acfg):
+    def one(key, start, p):
+        found = search(key, start, config, p, acfg, key)
+        return found, attack_rollout(found.theta, key, start, config, p, acfg)[0]
+
+    return jax.vmap(one)(keys, starts, params)
