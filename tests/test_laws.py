@@ -25,6 +25,7 @@ def start():
     return params, _escort_start("paper", KEY, CONFIG, params)
 
 
+@pytest.mark.slow
 def test_every_law_drives_a_unit_direction_from_its_parameter_range(start):
     params, s = start
     for name, law in LAWS.items():
@@ -37,6 +38,7 @@ def test_every_law_drives_a_unit_direction_from_its_parameter_range(start):
         np.testing.assert_allclose(norm, 1.0, atol=1e-5, err_msg=name)
 
 
+@pytest.mark.slow
 def test_feint_switches_between_its_two_fence_points_every_half_period(start):
     params, s = start
     dsn = design.design(params.alpha_hat, params.K_p, params.eps_P, params.V_A, params.V_D, CONFIG.N)
