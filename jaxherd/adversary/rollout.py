@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxherd import attackers, design, geometry, numerics, scenarios, sim
+from jaxherd.adversary import laws, safety
 from jaxherd.adversary.settings import AttackConfig
 from jaxherd.types import BREACH, ESCORT, Config, Params, State
 
@@ -27,11 +28,7 @@ class Rollout(NamedTuple):
     margin: jax.Array  # exact min of the margin over the live steps
     min_J: jax.Array  # exact min of J (alpha_V) over the live steps and defenders
     outcome: jax.Array  # int32 outcome code at the end of the window (RUNNING: held)
-
-
-def segment_of(k, segments: int, window: int):
-    """Heading segment of escort period ``k``: K equal spans of the window."""
-    return jnp.minimum((k * segments) // window, segments - 1)
+    contact_speeds: jax.Array  # [2] at a contact: the attacker's and the defender's speed toward the other
 
 
 def soft_min(m, tau, axis=None):
@@ -45,18 +42,28 @@ def soft_min(m, tau, axis=None):
     return -tau * jax.scipy.special.logsumexp(-m * inv_tau, axis=axis)
 
 
-def attack_velocity(theta, k, state: State, attack_config: AttackConfig, params: Params):
-    """The attacker's velocity ``[2]`` at escort period ``k`` of an attack ``theta [K]``.
+def attack_velocity(theta, k, state: State, attack_config: AttackConfig, params: Params, dt):
+    """The attacker's velocity ``[2]`` at escort period ``k`` of an attack ``theta [P]``.
 
-    Heading segment ``segment_of(k)`` at exactly V_A; with ``attack_config.evade`` the
-    evasion direction instead whenever a defender is within R_e.
+    The drive of ``attack_config.law`` (:mod:`jaxherd.adversary.laws`; for the
+    open-loop ``headings``, segment ``segment_of(k)``'s heading) at exactly
+    V_A; with ``attack_config.evade`` the evasion direction instead whenever a
+    defender is within R_e. The safety filter (``attack_config.no_contact``) is
+    applied inside the step (:func:`attack_filter`).
     """
-    angle = theta[segment_of(k, attack_config.segments, attack_config.window)]
-    drive = jnp.stack([jnp.cos(angle), jnp.sin(angle)])
+    drive = laws.LAWS[attack_config.law].drive(theta, k, state, params, attack_config.segments,
+                                               attack_config.window, dt)
     if attack_config.evade:
         f_ev, evading = attackers.evasion(state.x_A, state.x_D, state.escape_range)
         drive = jnp.where(evading, numerics.unit_vector(f_ev), drive)
     return params.V_A * drive
+
+
+def attack_filter(attack_config: AttackConfig, params: Params, dt):
+    """The step's ``u_A_filter`` of an attack: the no-contact filter, or None."""
+    if not attack_config.no_contact:
+        return None
+    return lambda u, x_A, x_D, u_D: safety.no_contact(u, x_A, x_D, u_D, params, dt)
 
 
 def margins(state: State, config: Config, params: Params, tau):
@@ -100,21 +107,27 @@ def attack_rollout(theta, key, start: State, config: Config, params: Params, att
     """
     tau = attack_config.temperature
 
+    u_filter = attack_filter(attack_config, params, config.dt)
+
     def body(s, k):
-        u = attack_velocity(theta, k, s, attack_config, params)
-        s1, frame = sim.step_frame(key, s, config, params, u_A=u, escort_only=True)
+        u = attack_velocity(theta, k, s, attack_config, params, config.dt)
+        s1, frame = sim.step_frame(key, s, config, params, u_A=u, escort_only=True, u_A_filter=u_filter)
         m = margins(s1, config, params, tau)
         # A period counts if the episode goes on or breaches in it: the attacker
         # meeting a defender on the fence line (contact) is no breach margin.
-        return s1, ((m, s.alive & (s1.alive | (s1.outcome == BREACH))), frame if record else None)
+        live = s.alive & (s1.alive | (s1.outcome == BREACH))
+        return s1, ((m, live), frame if record else None)
 
     final, (((fence, soft_fence, J, soft_J, gap), live), frames) = jax.lax.scan(
         body, start, jnp.arange(attack_config.window))
     exact, soft = (fence, soft_fence) if attack_config.objective == "fence" else (J, soft_J)
-    barrier = config.dt * jnp.sum(jnp.where(live, jax.nn.relu(attack_config.clearance - gap), 0.0))
-    surrogate = soft_min(jnp.where(live, soft, MASKED), tau) + attack_config.contact_weight * barrier
+    surrogate = soft_min(jnp.where(live, soft, MASKED), tau)
+    if not attack_config.no_contact:  # a filtered attacker never closes on a defender: no barrier needed
+        barrier = config.dt * jnp.sum(jnp.where(live, jax.nn.relu(attack_config.clearance - gap), 0.0))
+        surrogate = surrogate + attack_config.contact_weight * barrier
     return Rollout(surrogate, jnp.min(jnp.where(live, exact, jnp.inf)),
-                   jnp.min(jnp.where(live, J, jnp.inf)), final.outcome), final, frames
+                   jnp.min(jnp.where(live, J, jnp.inf)), final.outcome,
+                   jnp.stack([final.contact_speed_A, final.contact_speed_D])), final, frames
 
 
 def escort_start(scenario: str, key, config: Config, params: Params) -> State:

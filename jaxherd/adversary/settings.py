@@ -7,6 +7,7 @@ import difflib
 
 import jax
 
+from jaxherd.adversary.laws import LAWS
 from jaxherd.validate import ConfigError
 
 METHODS = ("adam", "cem", "random")
@@ -30,7 +31,7 @@ class AttackConfig:
       restarts: random starts (Adam), population (CEM) or samples per step (random).
       steps: optimiser steps, CEM generations or random rounds; every method
         runs ``restarts * steps`` rollouts.
-      segments: K, the heading segments of the attack.
+      segments: K, the heading segments of the open-loop attack (``law="headings"``).
       window: escort control periods searched from the formed formation.
       objective: ``"fence"`` or ``"J"``.
       temperature: soft-min temperature tau [m] (traced).
@@ -41,6 +42,13 @@ class AttackConfig:
         the time integral of the intrusion into the clearance [m s] (traced).
       evade: the attacker evades defenders within R_e (the risk-averse
         attacker of Section V) instead of driving its headings regardless.
+      no_contact: the attacker's velocity passes through the no-contact
+        safety filter (:mod:`jaxherd.adversary.safety`): it never closes on a
+        defender; the surrogate then has no contact barrier
+        (``clearance`` and ``contact_weight`` are unused).
+      law: the attack parametrisation searched (:data:`jaxherd.adversary.LAWS`):
+        ``"headings"`` (open loop: K headings) or a closed-loop feedback law
+        whose gains are searched (``"farthest"``, ``"shadow"``, ``"feint"``).
     """
 
     method: str = "adam"
@@ -54,10 +62,20 @@ class AttackConfig:
     clearance: float = 0.3
     contact_weight: float = 1.0
     evade: bool = False
+    no_contact: bool = False
+    law: str = "headings"
+
+    def canonical(self) -> dict:
+        """The settings as plain data for a sweep spec's hash: the fields added after the hash
+        was first taken (:data:`LATER`) only where they differ from their defaults, so an
+        earlier spec keeps its hash."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k not in LATER or v != LATER[k]}
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ConfigError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.law not in LAWS:
+            raise ConfigError(f"law: must be one of {', '.join(LAWS)}, got {self.law!r}")
         if self.objective not in OBJECTIVES:
             raise ConfigError(f"objective: must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         for name in ("restarts", "steps", "segments", "window"):
@@ -75,9 +93,13 @@ class AttackConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
                 raise ConfigError(f"{name}: must be a number > 0, got {value!r}")
-        if not isinstance(self.evade, bool):
-            raise ConfigError(f"evade: must be true or false, got {self.evade!r}")
+        for name in ("evade", "no_contact"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name}: must be true or false, got {getattr(self, name)!r}")
 
+
+LATER = dict(no_contact=False, law="headings")
+"""Fields added to :class:`AttackConfig` after sweep specs were first hashed, with their defaults."""
 
 ATTACK_KEYS = tuple(f.name for f in dataclasses.fields(AttackConfig))
 """Keys of an ``adversary`` table in a sweep spec (and of :class:`AttackConfig`)."""
