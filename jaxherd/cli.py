@@ -28,7 +28,7 @@ DESIGN_FLAGS = (("--alpha-hat", "alpha_hat"), ("--K-p", "K_p"), ("--eps-P", "eps
 
 
 HEATMAP_FLAGS = {"cells": "heatmap", "x": "--x", "y": "--y", "facet": "--facet", "metric": "--metric",
-                 "out": "--out"}
+                 "out": "--out", "diff_from": "--diff-from"}
 """The flag of each argument of :func:`jaxherd.plots.heatmap` (``cells`` is the command's DIR)."""
 SWEEP_FLAGS = {"out_dir": "--out", "overwrite": "--overwrite", "specialise": "--specialise",
                "chunk_size": "--chunk-size", "lanes": "--lanes"}
@@ -185,13 +185,18 @@ def cmd_attack(args) -> int:
 def cmd_heatmap(args) -> int:
     from pathlib import Path
 
-    from jaxherd.plots import heatmap, metric_name
+    from jaxherd.plots import diff_heatmap, heatmap, metric_name
 
-    metric = metric_name(args.metric)
+    metric = metric_name(args.metric) if args.diff_from is None else f"diff_{args.diff_from}"
     out = Path(args.out) if args.out else Path(args.dir) / f"heatmap_{metric}_{args.x}_{args.y}.png"
     if out.suffix not in (".png", ".pdf", ".svg"):
         raise UsageError(f"--out: must end in .png, .pdf or .svg, got {str(out)!r}")
-    heatmap(args.dir, args.x, args.y, metric=metric, facet=args.facet, out=out)
+    if args.diff_from is not None:
+        if args.metric != "success_rate":
+            raise UsageError("--diff-from: draws the success difference; give it without --metric")
+        diff_heatmap(args.dir, args.x, args.y, args.diff_from, facet=args.facet, out=out)
+    else:
+        heatmap(args.dir, args.x, args.y, metric=metric, facet=args.facet, out=out)
     print(out)
     return 0
 
@@ -311,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="success_rate (default), <outcome>_rate, capture_time, escort_time, or with a "
                         "[sweep] adversary: worst_case_held, breach_found, worst_min_J, worst_margin")
     p.add_argument("--facet", help="one panel per value of this field, e.g. strategy")
+    p.add_argument("--diff-from", metavar="NAME",
+                   help="draw each controller's success rate minus controller NAME's, on paired episodes "
+                        "(the controller axis on --x, --y or --facet)")
     p.add_argument("--out", metavar="FILE", help="output .png, .pdf or .svg (default DIR/heatmap_...png)")
     p.set_defaults(func=cmd_heatmap, flags=HEATMAP_FLAGS)
 

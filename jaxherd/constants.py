@@ -224,6 +224,11 @@ here. Adding a parameter is adding its row, and the code that reads it."""
 PARAMETER = {p.name: p for p in PARAMETERS}
 """:data:`PARAMETERS` by name."""
 
+CONTROLLER_KEYS = tuple(p.name for p in PARAMETERS if p.owner == "controller" and p.shape == "static")
+"""The static settings that choose the controller or one of its variants (``controller``,
+``ppc_law``, ``assignment``, ``ablate``): as sweep axes they are the controllers compared,
+not key axes, so the controllers of one point meet the same episodes."""
+
 PARAM_DEFAULTS = {p.name: p.default for p in PARAMETERS if p.traced}
 """The traced parameters' defaults, by name (Table I and docs/controller.md for the paper world, a
 moderate random world for :func:`jaxherd.worlds.sample_world`)."""

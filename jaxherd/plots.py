@@ -25,7 +25,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
 from jaxherd import validate  # noqa: E402
-from jaxherd.constants import PARAM_DEFAULTS, PARAMETERS, beacon_speed_bound  # noqa: E402
+from jaxherd.constants import CONTROLLER_KEYS, PARAM_DEFAULTS, PARAMETERS, beacon_speed_bound  # noqa: E402
 from jaxherd.stats import (  # noqa: E402
     MARGIN_METRICS,
     RATE_METRICS,
@@ -34,6 +34,7 @@ from jaxherd.stats import (  # noqa: E402
     aggregate_cells,
     load_cells,
     metric_name,
+    paired_table,
     wilson_interval,
 )
 from jaxherd.validate import ConfigError  # noqa: E402
@@ -71,7 +72,10 @@ LABELS = {
     "escort_time": "median escort time of successes [s]",
     "worst_case_held": "worst case held (no breach found)", "breach_found": "breach found by the search",
     "worst_min_J": r"worst-case min $J$ [m]", "worst_margin": "worst-case fence margin [m]",
+    "success_diff": "paired success difference",
 }
+DIFF = "success_diff"
+"""The metric of :func:`diff_heatmap`."""
 
 
 def defender_colour(i: int) -> str:
@@ -238,6 +242,12 @@ def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | No
         vmin = -vmax
     else:
         vmin, vmax = float(np.nanmin(agg[metric])), float(np.nanmax(agg[metric]))
+    title = _title(metric, pooled, agg.attrs["pooled_medians"])
+    return _draw(df, agg, x, y, facet, metric, vmin, vmax, title, out)
+
+
+def _draw(df, agg, x, y, facet, metric, vmin, vmax, title, out):
+    """The panels of a heatmap (one per ``facet`` value) of ``agg[metric]``, ``df`` the cells."""
     facets = _levels(df[facet]) if facet else [None]
     xs, ys = _levels(df[x]), _levels(df[y])
     ncols = min(len(facets), 3)
@@ -260,9 +270,66 @@ def heatmap(cells, x: str, y: str, metric: str = "success_rate", facet: str | No
             ax.set_xlabel(_label(x))
         for ax in grid[:, 0]:
             ax.set_ylabel(_label(y))
-        title = _title(metric, pooled, agg.attrs["pooled_medians"])
         _finish(fig, grid, mesh, metric, handles, width, title, out)
     return fig
+
+
+def diff_heatmap(cells, x: str, y: str, diff_from: str, facet: str | None = None, out=None,
+                 episodes: pd.DataFrame | None = None):
+    """Heatmap of each controller's success rate minus controller ``diff_from``'s, on paired episodes.
+
+    Episode ``e`` of a cell is paired with episode ``e`` of ``diff_from`` at the same point
+    (:func:`jaxherd.stats.paired_table`: the same world and attacker, the controllers of a
+    point sharing their keys), and each square is ``(n10 - n01) / n`` pooled over the axes
+    that are not drawn. The controller axis must be ``x``, ``y`` or ``facet``.
+
+    Args:
+      cells: a sweep directory, or a cells DataFrame with ``episodes``.
+      x, y, facet: as :func:`heatmap`.
+      diff_from: the reference controller: a value of the sweep's controller axis
+        (:data:`jaxherd.constants.CONTROLLER_KEYS`).
+      out: file to save, optional.
+      episodes: the episodes table (read from the directory when None).
+
+    Returns:
+      The :class:`matplotlib.figure.Figure`.
+
+    Raises:
+      jaxherd.validate.ConfigError: no controller ``diff_from``, the controller axis not drawn,
+        an unknown field, or no episodes.
+    """
+    df, axes, episodes_dir = load_cells(cells)
+    controllers = [a for a in axes if a in CONTROLLER_KEYS]
+    if not controllers:
+        raise ConfigError("diff_from: the sweep has no controller axis; nothing to compare with",
+                          ("diff_from",))
+    axis = next((a for a in controllers if str(diff_from) in set(df[a].astype(str))), None)
+    if axis is None:
+        choices = ", ".join(str(v) for a in controllers for v in _levels(df[a]))
+        raise ConfigError(f"diff_from: unknown controller {diff_from!r}; the sweep's controllers: {choices}",
+                          ("diff_from",))
+    fields = [("x", x), ("y", y)] + ([("facet", facet)] if facet else [])
+    for argument, name in fields:
+        if name not in df.columns:
+            raise ConfigError(f"{argument}: no field {name!r} in the cells table; axes: {', '.join(axes)}",
+                              (argument,))
+    keys = [name for _, name in fields]
+    if axis not in keys:
+        raise ConfigError(f"diff_from: draw the controller axis {axis!r} as x, y or facet", ("diff_from",))
+    if episodes is None:
+        if episodes_dir is None:
+            raise ConfigError("diff_from: needs the episodes table (a sweep directory, or episodes=)",
+                              ("diff_from",))
+        wanted = {*keys, *controllers, "key_cell", "episode", "success"}
+        episodes = pd.read_parquet(episodes_dir, columns=sorted(wanted))
+    if out is not None:
+        validate.check_output_file(out, "out")
+    agg = paired_table(episodes, axis, diff_from, keys)
+    vmax = float(np.nanmax(np.abs(agg[DIFF]))) or 1.0
+    pooled = [a for a in axes if a not in keys]
+    title = f"success rate minus {diff_from}'s, paired episodes"
+    title += f"\npooled over {', '.join(pooled)}" if pooled else "\none sweep cell per square"
+    return _draw(df, agg, x, y, facet, DIFF, -vmax, vmax, title, out)
 
 
 def _finish(fig, axes, mesh, metric, handles, width, title, out):
@@ -307,7 +374,7 @@ def _panel(ax, agg, src, x, y, xs, ys, metric, vmin, vmax, handles):
         Z[j, i], n[j, i] = r[metric], r["n"]
     mesh, cmap = _colour_mesh(ax, xe, ye, Z, metric, vmin, vmax)
     rate = metric in RATE_METRICS
-    digits = 3 if metric in MARGIN_METRICS else (2 if rate or metric in SHARE_METRICS else 0)
+    digits = 3 if metric in MARGIN_METRICS else (2 if rate or metric in (*SHARE_METRICS, DIFF) else 0)
     if rate:
         lo, hi = wilson_interval(np.rint(np.nan_to_num(Z) * n), np.where(n > 0, n, np.nan))
     for j in range(len(ys)):
@@ -344,7 +411,7 @@ def _colour_mesh(ax, xe, ye, Z, metric, vmin, vmax):
       ``(mesh, cmap)``.
     """
     ax.set_facecolor("0.85")
-    cmap = plt.get_cmap(MARGIN_CMAP if metric in MARGIN_METRICS else CMAP)
+    cmap = plt.get_cmap(MARGIN_CMAP if metric in (*MARGIN_METRICS, DIFF) else CMAP)
     mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), cmap=cmap, vmin=vmin, vmax=vmax, shading="flat")
     return mesh, cmap
 

@@ -3,7 +3,7 @@
 A spec has three tables::
 
     [sweep]                       # name, episodes_per_cell, seed, scenario, horizon, dt, duration,
-                                  # adversary, lanes, specialise, adaptive
+                                  # adversary, lanes, specialise, adaptive, compare
     [axes]                        # name = [values...] or {start, stop, num}
     [fixed]                       # name = value
 
@@ -21,6 +21,13 @@ max_episodes = 4096, refine = 2}`` runs every cell in rounds until a
 confidence interval valid under repeated looks decides it above or below the
 threshold, then refines the grid where the decisions change
 (:class:`Adaptive`, :mod:`jaxherd.sweep.adaptive`; docs/adaptive.md).
+
+``[sweep] compare = "corrected"`` (a value of the sweep's controller axis,
+:data:`CONTROLLER_KEYS`) adds each cell's paired success difference to the cell
+of that controller at the same point (:mod:`jaxherd.sweep.compare`). The
+controllers of a point always meet the same episodes: a cell's key index is
+its position over the axes that are not controller axes
+(:func:`jaxherd.sweep.plan.key_cells`).
 
 ``[sweep] lanes = 4096`` sets the episodes stepped together on each device
 (:func:`jaxherd.batch.run_batch`'s ``lanes``; default
@@ -53,6 +60,7 @@ import numpy as np
 
 from jaxherd import scenarios, types, validate
 from jaxherd.adversary import AttackConfig, check_window, settings
+from jaxherd.constants import CONTROLLER_KEYS
 from jaxherd.scenarios import SCENARIOS
 from jaxherd.types import PARAM_NAMES, Config
 
@@ -61,6 +69,7 @@ STATIC_KEYS = tuple(f.name for f in dataclasses.fields(Config)
                     if f.name not in ("M", "strategies", "obstacle_kinds"))
 """Config fields a spec may set (each distinct value compiles its own function)."""
 
+
 STRATEGIES = types.STRATEGIES
 """Attacker strategies the ``strategy`` key may name (one-hot strategy weights)."""
 
@@ -68,7 +77,7 @@ PARAM_KEYS = (*PARAM_NAMES, *STATIC_KEYS, "strategy")
 """Every key allowed in ``[axes]`` and ``[fixed]``."""
 
 SWEEP_KEYS = ("name", "episodes_per_cell", "seed", "scenario", "horizon", "dt", "duration", "adversary",
-              "lanes", "specialise", "adaptive")
+              "lanes", "specialise", "adaptive", "compare")
 """Keys allowed in ``[sweep]``."""
 
 ADAPTIVE_KEYS = ("threshold", "confidence", "round", "max_episodes", "refine")
@@ -134,6 +143,7 @@ class Spec:
       lanes: the ``[sweep] lanes`` setting (None: the platform default).
       specialise: the ``[sweep] specialise`` setting (None: the platform default).
       adaptive: the sequential design (:class:`Adaptive`), or None for a uniform sweep.
+      compare: the controller (a value of :attr:`compare_axis`) every cell is paired with, or None.
     """
 
     name: str
@@ -151,10 +161,24 @@ class Spec:
     lanes: int | None = None
     specialise: bool | None = None
     adaptive: Adaptive | None = None
+    compare: str | None = None
 
     @property
     def axis_names(self) -> tuple[str, ...]:
         return tuple(name for name, _ in self.axes)
+
+    @property
+    def controller_axes(self) -> tuple[str, ...]:
+        """The axes that choose the controller (:data:`CONTROLLER_KEYS`), in spec order."""
+        return tuple(name for name in self.axis_names if name in CONTROLLER_KEYS)
+
+    @property
+    def compare_axis(self) -> str | None:
+        """The controller axis :attr:`compare` is a value of (None without ``compare``)."""
+        if self.compare is None:
+            return None
+        return next(name for name, values in self.axes
+                    if name in CONTROLLER_KEYS and self.compare in map(str, values))
 
     @property
     def num_cells(self) -> int:
@@ -185,7 +209,8 @@ class Spec:
                     axes=[[n, list(v)] for n, v in self.axes], fixed=dict(sorted(self.fixed.items())),
                     **({} if self.adversary is None else {"adversary": dataclasses.asdict(self.adversary)}),
                     **({} if self.duration is None else {"duration": self.duration}),
-                    **({} if self.adaptive is None else {"adaptive": dataclasses.asdict(self.adaptive)}))
+                    **({} if self.adaptive is None else {"adaptive": dataclasses.asdict(self.adaptive)}),
+                    **({} if self.compare is None else {"compare": self.compare}))
 
     @property
     def hash(self) -> str:
@@ -356,7 +381,7 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
                 horizon=statics.get("horizon"), dt=statics.get("dt"), axes=tuple(axes), fixed=fixed,
                 source=source if source is not None else to_toml(raw).encode(), origin=origin,
                 adversary=adversary, duration=duration, lanes=lanes, specialise=specialise,
-                adaptive=adaptive)
+                adaptive=adaptive, compare=_compare(sweep, axes, adaptive, fail))
     if adaptive is not None:
         cells = sum(worst_case_cells(spec))
         if cells > validate.MAX_CELLS:
@@ -394,6 +419,24 @@ def parse_spec(raw: dict, origin: str = "<dict>", source: bytes | None = None,
             except validate.ConfigError as err:
                 fail(f"[sweep] adversary.{err}")
     return spec
+
+
+def _compare(sweep: dict, axes: list, adaptive, fail) -> str | None:
+    """The ``[sweep] compare`` controller: a value of one of the sweep's controller axes."""
+    if "compare" not in sweep:
+        return None
+    value = sweep["compare"]
+    choices = [str(v) for name, values in axes if name in CONTROLLER_KEYS for v in values]
+    if not choices:
+        fail(f"[sweep] compare: the sweep has no controller axis ({', '.join(CONTROLLER_KEYS)} in [axes]); "
+             "nothing to compare with")
+    if not isinstance(value, str) or value not in choices:
+        fail(f"[sweep] compare: unknown controller {_show(value)}; the sweep's controllers: "
+             f"{', '.join(choices)}")
+    if adaptive is not None:
+        fail("[sweep] compare: not with adaptive (its rounds and refinement decide each controller's cells "
+             "apart, so the controllers of a point do not run the same episodes); compare in a uniform sweep")
+    return value
 
 
 def _scenario(value, fail) -> str:

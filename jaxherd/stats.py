@@ -7,7 +7,9 @@ success count (:func:`wilson_interval`, the one used by the sweep's tables too),
 reads a sweep directory's table (:func:`load_cells`) and prints an outcome
 table in markdown (:func:`outcome_table`). For adaptive sweeps it gives the
 interval that stays valid when it is looked at after every round
-(:func:`sequential_interval`) and the decision it makes (:func:`decide`).
+(:func:`sequential_interval`) and the decision it makes (:func:`decide`). Two
+controllers that met the same episodes are compared by their paired success
+difference (:func:`paired_difference`, Newcombe's interval).
 It needs NumPy, SciPy and pandas, and of jaxherd only the JAX-free :mod:`jaxherd.constants`
 and :mod:`jaxherd.validate`; the drawing is :mod:`jaxherd.plots`.
 """
@@ -21,7 +23,7 @@ import numpy as np
 import pandas as pd
 from scipy.special import betaincinv
 
-from jaxherd.constants import OUTCOMES
+from jaxherd.constants import CONTROLLER_KEYS, OUTCOMES
 from jaxherd.validate import ConfigError
 
 Z95 = 1.959964
@@ -39,7 +41,8 @@ DECISIONS = ("above", "below", "undecided")
 """The ``decision`` of an adaptive sweep's cell (:func:`decide`)."""
 ADAPTIVE_COLUMNS = ("level", "decision", "valid_low", "valid_high")
 """Cells-table columns of an adaptive sweep."""
-RESULT_COLUMNS = frozenset({"cell", "n", "successes", "ci_low", "ci_high", "theory_guarantee",
+RESULT_COLUMNS = frozenset({"cell", "key_cell", "compare_cell", "n10", "n01", "success_diff", "diff_ci_low",
+                            "diff_ci_high", "n", "successes", "ci_low", "ci_high", "theory_guarantee",
                             "eps_D", "eps_B", "V_B", "alpha_V", "V_beacon", *METRICS, *ADAPTIVE_COLUMNS})
 """Columns of a cells table that are results or derived values, never axes."""
 
@@ -63,6 +66,73 @@ def wilson_interval(successes, n, z: float = Z95):
         centre = (p + z2n / 2) / (1 + z2n)
         half = z * np.sqrt(p * (1 - p) / n + z2n / (4 * n)) / (1 + z2n)
     return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
+
+
+def paired_difference(n11, n10, n01, n00, z: float = Z95):
+    """The difference of two paired proportions with Newcombe's interval.
+
+    Method 10 of Newcombe (1998), "Improved confidence intervals for the difference between
+    binomial proportions based on paired data", Stat. Med. 17, 2635-2650: the square-and-add
+    interval built from the Wilson intervals (:func:`wilson_interval`) of the two margins,
+    with the correlation of the two estimates ``phi = C / sqrt((a+b)(c+d)(a+c)(b+d))``,
+    ``C = ad - bc - n/2`` where that is positive, ``ad - bc`` where it is negative, else 0
+    (``phi = 0`` when a margin is empty).
+
+    Args:
+      n11: ``[...]`` pairs where both succeeded (a).
+      n10: ``[...]`` pairs where the first succeeded and the second failed (b).
+      n01: ``[...]`` pairs where the first failed and the second succeeded (c).
+      n00: ``[...]`` pairs where both failed (d).
+      z: standard-normal quantile (1.959964 for 95 %).
+
+    Returns:
+      ``(difference, low, high)``, float64 arrays of the broadcast shape:
+      ``p1 - p2 = (n10 - n01) / n`` and its interval (NaN where ``n = 0``).
+    """
+    a, b, c, d = (np.asarray(x, np.float64) for x in (n11, n10, n01, n00))
+    n = a + b + c + d
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p1, p2 = (a + b) / n, (a + c) / n
+        l1, u1 = wilson_interval(a + b, n, z)
+        l2, u2 = wilson_interval(a + c, n, z)
+        cross = a * d - b * c
+        corrected = np.where(cross > n / 2, cross - n / 2, np.minimum(cross, 0.0))
+        margins = (a + b) * (c + d) * (a + c) * (b + d)
+        phi = np.where(margins > 0, corrected / np.sqrt(np.where(margins > 0, margins, 1.0)), 0.0)
+        low = p1 - p2 - np.sqrt((p1 - l1) ** 2 - 2 * phi * (p1 - l1) * (u2 - p2) + (u2 - p2) ** 2)
+        high = p1 - p2 + np.sqrt((p2 - l2) ** 2 - 2 * phi * (p2 - l2) * (u1 - p1) + (u1 - p1) ** 2)
+    return p1 - p2, low, high
+
+
+def paired_table(episodes: pd.DataFrame, axis: str, name, keys) -> pd.DataFrame:
+    """Every controller's success paired with controller ``name``'s, pooled over ``keys``.
+
+    An episode of a sweep with a controller axis is paired with the episode of controller
+    ``name`` (the value ``name`` of the controller column ``axis``) with the same key index,
+    episode index and other controller settings: the same world and attacker.
+
+    Args:
+      episodes: episode rows with ``key_cell``, ``episode``, ``success``, ``axis``, ``keys``
+        and every other controller column of :data:`jaxherd.constants.CONTROLLER_KEYS` it has.
+      axis: the controller column ``name`` is a value of.
+      name: the reference controller.
+      keys: the columns to group by.
+
+    Returns:
+      One row per group: ``keys``, ``n`` (pairs), ``n10`` (this one succeeded, ``name``
+      failed), ``n01`` (the other way), ``success_diff`` and its paired 95 % interval
+      ``diff_ci_low``, ``diff_ci_high`` (:func:`paired_difference`).
+    """
+    others = [c for c in CONTROLLER_KEYS if c in episodes.columns and c != axis]
+    match = ["key_cell", "episode", *others]
+    ref = episodes.loc[episodes[axis].astype(str) == str(name), [*match, "success"]]
+    pairs = episodes.merge(ref.rename(columns={"success": "ref_success"}), on=match)
+    s, r = pairs["success"].to_numpy(bool), pairs["ref_success"].to_numpy(bool)
+    pairs = pairs.assign(n=1, n11=s & r, n10=s & ~r, n01=~s & r, n00=~s & ~r)
+    out = pairs.groupby(list(keys), sort=True)[["n", "n11", "n10", "n01", "n00"]].sum().reset_index()
+    out["success_diff"], out["diff_ci_low"], out["diff_ci_high"] = paired_difference(
+        out["n11"], out["n10"], out["n01"], out["n00"])
+    return out.drop(columns=["n11", "n00"])
 
 
 def sequential_interval(successes, n, confidence: float, looks: int):

@@ -5,7 +5,8 @@ The cells (the Cartesian product of the spec's axes) are grouped by static
 :class:`jaxherd.types.Config`; each group's ``cells x episodes`` are flattened
 (cell-major) into chunks of one fixed size, the last one padded, so each group
 compiles :func:`jaxherd.batch.run_batch` once. Every episode's key comes from
-``(seed, cell, episode)`` alone (:func:`jaxherd.batch.episode_key`), so the
+``(seed, key_cell, episode)`` alone (the key index leaves out the controller axes:
+the controllers of one point meet the same episodes) (:func:`jaxherd.batch.episode_key`), so the
 tables are bit-identical whatever the chunk size or the number of devices, for
 one lane count (``lanes``, recorded in the manifest) on one platform.
 
@@ -40,6 +41,7 @@ runs no other):
   executors themselves (local and Ray, one :class:`jaxherd.executors.Executor`
   interface) are :mod:`jaxherd.executors`.
 - ``tables.py``: the episodes rows, :func:`cells_table`, :func:`adversary_columns`.
+- ``compare.py``: the paired columns of ``[sweep] compare`` (:func:`paired_columns`).
 - ``directory.py``: the manifest, resume (:func:`existing_chunks`), the
   refusals (:class:`SweepDirError`) and the run's lock (:class:`SweepLockError`).
 - ``estimate.py``: a dry run's time estimate from one calibration chunk.
@@ -55,6 +57,7 @@ import importlib
 _API = {
     "jaxherd.stats": ("Z95", "wilson_interval"),
     "jaxherd.sweep.adaptive": ("decision_columns", "refine_cells", "run_rounds", "worst_case_episodes"),
+    "jaxherd.sweep.compare": ("COMPARE_COLUMNS", "paired_columns", "reference_cells"),
     "jaxherd.sweep.directory": ("LOCK_NAME", "SweepDirError", "SweepLockError", "existing_chunks"),
     "jaxherd.sweep.estimate": ("CALIBRATION_HORIZON", "WEEK_S"),
     "jaxherd.sweep.execute": ("run_chunk", "write_chunk"),
@@ -67,14 +70,15 @@ _API = {
                              "cells_table", "episode_rows"),
 }
 _MODULE_OF = {name: module for module, names in _API.items() for name in names}
-_SUBMODULES = ("adaptive", "directory", "estimate", "execute", "plan", "progress", "reproduce", "run",
-               "tables")
+_SUBMODULES = ("adaptive", "compare", "directory", "estimate", "execute", "plan", "progress", "reproduce",
+               "run", "tables")
 
 __all__ = [
-    "ADVERSARY_COLUMNS", "CALIBRATION_HORIZON", "CELL_ONLY", "LOCK_NAME", "REPLAY_STATICS", "SUMMARY_COLUMNS",
-    "WEEK_S", "Z95", "Group", "Plan", "Progress", "Round", "SweepDirError", "SweepLockError", "SweepReport",
-    "adversary_columns", "cells_table", "chunk_name", "decision_columns", "episode_rows", "existing_chunks",
-    "plan_sweep", "refine_cells", "replay", "replay_command", "run_chunk", "run_rounds", "run_sweep",
+    "ADVERSARY_COLUMNS", "CALIBRATION_HORIZON", "CELL_ONLY", "COMPARE_COLUMNS", "LOCK_NAME",
+    "REPLAY_STATICS", "SUMMARY_COLUMNS", "WEEK_S", "Z95", "Group", "Plan", "Progress", "Round",
+    "SweepDirError", "SweepLockError", "SweepReport", "adversary_columns", "cells_table", "chunk_name",
+    "decision_columns", "episode_rows", "existing_chunks", "paired_columns", "plan_sweep",
+    "reference_cells", "refine_cells", "replay", "replay_command", "run_chunk", "run_rounds", "run_sweep",
     "strategy_label", "wilson_interval", "worst_case_episodes", "write_chunk",
 ]
 

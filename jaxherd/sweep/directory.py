@@ -35,6 +35,12 @@ LOCK_NAME = ".lock"
 """The lock file of a running sweep in its directory (hidden: no table reader sees it)."""
 
 
+KEYS = "episode_keys"
+"""The manifest field saying how its episodes are keyed: ``"key_cell"``, by
+:func:`jaxherd.sweep.plan.key_cells`. A manifest without it was keyed by cell index, the
+same unless the sweep has a controller axis, where a resume is refused."""
+
+
 class SweepDirError(ConfigError):
     """The output directory cannot take this sweep (one-line message)."""
 
@@ -52,8 +58,9 @@ def existing_chunks(out, plan: Plan, overwrite: bool) -> set:
 
     Raises:
       SweepDirError: ``out`` is not a directory, is not a sweep directory, holds
-        another spec (unless ``overwrite``), or was run with another chunk size
-        or lane count.
+        another spec (unless ``overwrite``), was run with another chunk size
+        or lane count, or keyed the episodes of a sweep with a controller axis by cell
+        index (written before :data:`KEYS`).
     """
     if not out.exists():
         return set()
@@ -86,6 +93,10 @@ def existing_chunks(out, plan: Plan, overwrite: bool) -> set:
     if lanes != plan.lanes:
         raise SweepDirError(f"out_dir {out}: was run with {lanes} lanes, this run uses {plan.lanes}; "
                             f"resume with lanes={lanes} or pass overwrite=True", RESUME)
+    if KEYS not in old and (plan.key_cells != plan.cells["cell"].to_numpy()).any():
+        raise SweepDirError(f"out_dir {out}: was written before the controllers of a point shared their "
+                            "episode keys (its episodes are keyed by cell index); pass overwrite=True to "
+                            "rerun it or choose another directory", RESUME)
     parse = parse_chunk_name if plan.spec.adaptive is None else parse_round_chunk_name
     return {p.name for p in (out / "episodes").glob("part-*.parquet") if parse(plan, p.name)}
 
@@ -121,7 +132,8 @@ def start_manifest(out, plan: Plan, chunks_done: int, executor: str) -> dict:
         jaxlib=jaxlib.__version__,
         platform=dev.platform, device_kind=dev.device_kind, platform_version=dev.client.platform_version,
         devices=jax.device_count(), chunk_size=plan.chunk_size, lanes=plan.lanes,
-        specialised=plan.specialised, cells=plan.spec.num_cells, axes=list(plan.spec.axis_names),
+        specialised=plan.specialised, **{KEYS: "key_cell"}, cells=plan.spec.num_cells,
+        axes=list(plan.spec.axis_names),
         episodes=plan.spec.num_episodes if uniform else None,
         chunks_total=plan.num_tasks() if uniform else None, chunks_done=chunks_done,
         started=old.get("started", run["started"]), ended=None, runs=[*old.get("runs", []), run],

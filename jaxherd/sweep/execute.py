@@ -1,7 +1,8 @@
 """Running a sweep's chunks: one chunk simulated and written, and the local pipeline.
 
-A chunk's keys come from ``(seed, cell, episode)`` alone
-(:func:`jaxherd.batch.episode_key`) and run through
+A chunk's keys come from ``(seed, key index, episode)`` alone
+(:func:`jaxherd.batch.episode_key`; the key index of a cell is
+:func:`jaxherd.sweep.plan.key_cells`, shared by the controllers of one point) and run through
 :func:`jaxherd.batch.run_batch` with the plan's lane count, sharded over the
 given devices: the rows are the same whoever runs the chunk.
 :func:`write_chunk` is what one Ray task does
@@ -33,7 +34,8 @@ def batch_sharding(devices=None) -> NamedSharding:
 
 def run_chunk(plan: Plan, config: Config, cells, episodes, sharding) -> Summary:
     """Dispatch one chunk (asynchronously) on the sharded batch axis."""
-    keys = jax.device_put(_keys(np.uint32(plan.spec.seed), cells, episodes), sharding)
+    keys = jax.device_put(_keys(np.uint32(plan.spec.seed), plan.key_cells[cells].astype(np.int32), episodes),
+                          sharding)
     params = jax.device_put(pack_params({f: v[cells] for f, v in plan.params.items()}), sharding)
     return run_batch(keys, config, params, plan.spec.scenario, lanes=plan.lanes)
 

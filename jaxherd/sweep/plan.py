@@ -16,6 +16,7 @@ undecided, chunked the same way, their files named by level and round), and
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 
 import jax
@@ -27,7 +28,7 @@ from jaxherd import scenarios, sim, validate
 from jaxherd.batch import resolve_lanes, resolve_specialise, specialised_config
 from jaxherd.constants import DEFAULT_CHUNK_SIZE
 from jaxherd.design import design
-from jaxherd.spec import Spec, traced_overrides
+from jaxherd.spec import CONTROLLER_KEYS, Spec, traced_overrides
 from jaxherd.types import PARAM_DEFAULTS, PARAM_NAMES, WEIGHT_PARAMS, Config, pack_params
 
 REPLAY_STATICS = ("N", "controller", "horizon", "dt")
@@ -40,6 +41,29 @@ written in every row as comma-joined names, so that a replay runs the same progr
 
 DERIVED = ("eps_D", "eps_B", "V_B")
 """The design of every cell (:func:`jaxherd.design.design`), in the cells table."""
+
+
+def key_cells(spec: Spec, values: list) -> np.ndarray:
+    """Each cell's key index: the ``cell`` of :func:`jaxherd.batch.episode_key`.
+
+    The key index of a cell is the index of its point (its values on the axes that are not
+    controller axes, :data:`jaxherd.spec.CONTROLLER_KEYS`) among the points in order of first
+    appearance. Over a Cartesian grid that is the cell's position in the product of those axes
+    alone, so the controllers of one point meet the same episodes (common random numbers), and
+    a sweep without a controller axis keeps ``key index == cell index``. Refined cells (appended
+    by an adaptive sweep) take the next indices, one per new point.
+
+    Args:
+      spec: the checked spec.
+      values: every cell's spec values (list index = cell index).
+
+    Returns:
+      ``[len(values)]`` int64 key indices.
+    """
+    names = [n for n in spec.axis_names if n not in CONTROLLER_KEYS]
+    first = {}
+    return np.asarray([first.setdefault(json.dumps([v[n] for n in names]), len(first)) for v in values],
+                      np.int64)
 
 
 def strategy_label(values: dict) -> str:
@@ -81,8 +105,8 @@ class Plan:
       groups: static groups in order of their first cell.
       chunk_size: episodes per chunk (a multiple of ``num_devices``).
       num_devices: devices the batch axis is sharded over.
-      cells: one row per cell: the spec values, the replay statics, the
-        derived design and the theory flags (see docs/sweeps.md, "Output directory").
+      cells: one row per cell: ``cell``, ``key_cell`` (:func:`key_cells`), the spec values,
+        the replay statics, the derived design and the theory flags (see docs/sweeps.md, "Output directory").
       params: parameter name (:data:`jaxherd.types.PARAM_NAMES`) -> ``[n_cells, ...]`` float32
         values (:func:`jaxherd.types.pack_params` makes them a ``Params``).
       notes: remarks for the user (e.g. a rounded chunk size).
@@ -108,6 +132,11 @@ class Plan:
     specialised: bool = False
     values: list = dataclasses.field(default_factory=list)
     round: Round | None = None
+
+    @property
+    def key_cells(self) -> np.ndarray:
+        """``[n_cells]`` int64: each cell's key index (:func:`key_cells`, the ``key_cell`` column)."""
+        return self.cells["key_cell"].to_numpy()
 
     def _episodes(self, group: Group) -> int:
         if self.round is None:
@@ -281,7 +310,7 @@ def _cell_table(spec: Spec, cells: list, groups: list, params: dict, specialised
     """Per-cell parameters by spec name, the replay statics (and the compiled sets of a
     specialised sweep), derived design and theory flags."""
     names = list(dict.fromkeys([*spec.axis_names, *spec.fixed]))
-    table = pd.DataFrame({"cell": np.arange(len(cells), dtype=np.int64)})
+    table = pd.DataFrame({"cell": np.arange(len(cells), dtype=np.int64), "key_cell": key_cells(spec, cells)})
     table["scenario"] = spec.scenario
     table["strategy"] = [strategy_label(v) for v in cells]
     configs = [None] * len(cells)

@@ -26,7 +26,7 @@ from jaxherd.types import (
 def replay(row, lanes: int | None = None) -> dict:
     """Simulate one episodes-table row again, bit for bit.
 
-    The row's episode (its key from ``seed``, ``cell`` and ``episode`` alone)
+    The row's episode (its key from ``seed``, ``key_cell`` and ``episode`` alone)
     runs through :func:`jaxherd.batch.run_batch` with the row's static
     settings, and with the program a specialised sweep compiled for its cell
     where the row records it (:data:`jaxherd.sweep.plan.SPECIALISED_COLUMNS`).
@@ -34,9 +34,9 @@ def replay(row, lanes: int | None = None) -> dict:
     drew: the same draw from the same key, whatever the cell's mix was.
 
     Args:
-      row: a mapping (e.g. a pandas row) with ``seed``, ``cell``, ``episode``,
-        ``scenario``, the static settings (``N``, ``controller``, ``horizon``,
-        ``dt``, ...) and the traced parameters by name.
+      row: a mapping (e.g. a pandas row) with ``seed``, ``key_cell`` (or, in a
+        table written before it, ``cell``), ``episode``, ``scenario``, the static
+        settings (``N``, ``controller``, ``horizon``, ``dt``, ...) and the traced parameters by name.
       lanes: the sweep's lane count (its manifest's ``lanes``); None:
         :func:`jaxherd.batch.default_lanes`, what a sweep uses unless told.
 
@@ -47,12 +47,19 @@ def replay(row, lanes: int | None = None) -> dict:
     values = {k: row[k] for k in PARAM_NAMES if k in row and k not in WEIGHT_PARAMS}
     values["strategy"] = row["strategy"]
     params = make_params(**traced_overrides(values, row["scenario"]))
-    key = episode_key(int(row["seed"]), int(row["cell"]), int(row["episode"]))
+    key = episode_key(int(row["seed"]), key_cell(row), int(row["episode"]))
     summary = run_batch(key[None], config, broadcast_params(params, 1), row["scenario"], lanes=lanes)
     out = {f: np.asarray(getattr(summary, f))[0] for f in Summary._fields}
     out["outcome"] = OUTCOMES[int(out["outcome"])]
     out["strategy"] = STRATEGIES[int(out["strategy"])]
     return out
+
+
+def key_cell(row) -> int:
+    """The key index of a row's episode: its ``key_cell``, or its ``cell`` in a table written
+    before the controllers of a point shared their keys (where the two were the same unless the
+    sweep had a controller axis)."""
+    return int(row["key_cell"] if "key_cell" in row else row["cell"])
 
 
 def row_config(row) -> Config:
@@ -75,7 +82,7 @@ def replay_command(row) -> str:
     otherwise specialise the step.
 
     Args:
-      row: a mapping (e.g. a pandas row) with ``seed``, ``cell``, ``episode``,
+      row: a mapping (e.g. a pandas row) with ``seed``, ``key_cell`` (``--cell``), ``episode``,
         ``scenario``, the replay statics and the traced parameters.
 
     Raises:
@@ -88,8 +95,9 @@ def replay_command(row) -> str:
     if extra:
         raise ValueError(f"{extra[0]}: jaxherd run cannot set it; "
                          "replay with jaxherd.sweep.replay(row) or jaxherd.batch.simulate(config=...)")
-    parts = ["jaxherd run", f"--scenario {row['scenario']}", f"--seed {row['seed']}", f"--cell {row['cell']}",
-             f"--episode {row['episode']}", f"--N {row['N']}", f"--controller {row['controller']}"]
+    parts = ["jaxherd run", f"--scenario {row['scenario']}", f"--seed {row['seed']}",
+             f"--cell {key_cell(row)}", f"--episode {row['episode']}", f"--N {row['N']}",
+             f"--controller {row['controller']}"]
     if row["horizon"] != default.horizon:
         parts.append(f"--horizon {row['horizon']}")
     if row["dt"] != default.dt:

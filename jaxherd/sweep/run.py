@@ -15,6 +15,7 @@ from jaxherd.constants import DEFAULT_CHUNK_SIZE
 from jaxherd.spec import Adaptive, load_spec, parse_spec, worst_case_cells
 from jaxherd.stats import DECISIONS
 from jaxherd.sweep.adaptive import decision_columns, run_rounds, worst_case_chunks, worst_case_episodes
+from jaxherd.sweep.compare import paired_columns
 from jaxherd.sweep.directory import (
     SweepDirError,
     clear,
@@ -253,6 +254,8 @@ def _write(spec, out, plan, done: set, runner, overwrite: bool, progress, report
         bar.close()
 
     report.table = cells_table(plan, episodes_dir)
+    if spec.compare is not None:
+        report.table = paired_columns(plan, report.table, episodes_dir)
     if adaptive:
         report.table = decision_columns(report.table, spec)
     if spec.adversary is not None:

@@ -93,7 +93,7 @@ def adversary_columns(plan, table: pd.DataFrame, attack_dir: Path, bar=None) -> 
     """Search every cell's worst-case attacker and add its columns to ``table``.
 
     Each cell runs :func:`jaxherd.adversary.attack_design` from the formation of
-    its episode ``(seed, cell, 0)``, the search keyed by that episode's key; the
+    its episode ``(seed, key_cell, 0)``, the search keyed by that episode's key; the
     result is written to ``attack_dir/cell-CCCCCC.json`` and a rerun reads it
     back (resumable like the chunks). A cell whose episode never reached the
     escort gets NaN margins, ``breach_found`` False and its capture outcome.
@@ -116,7 +116,7 @@ def adversary_columns(plan, table: pd.DataFrame, attack_dir: Path, bar=None) -> 
                 params = pack_params({f: jnp.asarray(v[c]) for f, v in plan.params.items()})
                 try:
                     s = adversary.attack_design(plan.spec.scenario, params, plan.spec.adversary, general,
-                                                plan.spec.seed, int(c)).summary
+                                                plan.spec.seed, int(plan.key_cells[c])).summary
                     row = dict(worst_min_J=s["worst_min_J"], worst_margin=s["worst_margin"],
                                breach_found=s["breach_found"], attack_outcome=s["outcome"])
                 except adversary.NoEscort as err:  # a result; a bad setting is raised
