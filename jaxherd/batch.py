@@ -18,10 +18,12 @@ from jaxherd.types import CAPTURE, ESCORT, OUTCOMES, STRATEGIES, Config, Obstacl
 
 
 def episode_key(seed, cell, episode):
-    """The key of one episode, from (seed, cell index, episode index) alone.
+    """The key of one episode, from (seed, cell key index, episode index) alone.
 
     Every result is therefore the same whatever the chunking or the number of
-    devices, and ``jaxherd run --seed S --cell C --episode E`` replays a row.
+    devices, and ``jaxherd run --seed S --cell C --episode E`` replays a row. In a
+    sweep ``cell`` is the cell's key index (``key_cell``,
+    :func:`jaxherd.sweep.plan.key_cells`), shared by the controllers of one point.
     """
     key = jax.random.key(jnp.asarray(seed, jnp.uint32))
     return jax.random.fold_in(jax.random.fold_in(key, cell), episode)
@@ -246,7 +248,9 @@ def run_cell(scenario: str, config: Config, params: Params, episodes: int, seed:
       scenario: scenario name or spec path.
       config: static configuration.
       params: one design (no batch axis), shared by every episode.
-      episodes: how many episodes; keys :func:`episode_key` ``(seed, cell, e)``.
+      episodes: how many episodes; keys :func:`episode_key` ``(seed, cell, e)``, ``cell``
+        being the sweep cell's key index (its ``key_cell``: controllers run with one
+        ``cell`` meet the same episodes).
       chunk: episodes per :func:`run_batch` call (one compile for all chunks).
       specialise: run the step specialised to the cell (:func:`run_config`;
         None: as a sweep on this platform does).
@@ -333,7 +337,7 @@ def simulate(scenario: str | scenarios.Scenario = "paper", seed: int = 0, cell: 
         the parameters are its values with ``overrides`` on top
         (:meth:`jaxherd.scenarios.Scenario.resolve`, checked like the CLI's).
       seed, cell, episode_index: the episode key (:func:`episode_key`), so a
-        sweep row ``(seed, cell, episode)`` is replayed exactly: the summary
+        sweep row ``(seed, key_cell, episode)`` is replayed exactly: the summary
         comes from :func:`run_batch`, bit for bit the sweep's numbers where
         the step is the sweep's (``specialise``; a specialised sweep's row is
         replayed with :func:`jaxherd.sweep.replay`).

@@ -254,7 +254,7 @@ def cmd_sweep(args) -> int:
 def _add_episode_flags(p):
     p.add_argument("--scenario", default="paper", help="paper, random or a scenario spec file")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--cell", type=int, default=0, help="sweep cell index (replays a sweep row)")
+    p.add_argument("--cell", type=int, default=0, help="a sweep row's key_cell (replays the row)")
     p.add_argument("--episode", type=int, default=0, help="episode index within the cell")
     p.add_argument("--controller", choices=CONTROLLERS, default=STATIC_DEFAULTS["controller"])
     p.add_argument("--horizon", type=int, default=STATIC_DEFAULTS["horizon"], help=_help("horizon"))
