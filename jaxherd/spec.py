@@ -69,7 +69,6 @@ STATIC_KEYS = tuple(f.name for f in dataclasses.fields(Config)
                     if f.name not in ("M", "strategies", "obstacle_kinds"))
 """Config fields a spec may set (each distinct value compiles its own function)."""
 
-
 STRATEGIES = types.STRATEGIES
 """Attacker strategies the ``strategy`` key may name (one-hot strategy weights)."""
 
