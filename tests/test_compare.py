@@ -194,3 +194,26 @@ def test_controllers_meet_the_same_episodes_and_are_paired(compared, capsys):
     argv = ["heatmap", str(compared), "--x", "alpha_hat", "--y", "controller", "--diff-from", "x"]
     assert cli.main(argv) == 2
     assert "unknown controller 'x'" in capsys.readouterr().err
+
+
+def test_the_worst_case_search_of_each_controller_starts_from_the_same_episode(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from jaxherd import adversary
+    from jaxherd.sweep.tables import adversary_columns
+
+    s = spec({"controller": ["corrected", "printed"], "alpha_hat": [0.5, 0.65]})
+    plan = sweep.plan_sweep(s, chunk_size=8)
+    seen = []
+
+    def fake(scenario, params, attack_config, config, seed, cell):
+        seen.append((config.controller, cell))
+        return SimpleNamespace(summary=dict(worst_min_J=1.0, worst_margin=0.5, breach_found=False,
+                                            outcome="running"))
+
+    monkeypatch.setattr(adversary, "attack_design", fake)
+    table = adversary_columns(plan, plan.cells, tmp_path / "adversary")
+    assert seen == [("corrected", 0), ("corrected", 1), ("printed", 0), ("printed", 1)]
+    written = sorted(p.name for p in (tmp_path / "adversary").iterdir())
+    assert written == [f"cell-{c:06d}.json" for c in range(4)]  # results stay per cell
+    assert (table["worst_case_held"] == 1.0).all()
