@@ -28,6 +28,7 @@ _API = {
     "jaxherd.stats": ("load_cells", "aggregate_cells", "wilson_interval"),
     "jaxherd.figures": ("paper_figures", "plot_trajectory"),
     "jaxherd.adversary": ("AttackConfig", "attack", "attack_design", "load_attack", "save_attack"),
+    "jaxherd.splitting": ("rare", "replay_failure"),
 }
 _MODULE_OF = {name: module for module, names in _API.items() for name in names}
 

@@ -227,6 +227,87 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_rare(args) -> int:
+    """``jaxherd rare``: :func:`jaxherd.splitting.run.rare`, or with ``--replay`` a failing particle
+    (:func:`jaxherd.splitting.episodes.replay`) summarised and drawn."""
+    from jaxherd.types import Config
+
+    if args.replay:
+        from jaxherd.splitting.episodes import replay
+
+        res, config = replay(args.replay, args.particle)
+        s = res.summary
+        print(f"particle {args.particle}: outcome {s['outcome_name']} at {s['event_time']:.3f} s "
+              f"(score {s['score']:.4g}; the recording: {s['recorded_outcome']})")
+        if args.plot:
+            from jaxherd.figures import plot_trajectory
+
+            plot_trajectory(res.frames, res.obstacles, res.params, config, args.plot, s)
+            print(f"plot {args.plot}")
+        if args.figures:
+            from jaxherd.figures import paper_figures
+
+            print("\n".join(str(p) for p in paper_figures(res, config, args.figures)))
+        return 0
+    if args.scenario is None:
+        raise UsageError("rare: give a SCENARIO_OR_SPEC (or --replay FILE)")
+    if args.out is None:
+        raise UsageError("rare: --out DIR is required")
+    from jaxherd.splitting.run import rare, stderr_progress
+
+    validate.check_N(args.N)
+    for name in ("seed", "cell", "horizon"):
+        validate.check_int(name, getattr(args, name), f"--{name}")
+    if args.lanes is not None:
+        validate.check_int("lanes", args.lanes, "--lanes")
+    validate.check_dt(args.dt, "--dt")
+    config = Config(N=args.N, controller=args.controller, horizon=args.horizon, dt=args.dt)
+    scenario = _scenario(args, _parse_set(args.set))
+    report = rare(scenario, args.event, config=config, particles=args.particles, quantile=args.quantile,
+                  repeats=args.repeats, max_levels=args.max_levels, floor=args.floor,
+                  stop_below=args.stop_below, mc_episodes=args.mc_episodes, seed=args.seed, cell=args.cell,
+                  lanes=args.lanes, out=args.out, progress=None if args.quiet else stderr_progress)
+    if args.json:
+        print(json.dumps(dict(summary=report.summary, strata=report.strata)))
+    else:
+        print("\n".join(report.lines()))
+    return 0
+
+
+def _add_rare_parser(sub) -> None:
+    p = sub.add_parser("rare", help="a rare failure's probability by splitting episodes (docs/rare.md)")
+    p.add_argument("scenario", nargs="?", metavar="SCENARIO_OR_SPEC", help="paper, random or a scenario spec")
+    p.add_argument("--event", default="breach", help="breach (default), intrusion, collision or contact")
+    p.add_argument("--particles", type=int, default=100, help="particles per repeat (default 100)")
+    p.add_argument("--quantile", type=float, default=0.1,
+                   help="share killed per level, in (0, 1) (default 0.1)")
+    p.add_argument("--repeats", type=int, default=10, help="independent repeats (default 10)")
+    p.add_argument("--max-levels", type=int, default=2000, help="levels per repeat at most (default 2000)")
+    p.add_argument("--floor", type=float, default=1e-9,
+                   help="smallest probability the levels must be able to reach (default 1e-9)")
+    p.add_argument("--stop-below", type=float, default=0.0,
+                   help="stop a repeat once its level's probability is below this at 95 %% "
+                   "(default 0: never)")
+    p.add_argument("--mc-episodes", type=int, default=10_000,
+                   help="episodes of each stratum without path randomness (default 10000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cell", type=int, default=0)
+    p.add_argument("--controller", choices=("corrected", "printed"), default="corrected")
+    p.add_argument("--horizon", type=int, default=4000, help="control periods (default 4000)")
+    p.add_argument("--dt", type=float, default=0.05, help="control period [s] (default 0.05)")
+    p.add_argument("--N", type=int, default=3, help="number of defenders")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
+    p.add_argument("--lanes", type=int, default=None, help="episodes stepped together (default 64 on a CPU)")
+    p.add_argument("--out", metavar="DIR", help="results and checkpoints (rerun to resume)")
+    p.add_argument("--replay", metavar="FILE", help="replay a failing particle of DIR/failures.json instead")
+    p.add_argument("--particle", type=int, default=0, help="with --replay: which particle (default 0)")
+    p.add_argument("--plot", metavar="FILE", help="with --replay: a trajectory figure")
+    p.add_argument("--figures", metavar="DIR", help="with --replay: the Section V figures")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress per level")
+    p.set_defaults(func=cmd_rare)
+
+
 def _add_episode_flags(p):
     p.add_argument("--scenario", default="paper", help="paper, random or a scenario spec file")
     p.add_argument("--seed", type=int, default=0)
@@ -316,6 +397,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "local cluster)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_sweep)
+
+    _add_rare_parser(sub)
     return parser
 
 

@@ -25,7 +25,7 @@ final share is a martingale in the iterations, so stopping after
 A :class:`System` gives the particles: its ``roots`` draws root states, its
 ``extend`` continues states from their period to the end. The driver here is
 NumPy on the host and calls nothing else, so a toy with an exact answer
-(:mod:`jaxherd.rare.toy`) and the episodes (:mod:`jaxherd.rare.episodes`)
+(:mod:`jaxherd.splitting.toy`) and the episodes (:mod:`jaxherd.splitting.episodes`)
 run through the same code.
 """
 
@@ -49,6 +49,7 @@ class Extension(NamedTuple):
     branch: Any  # the states at period ``cut`` (a pytree of [n, ...] NumPy arrays)
     path: np.ndarray  # [n, horizon] per-period score, +inf where a lane did not step
     steps: np.ndarray  # [n] periods stepped (env-steps)
+    final: Any  # the states at the end (a pytree of [n, ...] NumPy arrays)
 
 
 class System(Protocol):
@@ -81,7 +82,7 @@ def in_lanes(fn, lanes: int, states, keys, cut, new_keys) -> Extension:
     result does not depend on how many others run beside it.
 
     Args:
-      fn: ``(states, keys, cut, new_keys) -> (branch, path, steps)`` on ``lanes``
+      fn: ``(states, keys, cut, new_keys) -> (branch, path, steps, final)`` on ``lanes``
         lanes (JAX arrays in and out).
     """
     import jax
@@ -96,8 +97,7 @@ def in_lanes(fn, lanes: int, states, keys, cut, new_keys) -> Extension:
         out = jax.tree.map(np.asarray, fn(*args))
         m = min(lanes, n - lo)
         parts.append(jax.tree.map(lambda a, m=m: a[:m], out))
-    branch, path, steps = jax.tree.map(lambda *a: np.concatenate(a), *parts)
-    return Extension(branch, path, steps)
+    return Extension(*jax.tree.map(lambda *a: np.concatenate(a), *parts))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""A toy :class:`jaxherd.rare.ams.System` with an exact answer: a simple random walk.
+"""A toy :class:`jaxherd.splitting.ams.System` with an exact answer: a simple random walk.
 
 ``S_0 = 0``, ``S_t = S_{t-1} +- 1`` with probability 1/2 each, for ``T``
 periods; the event is ``max_t S_t >= a``. The per-period score is
@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxherd import numerics
-from jaxherd.rare.ams import Extension, in_lanes
+from jaxherd.splitting.ams import Extension, in_lanes
 
 
 def exact(T: int, a: int) -> float:
@@ -53,13 +53,13 @@ def _extend(state: WalkState, keys, cut, new_keys, horizon: int, a: int):
 
         path = jnp.full(horizon, jnp.inf, jnp.float32)
         end, saved, path = jax.lax.fori_loop(0, horizon, body, (state, state, path))
-        return saved, path, end.step - state.step
+        return saved, path, end.step - state.step, end
 
     return jax.vmap(lane)(state, keys, cut, new_keys)
 
 
 class RandomWalk:
-    """The walk as a :class:`jaxherd.rare.ams.System` (``T`` periods, event ``max S >= a``)."""
+    """The walk as a :class:`jaxherd.splitting.ams.System` (``T`` periods, event ``max S >= a``)."""
 
     def __init__(self, T: int, a: int, seed: int = 0, lanes: int = 64):
         self.horizon, self.a, self.seed, self.lanes = T, a, seed, lanes

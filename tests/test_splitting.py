@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from jaxherd.rare import ams, toy
+from jaxherd.splitting import ams, episodes, toy
 from jaxherd.validate import ConfigError
 
 T, A = 60, 18  # exact probability 2.2e-3
@@ -68,14 +68,11 @@ def test_failures_replay_to_the_event(walk):
     """A failing particle's (root, branchings) re-simulated from its root reaches the event."""
     settings = ams.AMSSettings(particles=30, quantile=0.2, repeats=1, seed=1)
     _, (rep,) = ams.estimate(walk, settings)
+    assert rep["failures"]
     for f in rep["failures"][:5]:
-        states, keys = walk.roots(np.array([f["root"]]))
-        key = keys
-        for period, new in f["branches"]:
-            ext = walk.extend(states, key, np.array([period], np.int32), np.array([new], np.uint32))
-            states, key = ext.branch, np.array([new], np.uint32)
-        ext = walk.extend(states, key, np.array([T], np.int32), key)
-        assert np.nanmin(np.where(np.isinf(ext.path), np.nan, ext.path)) <= f["score"] <= 0
+        ext = episodes.replay_state(walk, f["root"], f["branches"])
+        assert ext.final.x[0] >= A
+        assert f["score"] <= 0
 
 
 class _Tied:
@@ -88,7 +85,7 @@ class _Tied:
 
     def extend(self, states, keys, cut, new_keys):
         n = len(keys)
-        return ams.Extension(np.zeros(n), np.ones((n, 3), np.float32), np.full(n, 3))
+        return ams.Extension(np.zeros(n), np.ones((n, 3), np.float32), np.full(n, 3), np.zeros(n))
 
 
 def test_ties_generalised_rule():

@@ -1,0 +1,305 @@
+"""Herding episodes as a splitting :class:`jaxherd.splitting.ams.System`: scores, strata, replay.
+
+**Scores.** Each event has a per-period score whose running minimum is
+``<= 0`` exactly when the episode ends by that event:
+
+- ``breach``: the attacker's inward distance to the fence's boundary
+  (:func:`jaxherd.geometry.polygon_inner_distance`), escort stage only
+  (+inf while capturing, where a breach is undefined);
+- ``intrusion``: the attacker's distance to the protected area's boundary;
+- ``collision``: the swept agent-to-obstacle clearance less the agent radius
+  (``State.min_clearance``);
+- ``contact``: the swept attacker-defender gap less the agent radius
+  (``State.min_gap``).
+
+In the period that ends an episode the attacker and the fence are taken at
+the instant it ended (``State.event_time``), so a contact that ends the
+episode before the attacker crosses the fence does not score as a breach.
+The outcome decides the sign: a period that ends the episode by the event
+scores ``min(value, 0)``, every other period ``max(value, 1e-6)``.
+
+**Strata.** The only randomness after the reset is the attacker's heading
+segments (counter-based draws from the episode key, :mod:`jaxherd.attackers`),
+which only ``paper`` and ``feint`` use. A cell is split by its drawn strategy
+(weights known): those two strata by splitting, the others by plain
+Monte-Carlo.
+
+**Branching** keeps each particle's state at its last branching and re-runs
+the survivor from there to the branch period (``resim_env_steps`` counts
+what re-simulating every clone from its root would have cost instead).
+"""
+
+from __future__ import annotations
+
+import json
+from functools import partial
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxherd import batch, design, geometry, numerics, scenarios, sim
+from jaxherd.splitting import ams
+from jaxherd.types import (
+    BREACH,
+    CAPTURE,
+    COLLISION,
+    CONTACT,
+    ESCORT,
+    INTRUSION,
+    OUTCOMES,
+    STRATEGIES,
+    Config,
+    Params,
+    State,
+)
+from jaxherd.validate import ConfigError
+
+EVENTS = {"breach": BREACH, "intrusion": INTRUSION, "collision": COLLISION, "contact": CONTACT}
+"""The events splitting estimates, by name: their outcome codes."""
+
+SPLITTABLE = ("paper", "feint")
+"""The strategies with randomness after the reset (their heading segments)."""
+
+TINY = 1e-6
+"""The least score of a period that does not end the episode by the event [m]."""
+
+
+def _rows(mask, a):
+    return mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim))
+
+
+def period_score(event: str, s0: State, s1: State, config: Config, params: Params):
+    """The score of the period from ``s0`` to ``s1`` (one episode) for ``event`` (static)."""
+    dtype = s1.x_A.dtype
+    ended = s0.alive & ~s1.alive
+    t0 = s0.step.astype(dtype) * config.dt
+    frac = jnp.where(ended, jnp.clip((s1.event_time - t0) / config.dt, 0.0, 1.0), 1.0)
+    x_A = s0.x_A + frac * (s1.x_A - s0.x_A)
+    if event == "breach":
+        dsn = design.design(params.alpha_hat, params.K_p, params.eps_P, params.V_A, params.V_D, config.N)
+        c_F = s0.c_F + frac * (s1.c_F - s0.c_F)
+        _, n_out = geometry.edge_frames(config.N, dtype)
+        inside = geometry.polygon_inner_distance(x_A, geometry.beacons(c_F, dsn.eps_B, config.N), n_out)
+        value = jnp.where(s1.stage == ESCORT, inside, jnp.inf)
+    elif event == "intrusion":
+        value = numerics.safe_norm(x_A - s1.x_P) - s1.r_P
+    elif event == "collision":
+        value = s1.min_clearance - params.agent_radius
+    else:
+        value = s1.min_gap - params.agent_radius
+    return jnp.where(s1.outcome == EVENTS[event], jnp.minimum(value, 0.0), jnp.maximum(value, TINY))
+
+
+@partial(jax.jit, static_argnames=("config", "event"))
+def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Config, event: str):
+    """:meth:`jaxherd.splitting.ams.System.extend` of episodes on ``n`` lanes (``params`` shared).
+
+    As :func:`jaxherd.batch.run_batch` steps an episode: the whole step while
+    its capture stage lasts (lanes already escorting wait), then the
+    escort-only step, so which step a period gets is a property of the
+    episode, not of the lanes beside it.
+
+    Returns:
+      ``(branch, path [n, horizon], steps [n], final)``.
+    """
+    n, horizon = keys.shape[0], config.horizon
+    path0 = jnp.full((n, horizon), jnp.inf, states.x_A.dtype)
+    lanes = jnp.arange(n)
+
+    def phase(carry, escort_only: bool):
+        vstep = jax.vmap(lambda k, s: sim.step(k, s, config, params, escort_only=escort_only))
+        vscore = jax.vmap(lambda a, b: period_score(event, a, b, config, params))
+
+        def active_of(s):
+            return s.alive if escort_only else s.alive & (s.stage == CAPTURE)
+
+        def one(_, c):
+            s, saved, path, steps = c
+            k = jnp.where((s.step < cut)[:, None], keys, new_keys)
+            active = active_of(s)
+            s1 = jax.tree.map(lambda a, b: jnp.where(_rows(active, a), a, b), vstep(k, s), s)
+            path = path.at[lanes, jnp.where(active, s.step, horizon)].set(vscore(s, s1), mode="drop")
+            hit = active & (s1.step == cut)
+            saved = jax.tree.map(lambda a, b: jnp.where(_rows(hit, a), a, b), s1, saved)
+            return s1, saved, path, steps + active.astype(jnp.int32)
+
+        return jax.lax.while_loop(lambda c: jnp.any(active_of(c[0])),
+                                  lambda c: jax.lax.fori_loop(0, batch.BLOCK, one, c), carry)
+
+    carry = (states, states, path0, jnp.zeros(n, jnp.int32))
+    final, saved, path, steps = phase(phase(carry, False), True)
+    return saved, path, steps, final
+
+
+class Episodes:
+    """One cell's episodes (one strategy stratum or the whole cell) as a splitting system.
+
+    Root particle ``i`` is episode ``i`` of the cell: key
+    :func:`jaxherd.batch.episode_key` ``(seed, cell, i)``.
+    """
+
+    def __init__(self, scenario: str, config: Config, params: Params, event: str, seed: int = 0,
+                 cell: int = 0, lanes: int | None = None):
+        if event not in EVENTS:
+            raise ConfigError(f"event: must be one of {', '.join(EVENTS)}, got {event!r}")
+        self.scenario, self.config, self.params, self.event = scenario, config, params, event
+        self.seed, self.cell = seed, cell
+        self.lanes = batch.resolve_lanes(lanes)
+        self.horizon = config.horizon
+
+    def roots(self, ids):
+        keys = batch.episode_keys(self.seed, self.cell, np.asarray(ids))
+        states = _reset(keys, self.config, self.params, self.scenario)
+        return jax.tree.map(np.asarray, states), np.asarray(jax.random.key_data(keys))
+
+    def extend(self, states, keys, cut, new_keys) -> ams.Extension:
+        def run(states, keys, cut, new_keys):
+            return extend_lanes(states, keys, cut, new_keys, self.params, self.config, self.event)
+        return ams.in_lanes(run, self.lanes, states, keys, cut, new_keys)
+
+
+@partial(jax.jit, static_argnames=("config", "scenario"))
+def _reset(keys, config: Config, params: Params, scenario: str) -> State:
+    return jax.vmap(lambda k: scenarios.scenario_state(scenario, k, config, params))(keys)
+
+
+class Stratum(NamedTuple):
+    """One drawn strategy of a cell."""
+
+    strategy: str
+    weight: float  # its normalised weight in the cell
+    method: str  # "splitting" or "monte_carlo"
+
+
+def strata(params: Params) -> list[Stratum]:
+    """The strata of a cell: each strategy of positive weight, split where it can be.
+
+    Raises:
+      ConfigError: no stratum has randomness after the reset (one line).
+    """
+    w = np.asarray(params.weights, np.float64)
+    w = w / w.sum()
+    out = [Stratum(name, float(w[i]), "splitting" if name in SPLITTABLE else "monte_carlo")
+           for i, name in enumerate(STRATEGIES) if w[i] > 0]
+    if not any(s.method == "splitting" for s in out):
+        raise ConfigError(f"strategy: no stratum can be split (only {', '.join(SPLITTABLE)} draw anything "
+                          f"after the reset; this cell draws {', '.join(s.strategy for s in out)})")
+    return out
+
+
+def stratum_params(params: Params, strategy: str) -> Params:
+    """``params`` with every episode drawing ``strategy`` (the stratum's conditional law:
+    the strategy's uniform draw is independent of every other reset draw)."""
+    onehot = jnp.asarray([float(name == strategy) for name in STRATEGIES], params.weights.dtype)
+    return params._replace(weights=onehot)
+
+
+def monte_carlo(scenario: str, config: Config, params: Params, event: str, episodes: int, seed: int = 0,
+                cell: int = 0) -> dict:
+    """Plain Monte-Carlo of ``event``: ``{p_hat, p_low, p_high (Wilson 95 %), hits, episodes, env_steps}``."""
+    from jaxherd.stats import wilson_interval
+
+    out = batch.run_cell(scenario, config, params, episodes, seed=seed, cell=cell,
+                         chunk=min(episodes, 4096))
+    hits = int(np.sum(out["outcome"] == EVENTS[event]))
+    low, high = wilson_interval(hits, episodes)
+    return dict(p_hat=hits / episodes, p_low=float(low), p_high=float(high), hits=hits, episodes=episodes,
+                env_steps=int(np.sum(out["steps"])))
+
+
+def replay_keys(root_key, branches, horizon: int) -> np.ndarray:
+    """``[horizon, 2]``: the key words a particle steps with at each period (the root
+    key, then from each branching ``(period, key)`` on its key)."""
+    keys = np.broadcast_to(np.asarray(root_key, np.uint32), (horizon, 2)).copy()
+    for period, key in branches:
+        keys[period:] = np.asarray(key, np.uint32)
+    return keys
+
+
+def replay_state(system: ams.System, root: int, branches) -> ams.Extension:
+    """A particle re-simulated from its root along its branchings by the splitting
+    program itself (so with the bits of the run that found it): the
+    :class:`jaxherd.splitting.ams.Extension` of its last stretch (``final``: its end state)."""
+    states, key = system.roots(np.array([root]))
+    for period, new in branches:
+        new = np.array([new], np.uint32)
+        states = system.extend(states, key, np.array([period], np.int32), new).branch
+        key = new
+    return system.extend(states, key, np.array([system.horizon], np.int32), key)
+
+
+@partial(jax.jit, static_argnames=("config", "scenario", "lanes"))
+def _record(key0, key_schedule, config: Config, params: Params, scenario: str, lanes: int):
+    state = scenarios.scenario_state(scenario, jax.random.wrap_key_data(key0), config, params)
+    states = jax.tree.map(lambda x: jnp.broadcast_to(x, (lanes,) + x.shape), state)
+    capture_step = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params), in_axes=(None, 0))
+    escort_step = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params, escort_only=True),
+                           in_axes=(None, 0))
+
+    def body(s, k):
+        s1, frame = jax.lax.cond(s.stage[0] == CAPTURE, capture_step, escort_step, k, s)
+        return s1, jax.tree.map(lambda x: x[0], frame)
+
+    final, frames = jax.lax.scan(body, states, key_schedule)
+    return jax.tree.map(lambda x: x[0], final), frames
+
+
+def load_failures(path) -> dict:
+    """A ``failures.json`` written by :func:`jaxherd.splitting.run.rare`.
+
+    Raises:
+      ConfigError: not such a file (one line).
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+        data["particles"], data["run"]  # noqa: B018
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"--replay: {path}: not a failures.json of jaxherd rare ({err})") from None
+    return data
+
+
+def replay(path, index: int = 0):
+    """Replay failing particle ``index`` of a ``failures.json``: its frames, for the figures.
+
+    The final state and summary come from the splitting program itself (the
+    particle's bits); the frames from a recording of the same key schedule,
+    whose trajectory equals it up to rounding in the last bits (as
+    :func:`jaxherd.batch.record_episode`'s does a batch's).
+
+    Returns:
+      ``(result, config)``: a :class:`jaxherd.batch.EpisodeResult` (its summary
+      has ``outcome_name`` and ``recorded_outcome``, the recording's) and the
+      :class:`Config`, what :func:`jaxherd.figures.paper_figures` and
+      :func:`jaxherd.figures.plot_trajectory` take.
+
+    Raises:
+      ConfigError: a bad file or index (one line).
+    """
+    data = load_failures(path)
+    particles = data["particles"]
+    if not isinstance(index, int) or not 0 <= index < len(particles):
+        raise ConfigError(f"--particle: must be an integer in [0, {len(particles)}), got {index!r}")
+    run, p = data["run"], particles[index]
+    config = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()})
+    resolved = scenarios.Scenario.resolve(run["scenario"], run["overrides"], config.dt)
+    params = stratum_params(resolved.params(), p["strategy"])
+    system = Episodes(resolved.name, config, params, run["event"], run["seed"], run["cell"], run["lanes"])
+    ext = replay_state(system, p["root"], p["branches"])
+    root_key = np.asarray(jax.random.key_data(batch.episode_key(run["seed"], run["cell"], p["root"])))
+    schedule = replay_keys(root_key, p["branches"], config.horizon)
+    final, frames = _record(jnp.asarray(root_key), jnp.asarray(schedule), config, params, resolved.name,
+                            system.lanes)
+    exact_final = jax.tree.map(lambda a: jnp.asarray(a[0]), ext.final)
+    summary = {k: v.item() for k, v in sim.summarize(exact_final, config)._asdict().items()}
+    summary["outcome_name"] = OUTCOMES[summary["outcome"]]
+    summary["recorded_outcome"] = OUTCOMES[int(final.outcome)]
+    summary["score"] = float(np.min(ext.path))
+    result = batch.EpisodeResult(summary, scenarios.episode_params(params, final), frames, final.obstacles)
+    return result, config
+
+
+__all__ = ["EVENTS", "SPLITTABLE", "Episodes", "Stratum", "extend_lanes", "load_failures", "monte_carlo",
+           "period_score", "replay", "replay_keys", "replay_state", "strata", "stratum_params"]
