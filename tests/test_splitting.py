@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from jaxherd.splitting import ams, episodes, toy
+from jaxherd.types import BREACH, CONTACT, Config
 from jaxherd.validate import ConfigError
 
 T, A = 60, 18  # exact probability 2.2e-3
@@ -71,8 +72,8 @@ def test_failures_replay_to_the_event(walk):
     assert rep["failures"]
     for f in rep["failures"][:5]:
         ext = episodes.replay_state(walk, f["root"], f["branches"])
-        assert ext.final.x[0] >= A
-        assert f["score"] <= 0
+        assert ext.path.min() == f["score"] <= 0
+        assert ext.steps[0] == T and np.all(np.isfinite(ext.path))
 
 
 class _Tied:
@@ -153,3 +154,116 @@ def test_toy_coverage(walk):
         means.append(combined["p_hat"])
     assert covered >= 34
     assert np.mean(means) == pytest.approx(p, rel=0.1)
+
+
+# Episodes: a breach-heavy cell (coarse dt, fast beacons) keeps these small.
+
+BREACHY = dict(beacon_speed=3.0)
+BREACHY_CONFIG = Config(dt=0.2, horizon=400)
+
+
+@pytest.fixture(scope="session")
+def breachy():
+    from jaxherd import scenarios
+
+    params = scenarios.Scenario.resolve("paper", BREACHY, 0.2).params()
+    return {event: episodes.Episodes("paper", BREACHY_CONFIG, params, event, seed=1, lanes=16)
+            for event in ("breach", "contact")}
+
+
+@pytest.mark.slow
+def test_episode_scores_mark_their_event(breachy):
+    """A running score is <= 0 exactly where the episode ended by its event, and the
+    splitting program steps the episodes as run_batch does."""
+    from jaxherd import batch
+
+    n = 32
+    for event, code in (("breach", BREACH), ("contact", CONTACT)):
+        system = breachy[event]
+        states, keys = system.roots(np.arange(n))
+        ext = system.extend(states, keys, np.zeros(n, np.int32), keys)
+        outcome = ext.final.outcome
+        np.testing.assert_array_equal(ext.path.min(axis=1) <= 0, outcome == code)
+        np.testing.assert_array_equal(ext.steps, ext.final.step)
+        assert np.all(np.isinf(ext.path[np.arange(n), ext.steps]))  # nothing after the end
+    assert 0 < np.sum(outcome == BREACH) < n and np.sum(outcome == CONTACT) > 0
+    ref = batch.run_batch(batch.episode_keys(1, 0, np.arange(n)), BREACHY_CONFIG,
+                          batch.broadcast_params(system.params, n), "paper")
+    np.testing.assert_array_equal(np.asarray(ref.outcome), outcome)
+    np.testing.assert_array_equal(np.asarray(ref.steps), ext.final.step)
+
+
+@pytest.mark.slow
+def test_episode_branching(breachy):
+    """A branch state continued with the same key reproduces the path bit for bit; a fresh key
+    changes the future of some lanes but never the past."""
+    system = breachy["breach"]
+    n = 16
+    states, keys = system.roots(np.arange(n))
+    ext = system.extend(states, keys, np.zeros(n, np.int32), keys)
+    cut = np.maximum(ext.steps // 2, 1).astype(np.int32)
+    half = system.extend(states, keys, cut, keys)
+    np.testing.assert_array_equal(half.path, ext.path)
+    np.testing.assert_array_equal(half.branch.step, cut)
+    cont = system.extend(half.branch, keys, cut, keys)
+    t = np.arange(system.horizon)[None]
+    np.testing.assert_array_equal(np.where(t >= cut[:, None], cont.path, np.inf),
+                                  np.where(t >= cut[:, None], ext.path, np.inf))
+    np.testing.assert_array_equal(cont.steps, ext.steps - cut)
+    fresh = system.extend(half.branch, keys, cut, keys[::-1].copy())
+    past = t < cut[:, None]
+    assert np.all(np.isinf(fresh.path[past]))
+    assert np.any(fresh.path[~past] != cont.path[~past])
+
+
+def test_strata():
+    from jaxherd.types import make_params, strategy_weights
+
+    mixed = make_params(w_paper=0.5, w_dash=0.25, w_feint=0.25)
+    rows = episodes.strata(mixed)
+    assert [(r.strategy, r.weight, r.method) for r in rows] == [
+        ("paper", 0.5, "splitting"), ("dash", 0.25, "monte_carlo"), ("feint", 0.25, "splitting")]
+    np.testing.assert_array_equal(episodes.stratum_params(mixed, "dash").weights, [0, 0, 0, 1, 0, 0])
+    with pytest.raises(ConfigError, match="no stratum can be split"):
+        episodes.strata(make_params(**strategy_weights("vertex")))
+
+
+def test_replay_keys():
+    keys = episodes.replay_keys([1, 2], [(3, [5, 6]), (5, [7, 8])], 7)
+    np.testing.assert_array_equal(keys[:, 0], [1, 1, 1, 5, 5, 7, 7])
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["--event", "timeout"], "event"), (["--particles", "1"], "particles"),
+    (["--quantile", "1.5"], "quantile"),
+    (["--max-levels", "5", "--floor", "1e-7"], "cannot reach"),
+    (["--set", "w_paper=0", "--set", "w_dash=1"], "no stratum can be split"),
+])
+def test_cli_refuses(argv, word, tmp_path, capsys):
+    from jaxherd import cli
+
+    assert cli.main(["rare", "paper", "--out", str(tmp_path / "r"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert word in err and err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_cli_resume_and_replay(tmp_path, capsys):
+    """A run, then the same command on the same DIR: every repeat read back, the same summary;
+    a failing particle replays to its event."""
+    import json
+
+    from jaxherd import cli
+
+    argv = ["rare", "paper", "--dt", "0.2", "--horizon", "400", "--set", "beacon_speed=3", "--particles", "8",
+            "--quantile", "0.25", "--repeats", "2", "--lanes", "16", "--seed", "1", "--out", str(tmp_path)]
+    assert cli.main(argv) == 0
+    first = json.loads((tmp_path / "summary.json").read_text())
+    assert "repeat 0" in capsys.readouterr().err or first["strata"][0]["levels"] == 0
+    assert cli.main(argv + ["--quiet"]) == 0
+    assert json.loads((tmp_path / "summary.json").read_text()) == first
+    assert cli.main([*argv[:-2], "--repeats", "3", "--out", str(tmp_path)]) == 2
+    assert "other settings" in capsys.readouterr().err
+    res, _ = episodes.replay(tmp_path / "failures.json", 0)
+    assert res.summary["outcome_name"] == "breach" and res.summary["score"] <= 0
+    assert res.frames.x_A.shape == (400, 2)

@@ -221,14 +221,23 @@ def replay_keys(root_key, branches, horizon: int) -> np.ndarray:
 
 def replay_state(system: ams.System, root: int, branches) -> ams.Extension:
     """A particle re-simulated from its root along its branchings by the splitting
-    program itself (so with the bits of the run that found it): the
-    :class:`jaxherd.splitting.ams.Extension` of its last stretch (``final``: its end state)."""
+    program itself (so with the bits of the run that found it).
+
+    Returns:
+      Its :class:`jaxherd.splitting.ams.Extension` over the whole path (``final``:
+      its end state; ``steps``: the periods it lasted; ``branch``: the state
+      at its last branching).
+    """
     states, key = system.roots(np.array([root]))
-    for period, new in branches:
-        new = np.array([new], np.uint32)
-        states = system.extend(states, key, np.array([period], np.int32), new).branch
-        key = new
-    return system.extend(states, key, np.array([system.horizon], np.int32), key)
+    t = np.arange(system.horizon)
+    path, start = np.full((1, system.horizon), np.inf), 0
+    for period, new in [*branches, (system.horizon, None)]:
+        new = key if new is None else np.array([new], np.uint32)
+        ext = system.extend(states, key, np.array([period], np.int32), new)
+        path = np.where(t < start, path, ext.path)  # the stored state's period is where its stretch starts
+        start, states, key = period, ext.branch, new
+    steps = int(np.sum(np.isfinite(path)))
+    return ams.Extension(ext.branch, path, np.array([steps]), ext.final)
 
 
 @partial(jax.jit, static_argnames=("config", "scenario", "lanes"))
