@@ -11,7 +11,7 @@ from jaxherd.splitting import ams, episodes, toy
 from jaxherd.types import BREACH, CONTACT, Config
 from jaxherd.validate import ConfigError
 
-T, A = 60, 18  # exact probability 2.2e-3
+T, A = 60, 18  # exact probability 2.04e-2
 
 
 @pytest.fixture(scope="session")
@@ -86,7 +86,8 @@ class _Tied:
 
     def extend(self, states, keys, cut, new_keys):
         n = len(keys)
-        return ams.Extension(np.zeros(n), np.ones((n, 3), np.float32), np.full(n, 3), np.zeros(n))
+        return ams.Extension(np.zeros(n), np.ones((n, 3), np.float32), np.full(n, 3), np.zeros(n),
+                             np.ones((n, 3), bool))
 
 
 def test_ties_generalised_rule():

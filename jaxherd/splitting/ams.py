@@ -14,8 +14,14 @@ One repeat, with ``N`` particles and ``k = max(1, floor(quantile * N))``:
    estimate is multiplied by ``1 - K / N``; if all ``N`` are killed the
    estimate is 0 (extinction).
 3. Each killed particle is replaced by a copy of a survivor (drawn uniformly)
-   at the first period at which the survivor's running score fell below
-   ``L``, continued from there with a fresh key, and run to its end.
+   at the first branch point at or after the period at which the
+   survivor's running score fell below ``L``, continued from there with a
+   fresh key, and run to its end. A branch point (``Extension.fresh``) is
+   a period after which the path draws anew: where a system draws only now
+   and then (the attacker's heading segments), a copy branched between two
+   draws would repeat its parent until the next one. Splitting the chain
+   observed at its branch points, with the running score in its state, is
+   the same algorithm on a coarser time: still unbiased, without the copies.
 
 The estimate is ``prod_j (1 - K_j / N) * (share of the final particles with
 score <= 0)``, unbiased for the event's probability (the product with the
@@ -50,6 +56,7 @@ class Extension(NamedTuple):
     path: np.ndarray  # [n, horizon] per-period score, +inf where a lane did not step
     steps: np.ndarray  # [n] periods stepped (env-steps)
     final: Any  # the states at the end (a pytree of [n, ...] NumPy arrays)
+    fresh: np.ndarray  # [n, horizon] bool: after period t the next draw is new (a branch point)
 
 
 class System(Protocol):
@@ -70,7 +77,10 @@ class System(Protocol):
         A lane steps with ``keys`` while its period is below ``cut [n]``, and
         with ``new_keys`` from there; its state at period ``cut`` is the
         branch state. ``path[i, t]`` is the score of period ``t`` (the
-        ``t + 1``-th), for every period the lane stepped.
+        ``t + 1``-th), for every period the lane stepped; ``fresh[i, t]``
+        says whether the state after it is a branch point: the next period
+        draws from the key (where a key changed elsewhere, the path would be
+        the same until the next branch point), or the path has ended.
         """
 
 
@@ -82,7 +92,7 @@ def in_lanes(fn, lanes: int, states, keys, cut, new_keys) -> Extension:
     result does not depend on how many others run beside it.
 
     Args:
-      fn: ``(states, keys, cut, new_keys) -> (branch, path, steps, final)`` on ``lanes``
+      fn: ``(states, keys, cut, new_keys) -> (branch, path, steps, final, fresh)`` on ``lanes``
         lanes (JAX arrays in and out).
     """
     import jax
@@ -149,10 +159,13 @@ class AMSSettings:
         return max(1, min(self.particles - 1, int(math.floor(self.quantile * self.particles))))
 
 
-def first_below(path: np.ndarray, level: float) -> np.ndarray:
-    """``[n]``: the number of periods after which each running minimum of ``path [n, T]``
-    is first ``< level`` (every row must get there)."""
-    return np.argmax(path < level, axis=1) + 1
+def branch_cut(path: np.ndarray, fresh: np.ndarray, level: float) -> np.ndarray:
+    """``[n]``: the number of periods after which each row branches: the first branch
+    point (``fresh [n, T]``) at or after the first period with a score ``< level``
+    in ``path [n, T]`` (every row must get below it, and its last period is a branch point)."""
+    t = np.arange(path.shape[1])[None]
+    below = np.argmax(path < level, axis=1)[:, None]
+    return np.argmax(fresh & (t >= below), axis=1) + 1
 
 
 def relative_variance(levels: int, kill_share: float, final_share: float, particles: int) -> float:
@@ -178,6 +191,7 @@ class _Run:
     branches: list  # N lists of (period, [k0, k1])
     states: Any  # pytree of [N, ...]
     path: np.ndarray  # [N, T]
+    fresh: np.ndarray  # [N, T] bool
     env_steps: int
     resim_steps: int
     stop: str = ""
@@ -208,7 +222,7 @@ def _start(system: System, settings: AMSSettings, repeat: int) -> _Run:
     return _Run(level=0, log_weight=0.0, killed=[], thresholds=[], root=np.array(ids),
                 keys=np.array(keys, np.uint32), base=np.zeros(n, np.int64),
                 branches=[[] for _ in range(n)], states=ext.branch,
-                path=np.array(ext.path), env_steps=steps, resim_steps=steps)
+                path=np.array(ext.path), fresh=np.array(ext.fresh), env_steps=steps, resim_steps=steps)
 
 
 def _upper95(run: _Run, settings: AMSSettings) -> float:
@@ -237,11 +251,13 @@ def _level(system: System, settings: AMSSettings, repeat: int, run: _Run) -> boo
     rng = np.random.default_rng([settings.seed, repeat, run.level])
     parents = live[rng.integers(0, live.size, dead.size)]
     new_keys = rng.integers(0, 2**32, (dead.size, 2), dtype=np.uint64).astype(np.uint32)
-    cut = first_below(run.path[parents], level)
+    cut = branch_cut(run.path[parents], run.fresh[parents], level)
     ext = system.extend(_take(run.states, parents), run.keys[parents], cut.astype(np.int32), new_keys)
     skipped = int(run.base[parents].sum())
     t = np.arange(system.horizon)
-    path = np.where(t[None] < cut[:, None], run.path[parents], ext.path)
+    prefix = t[None] < cut[:, None]
+    path = np.where(prefix, run.path[parents], ext.path)
+    run.fresh[dead] = np.where(prefix, run.fresh[parents], ext.fresh)
     run.states = _put(run.states, dead, ext.branch)
     run.path[dead] = path
     run.keys[dead] = new_keys

@@ -24,9 +24,12 @@ which only ``paper`` and ``feint`` use. A cell is split by its drawn strategy
 (weights known): those two strata by splitting, the others by plain
 Monte-Carlo.
 
-**Branching** keeps each particle's state at its last branching and re-runs
-the survivor from there to the branch period (``resim_env_steps`` counts
-what re-simulating every clone from its root would have cost instead).
+**Branching** happens at the first heading-segment boundary at or after the
+period the survivor's score crossed the level (:mod:`jaxherd.splitting.ams`:
+between two draws a clone would repeat its parent). Each particle's state
+at its last branching is kept, and the survivor is re-run from there to the
+branch period (``resim_env_steps`` counts what re-simulating every clone
+from its root would have cost instead).
 """
 
 from __future__ import annotations
@@ -102,11 +105,16 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
     escort-only step, so which step a period gets is a property of the
     episode, not of the lanes beside it.
 
+    A period's state is a branch point (``fresh``) where the attacker's
+    heading segment has run out (the next escort period draws the next one
+    from the key) or the episode has ended.
+
     Returns:
-      ``(branch, path [n, horizon], steps [n], final)``.
+      ``(branch, path [n, horizon], steps [n], final, fresh [n, horizon])``.
     """
     n, horizon = keys.shape[0], config.horizon
     path0 = jnp.full((n, horizon), jnp.inf, states.x_A.dtype)
+    fresh0 = jnp.zeros((n, horizon), bool)
     lanes = jnp.arange(n)
 
     def phase(carry, escort_only: bool):
@@ -117,21 +125,23 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
             return s.alive if escort_only else s.alive & (s.stage == CAPTURE)
 
         def one(_, c):
-            s, saved, path, steps = c
+            s, saved, path, fresh, steps = c
             k = jnp.where((s.step < cut)[:, None], keys, new_keys)
             active = active_of(s)
             s1 = jax.tree.map(lambda a, b: jnp.where(_rows(active, a), a, b), vstep(k, s), s)
-            path = path.at[lanes, jnp.where(active, s.step, horizon)].set(vscore(s, s1), mode="drop")
+            at = (lanes, jnp.where(active, s.step, horizon))
+            path = path.at[at].set(vscore(s, s1), mode="drop")
+            fresh = fresh.at[at].set((s1.att_timer <= 0) | ~s1.alive, mode="drop")
             hit = active & (s1.step == cut)
             saved = jax.tree.map(lambda a, b: jnp.where(_rows(hit, a), a, b), s1, saved)
-            return s1, saved, path, steps + active.astype(jnp.int32)
+            return s1, saved, path, fresh, steps + active.astype(jnp.int32)
 
         return jax.lax.while_loop(lambda c: jnp.any(active_of(c[0])),
                                   lambda c: jax.lax.fori_loop(0, batch.BLOCK, one, c), carry)
 
-    carry = (states, states, path0, jnp.zeros(n, jnp.int32))
-    final, saved, path, steps = phase(phase(carry, False), True)
-    return saved, path, steps, final
+    carry = (states, states, path0, fresh0, jnp.zeros(n, jnp.int32))
+    final, saved, path, fresh, steps = phase(phase(carry, False), True)
+    return saved, path, steps, final, fresh
 
 
 class Episodes:
@@ -236,8 +246,7 @@ def replay_state(system: ams.System, root: int, branches) -> ams.Extension:
         ext = system.extend(states, key, np.array([period], np.int32), new)
         path = np.where(t < start, path, ext.path)  # the stored state's period is where its stretch starts
         start, states, key = period, ext.branch, new
-    steps = int(np.sum(np.isfinite(path)))
-    return ams.Extension(ext.branch, path, np.array([steps]), ext.final)
+    return ams.Extension(ext.branch, path, np.asarray(ext.final.step), ext.final, ext.fresh)
 
 
 @partial(jax.jit, static_argnames=("config", "scenario", "lanes"))

@@ -53,7 +53,8 @@ def _extend(state: WalkState, keys, cut, new_keys, horizon: int, a: int):
 
         path = jnp.full(horizon, jnp.inf, jnp.float32)
         end, saved, path = jax.lax.fori_loop(0, horizon, body, (state, state, path))
-        return saved, path, end.step - state.step, end
+        fresh = jnp.arange(horizon) >= state.step  # every period draws
+        return saved, path, end.step - state.step, end, fresh
 
     return jax.vmap(lane)(state, keys, cut, new_keys)
 
