@@ -34,10 +34,10 @@ def main():
     for T, a in CASES:
         start = time.time()
         p = toy.exact(T, a)
-        system = toy.RandomWalk(T, a)
         cover_t = cover_asym = 0
         estimates, steps, levels = [], [], []
         for e in range(args.experiments):
+            system = toy.RandomWalk(T, a, seed=1000 * e + 7)  # roots of their own in every experiment
             settings = ams.AMSSettings(particles=args.particles, quantile=args.quantile, repeats=args.repeats,
                                        seed=1000 * e + 7)
             combined, reps = ams.estimate(system, settings)

@@ -150,7 +150,7 @@ def test_toy_coverage(walk):
     covered, means = 0, []
     for seed in range(40):
         settings = ams.AMSSettings(particles=50, quantile=0.2, repeats=8, seed=100 + seed)
-        combined, _ = ams.estimate(walk, settings)
+        combined, _ = ams.estimate(toy.RandomWalk(T, A, seed=100 + seed), settings)
         covered += combined["p_low"] <= p <= combined["p_high"]
         means.append(combined["p_hat"])
     assert covered >= 34
