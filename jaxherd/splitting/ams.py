@@ -378,7 +378,7 @@ def combine(results: list[dict], settings: AMSSettings) -> dict:
                 env_steps=int(sum(r["env_steps"] for r in results)),
                 resim_env_steps=int(sum(r["resim_env_steps"] for r in results)),
                 below=all(r["stop"] == "below" for r in results),
-                stops=sorted({r["stop"] for r in results}))
+                stops=sorted({r["stop"] for r in results}), p_hats=p.tolist())
 
 
 def estimate(system: System, settings: AMSSettings, out: Path | None = None,

@@ -1,0 +1,50 @@
+"""Splitting beside plain Monte-Carlo on one cell (docs/rare.md).
+
+    python analysis/rare_compare.py --mc runs/rare_mc.json --split runs/rare_cell2
+
+Reads the plain run of ``analysis/rare_plain_mc.py`` and the summary of a
+``jaxherd rare --out DIR`` run of the same cell and event (one splitting
+stratum) and prints: the plain estimate with its Wilson 95 % interval, the
+splitting estimate with its interval, whether that interval covers the
+plain estimate, and the env-steps each spends for the same relative error:
+plain ``S (1 - p) / p`` per unit of 1 / e^2 (``S`` env-steps per episode),
+splitting ``C Var(p_hat) / p^2`` (``C`` env-steps per repeat, the variance
+that of its repeats), both at the plain ``p``.
+"""
+
+import argparse
+import json
+
+import numpy as np
+
+from jaxherd.stats import wilson_interval
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mc", required=True)
+    ap.add_argument("--split", required=True)
+    ap.add_argument("--event", default="breach")
+    args = ap.parse_args()
+    mc = json.load(open(args.mc))
+    hits, n = mc["counts"][args.event], mc["episodes"]
+    p = hits / n
+    low, high = wilson_interval(hits, n)
+    split = json.load(open(f"{args.split}/summary.json"))
+    (row,) = [r for r in split["strata"] if r["method"] == "splitting"]
+    p_hats = np.array(row["p_hats"])
+    per_repeat = row["env_steps"] / len(p_hats)
+    mc_work = mc["env_steps"] / n * (1 - p) / p
+    split_work = per_repeat * p_hats.var(ddof=1) / p**2
+    out = dict(plain=dict(p=p, low=float(low), high=float(high), hits=hits, episodes=n,
+                          env_steps=mc["env_steps"], env_steps_per_episode=mc["env_steps"] / n, wall_s=mc["wall_s"]),
+               splitting=dict(p=row["p_hat"], low=row["p_low"], high=row["p_high"], repeats=len(p_hats),
+                              reached=int(np.sum(p_hats > 0)), env_steps=row["env_steps"],
+                              env_steps_per_repeat=per_repeat, levels=row["levels"], stops=row["stops"]),
+               covers=row["p_low"] <= p <= row["p_high"],
+               work_plain=mc_work, work_splitting=split_work, plain_over_splitting=mc_work / split_work)
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
