@@ -37,7 +37,8 @@ def main():
     mc_work = mc["env_steps"] / n * (1 - p) / p
     split_work = per_repeat * p_hats.var(ddof=1) / p**2
     out = dict(plain=dict(p=p, low=float(low), high=float(high), hits=hits, episodes=n,
-                          env_steps=mc["env_steps"], env_steps_per_episode=mc["env_steps"] / n, wall_s=mc["wall_s"]),
+                          env_steps=mc["env_steps"], env_steps_per_episode=mc["env_steps"] / n,
+                          wall_s=mc["wall_s"]),
                splitting=dict(p=row["p_hat"], low=row["p_low"], high=row["p_high"], repeats=len(p_hats),
                               reached=int(np.sum(p_hats > 0)), env_steps=row["env_steps"],
                               env_steps_per_repeat=per_repeat, levels=row["levels"], stops=row["stops"]),
