@@ -9,7 +9,9 @@ splitting estimate with its interval, whether that interval covers the
 plain estimate, and the env-steps each spends for the same relative error:
 plain ``S (1 - p) / p`` per unit of 1 / e^2 (``S`` env-steps per episode),
 splitting ``C Var(p_hat) / p^2`` (``C`` env-steps per repeat, the variance
-that of its repeats), both at the plain ``p``.
+that of its repeats), both at the plain ``p``; and splitting's with its mean
+squared error about the plain ``p`` instead of its variance (what counts
+where its mean is off).
 """
 
 import argparse
@@ -36,6 +38,7 @@ def main():
     per_repeat = row["env_steps"] / len(p_hats)
     mc_work = mc["env_steps"] / n * (1 - p) / p
     split_work = per_repeat * p_hats.var(ddof=1) / p**2
+    split_work_mse = per_repeat * float(np.mean((p_hats - p) ** 2)) / p**2
     out = dict(plain=dict(p=p, low=float(low), high=float(high), hits=hits, episodes=n,
                           env_steps=mc["env_steps"], env_steps_per_episode=mc["env_steps"] / n,
                           wall_s=mc["wall_s"]),
@@ -43,7 +46,8 @@ def main():
                               reached=int(np.sum(p_hats > 0)), env_steps=row["env_steps"],
                               env_steps_per_repeat=per_repeat, levels=row["levels"], stops=row["stops"]),
                covers=row["p_low"] <= p <= row["p_high"],
-               work_plain=mc_work, work_splitting=split_work, plain_over_splitting=mc_work / split_work)
+               work_plain=mc_work, work_splitting=split_work, plain_over_splitting=mc_work / split_work,
+               work_splitting_mse=split_work_mse, plain_over_splitting_mse=mc_work / split_work_mse)
     print(json.dumps(out, indent=1))
 
 
