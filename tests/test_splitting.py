@@ -268,3 +268,30 @@ def test_cli_resume_and_replay(tmp_path, capsys):
     res, _ = episodes.replay(tmp_path / "failures.json", 0)
     assert res.summary["outcome_name"] == "breach" and res.summary["score"] <= 0
     assert res.frames.x_A.shape == (400, 2)
+
+
+def test_branch_cut():
+    """The first branch point at or after the first period below the level (1-based periods)."""
+    path = np.array([[5.0, 3.0, 2.0, 1.0, 1.0],
+                     [5.0, 3.0, 2.0, 1.0, 1.0],
+                     [0.5, 9.0, 9.0, 9.0, 9.0]])
+    fresh = np.array([[True, True, True, True, True],
+                      [False, False, False, True, True],
+                      [False, True, False, False, True]])
+    np.testing.assert_array_equal(ams.branch_cut(path, fresh, 2.5), [3, 4, 2])
+
+
+def test_in_lanes_pads_to_one_shape():
+    shapes = []
+
+    def fn(states, keys, cut, new_keys):
+        shapes.append(keys.shape[0])
+        n = keys.shape[0]
+        path = np.tile(np.asarray(cut, np.float32)[:, None], (1, 2))
+        return states, path, cut, states, np.ones((n, 2), bool)
+
+    keys = np.zeros((6, 2), np.uint32)
+    ext = ams.in_lanes(fn, 4, np.arange(6), keys, np.arange(6), keys)
+    assert shapes == [4, 4]
+    np.testing.assert_array_equal(ext.branch, np.arange(6))
+    np.testing.assert_array_equal(ext.path[:, 0], np.arange(6))
