@@ -266,7 +266,8 @@ def cmd_rare(args) -> int:
     report = rare(scenario, args.event, config=config, particles=args.particles, quantile=args.quantile,
                   repeats=args.repeats, max_levels=args.max_levels, floor=args.floor,
                   stop_below=args.stop_below, mc_episodes=args.mc_episodes, seed=args.seed, cell=args.cell,
-                  lanes=args.lanes, out=args.out, progress=None if args.quiet else stderr_progress)
+                  lanes=args.lanes, score=args.score, out=args.out,
+                  progress=None if args.quiet else stderr_progress)
     if args.json:
         print(json.dumps(dict(summary=report.summary, strata=report.strata)))
     else:
@@ -278,6 +279,9 @@ def _add_rare_parser(sub) -> None:
     p = sub.add_parser("rare", help="a rare failure's probability by splitting episodes (docs/rare.md)")
     p.add_argument("scenario", nargs="?", metavar="SCENARIO_OR_SPEC", help="paper, random or a scenario spec")
     p.add_argument("--event", default="breach", help="breach (default), intrusion, collision or contact")
+    p.add_argument("--score", default="distance",
+                   help="breach score: distance (default, the inward distance) or judgment (min J above 0 "
+                   "plus the distance)")
     p.add_argument("--particles", type=int, default=100, help="particles per repeat (default 100)")
     p.add_argument("--quantile", type=float, default=0.1,
                    help="share killed per level, in (0, 1) (default 0.1)")

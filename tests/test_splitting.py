@@ -239,6 +239,7 @@ def test_replay_keys():
     (["--quantile", "1.5"], "quantile"),
     (["--max-levels", "5", "--floor", "1e-7"], "cannot reach"),
     (["--set", "w_paper=0", "--set", "w_dash=1"], "no stratum can be split"),
+    (["--event", "contact", "--score", "judgment"], "score"), (["--score", "J"], "score"),
 ])
 def test_cli_refuses(argv, word, tmp_path, capsys):
     from jaxherd import cli

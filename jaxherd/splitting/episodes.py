@@ -74,8 +74,19 @@ def _rows(mask, a):
     return mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim))
 
 
-def period_score(event: str, s0: State, s1: State, config: Config, params: Params):
-    """The score of the period from ``s0`` to ``s1`` (one episode) for ``event`` (static)."""
+SCORES = ("distance", "judgment")
+"""Breach scores: the inward distance alone, or the judgment function's running minimum
+above 0 plus the inward distance (:func:`period_score`)."""
+
+
+def period_score(event: str, s0: State, s1: State, config: Config, params: Params, score: str = "distance"):
+    """The score of the period from ``s0`` to ``s1`` (one episode) for ``event`` (static).
+
+    ``score`` (static, breach only): ``"distance"``, the inward distance;
+    ``"judgment"``, ``max(State.min_J, 0)`` plus the inward distance, which
+    orders paths by the reach-avoid game (J > 0: the defender wins its edge,
+    Theorem 1) until some J is negative, and by the distance from there.
+    """
     dtype = s1.x_A.dtype
     ended = s0.alive & ~s1.alive
     t0 = s0.step.astype(dtype) * config.dt
@@ -86,6 +97,8 @@ def period_score(event: str, s0: State, s1: State, config: Config, params: Param
         c_F = s0.c_F + frac * (s1.c_F - s0.c_F)
         _, n_out = geometry.edge_frames(config.N, dtype)
         inside = geometry.polygon_inner_distance(x_A, geometry.beacons(c_F, dsn.eps_B, config.N), n_out)
+        if score == "judgment":
+            inside = inside + jnp.maximum(s1.min_J, 0.0)
         value = jnp.where(s1.stage == ESCORT, inside, jnp.inf)
     elif event == "intrusion":
         value = numerics.safe_norm(x_A - s1.x_P) - s1.r_P
@@ -96,8 +109,9 @@ def period_score(event: str, s0: State, s1: State, config: Config, params: Param
     return jnp.where(s1.outcome == EVENTS[event], jnp.minimum(value, 0.0), jnp.maximum(value, TINY))
 
 
-@partial(jax.jit, static_argnames=("config", "event"))
-def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Config, event: str):
+@partial(jax.jit, static_argnames=("config", "event", "score"))
+def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Config, event: str,
+                 score: str = "distance"):
     """:meth:`jaxherd.splitting.ams.System.extend` of episodes on ``n`` lanes (``params`` shared).
 
     As :func:`jaxherd.batch.run_batch` steps an episode: the whole step while
@@ -119,7 +133,7 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
 
     def phase(carry, escort_only: bool):
         vstep = jax.vmap(lambda k, s: sim.step(k, s, config, params, escort_only=escort_only))
-        vscore = jax.vmap(lambda a, b: period_score(event, a, b, config, params))
+        vscore = jax.vmap(lambda a, b: period_score(event, a, b, config, params, score))
 
         def active_of(s):
             return s.alive if escort_only else s.alive & (s.stage == CAPTURE)
@@ -152,11 +166,14 @@ class Episodes:
     """
 
     def __init__(self, scenario: str, config: Config, params: Params, event: str, seed: int = 0,
-                 cell: int = 0, lanes: int | None = None):
+                 cell: int = 0, lanes: int | None = None, score: str = "distance"):
         if event not in EVENTS:
             raise ConfigError(f"event: must be one of {', '.join(EVENTS)}, got {event!r}")
+        if score not in SCORES or (score != "distance" and event != "breach"):
+            raise ConfigError(f"score: must be one of {', '.join(SCORES)} (judgment: breach only), "
+                              f"got {score!r} for {event}")
         self.scenario, self.config, self.params, self.event = scenario, config, params, event
-        self.seed, self.cell = seed, cell
+        self.seed, self.cell, self.score = seed, cell, score
         self.lanes = batch.resolve_lanes(lanes)
         self.horizon = config.horizon
 
@@ -167,7 +184,7 @@ class Episodes:
 
     def extend(self, states, keys, cut, new_keys) -> ams.Extension:
         def run(states, keys, cut, new_keys):
-            return extend_lanes(states, keys, cut, new_keys, self.params, self.config, self.event)
+            return extend_lanes(states, keys, cut, new_keys, self.params, self.config, self.event, self.score)
         return ams.in_lanes(run, self.lanes, states, keys, cut, new_keys)
 
 
@@ -304,7 +321,8 @@ def replay(path, index: int = 0):
     config = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()})
     resolved = scenarios.Scenario.resolve(run["scenario"], run["overrides"], config.dt)
     params = stratum_params(resolved.params(), p["strategy"])
-    system = Episodes(resolved.name, config, params, run["event"], run["seed"], run["cell"], run["lanes"])
+    system = Episodes(resolved.name, config, params, run["event"], run["seed"], run["cell"], run["lanes"],
+                      run.get("score", "distance"))
     ext = replay_state(system, p["root"], p["branches"])
     root_key = np.asarray(jax.random.key_data(batch.episode_key(run["seed"], run["cell"], p["root"])))
     schedule = replay_keys(root_key, p["branches"], config.horizon)
@@ -319,5 +337,5 @@ def replay(path, index: int = 0):
     return result, config
 
 
-__all__ = ["EVENTS", "SPLITTABLE", "Episodes", "Stratum", "extend_lanes", "load_failures", "monte_carlo",
-           "period_score", "replay", "replay_keys", "replay_state", "strata", "stratum_params"]
+__all__ = ["EVENTS", "SCORES", "SPLITTABLE", "Episodes", "Stratum", "extend_lanes", "load_failures",
+           "monte_carlo", "period_score", "replay", "replay_keys", "replay_state", "strata", "stratum_params"]

@@ -43,10 +43,14 @@ class RareReport(NamedTuple):
         return out
 
 
-def _identity(resolved, config: Config, event, settings: ams.AMSSettings, mc_episodes, seed, cell, lanes):
-    return dict(scenario=resolved.name, overrides=resolved.overrides, config=dataclasses.asdict(config),
-                event=event, settings=dataclasses.asdict(settings), mc_episodes=mc_episodes, seed=seed,
-                cell=cell, lanes=lanes)
+def _identity(resolved, config: Config, event, score, settings: ams.AMSSettings, mc_episodes, seed, cell,
+              lanes):
+    run = dict(scenario=resolved.name, overrides=resolved.overrides, config=dataclasses.asdict(config),
+               event=event, settings=dataclasses.asdict(settings), mc_episodes=mc_episodes, seed=seed,
+               cell=cell, lanes=lanes)
+    if score != "distance":  # the runs before the option existed stay resumable
+        run["score"] = score
+    return run
 
 
 def _claim(out: Path, run: dict) -> None:
@@ -73,8 +77,8 @@ def _split_row(combined: dict, settings: ams.AMSSettings) -> dict:
 def rare(scenario="paper", event: str = "breach", *, config: Config | None = None, particles: int = 100,
          quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
          stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
-         lanes: int | None = None, out=None, progress: Callable[[str], None] | None = None,
-         **overrides) -> RareReport:
+         lanes: int | None = None, score: str = "distance", out=None,
+         progress: Callable[[str], None] | None = None, **overrides) -> RareReport:
     """The probability that an episode of a cell ends by ``event``, by splitting.
 
     The cell is stratified by its drawn strategy (weights known): ``paper``
@@ -95,6 +99,7 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
       seed, cell: root particle ``i`` is episode ``(seed, cell, i)``
         (:func:`jaxherd.batch.episode_key`).
       lanes: episodes stepped together (None: :func:`jaxherd.batch.default_lanes`).
+      score: the breach score, one of :data:`jaxherd.splitting.episodes.SCORES`.
       out: a directory: checkpoints after every level, ``summary.json`` and
         ``failures.json``; a rerun with the same settings resumes (finished
         repeats are read back) and gives the same bits.
@@ -117,7 +122,10 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     params = resolved.params()
     cell_strata = episodes.strata(params)
     lanes = batch.resolve_lanes(lanes)
-    run = _identity(resolved, config, event, settings, mc_episodes, seed, cell, lanes)
+    if score not in episodes.SCORES or (score != "distance" and event != "breach"):
+        raise ConfigError(f"score: must be one of {', '.join(episodes.SCORES)} (judgment: breach only), "
+                          f"got {score!r} for {event}")
+    run = _identity(resolved, config, event, score, settings, mc_episodes, seed, cell, lanes)
     out = None if out is None else Path(out)
     if out is not None:
         _claim(out, run)
@@ -126,7 +134,7 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
         sp = episodes.stratum_params(params, st.strategy)
         row = dict(strategy=st.strategy, weight=st.weight, method=st.method)
         if st.method == "splitting":
-            system = episodes.Episodes(resolved.name, config, sp, event, seed, cell, lanes)
+            system = episodes.Episodes(resolved.name, config, sp, event, seed, cell, lanes, score)
             say = None if progress is None else (lambda line, s=st.strategy: progress(f"{s}: {line}"))
             combined, reps = ams.estimate(system, settings, None if out is None else out / "checkpoints",
                                           say, tag=f"{st.strategy}_")
