@@ -11,15 +11,21 @@ plain ``S (1 - p) / p`` per unit of 1 / e^2 (``S`` env-steps per episode),
 splitting ``C Var(p_hat) / p^2`` (``C`` env-steps per repeat, the variance
 that of its repeats), both at the plain ``p``; and splitting's with its mean
 squared error about the plain ``p`` instead of its variance (what counts
-where its mean is off).
+where its mean is off). From the checkpoints: the most particles one level
+killed in each repeat, and how many final particles of the extinct repeats
+were branched at the end of a parent that had ended by contact (their
+branch state has ended so).
 """
 
 import argparse
+import glob
 import json
+import pickle
 
 import numpy as np
 
 from jaxherd.stats import wilson_interval
+from jaxherd.types import OUTCOMES
 
 
 def main():
@@ -48,6 +54,15 @@ def main():
                covers=row["p_low"] <= p <= row["p_high"],
                work_plain=mc_work, work_splitting=split_work, plain_over_splitting=mc_work / split_work,
                work_splitting_mse=split_work_mse, plain_over_splitting_mse=mc_work / split_work_mse)
+    largest, dead_copies, extinct_particles = [], 0, 0
+    for path in sorted(glob.glob(f"{args.split}/checkpoints/*_repeat*.pkl")):
+        with open(path, "rb") as f:
+            run = pickle.load(f)
+        largest.append(max(run.killed, default=0))
+        if run.stop == "extinct":
+            extinct_particles += len(run.root)
+            dead_copies += int(np.sum(np.asarray(run.states.outcome) == OUTCOMES.index("contact")))
+    out.update(largest_kill=largest, extinct_particles=extinct_particles, branched_at_a_contact=dead_copies)
     print(json.dumps(out, indent=1))
 
 

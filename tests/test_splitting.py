@@ -168,8 +168,11 @@ def breachy():
     from jaxherd import scenarios
 
     params = scenarios.Scenario.resolve("paper", BREACHY, 0.2).params()
-    return {event: episodes.Episodes("paper", BREACHY_CONFIG, params, event, seed=1, lanes=16)
-            for event in ("breach", "contact")}
+    systems = {event: episodes.Episodes("paper", BREACHY_CONFIG, params, event, seed=1, lanes=16)
+               for event in ("breach", "contact")}
+    systems["judgment"] = episodes.Episodes("paper", BREACHY_CONFIG, params, "breach", seed=1, lanes=16,
+                                            score="judgment")
+    return systems
 
 
 @pytest.mark.slow
@@ -179,7 +182,7 @@ def test_episode_scores_mark_their_event(breachy):
     from jaxherd import batch
 
     n = 32
-    for event, code in (("breach", BREACH), ("contact", CONTACT)):
+    for event, code in (("breach", BREACH), ("contact", CONTACT), ("judgment", BREACH)):
         system = breachy[event]
         states, keys = system.roots(np.arange(n))
         ext = system.extend(states, keys, np.zeros(n, np.int32), keys)
@@ -187,7 +190,7 @@ def test_episode_scores_mark_their_event(breachy):
         np.testing.assert_array_equal(ext.path.min(axis=1) <= 0, outcome == code)
         np.testing.assert_array_equal(ext.steps, ext.final.step)
         assert np.all(np.isinf(ext.path[np.arange(n), ext.steps]))  # nothing after the end
-    assert 0 < np.sum(outcome == BREACH) < n and np.sum(outcome == CONTACT) > 0
+        assert 0 < np.sum(outcome == BREACH) < n and np.sum(outcome == CONTACT) > 0
     ref = batch.run_batch(batch.episode_keys(1, 0, np.arange(n)), BREACHY_CONFIG,
                           batch.broadcast_params(system.params, n), "paper")
     np.testing.assert_array_equal(np.asarray(ref.outcome), outcome)
