@@ -269,6 +269,10 @@ def test_cli_resume_and_replay(tmp_path, capsys):
     assert json.loads((tmp_path / "summary.json").read_text()) == first
     assert cli.main([*argv[:-2], "--repeats", "3", "--out", str(tmp_path)]) == 2
     assert "other settings" in capsys.readouterr().err
+    again = tmp_path / "again"  # a fresh run of the same seed: the same bits
+    assert cli.main([*argv[:-2], "--out", str(again), "--quiet"]) == 0
+    assert json.loads((again / "summary.json").read_text())["strata"] == first["strata"]
+    assert (again / "failures.json").read_text() == (tmp_path / "failures.json").read_text()
     res, _ = episodes.replay(tmp_path / "failures.json", 0)
     assert res.summary["outcome_name"] == "breach" and res.summary["score"] <= 0
     assert res.frames.x_A.shape == (400, 2)
