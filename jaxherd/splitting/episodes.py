@@ -155,7 +155,26 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
 
     carry = (states, states, path0, fresh0, jnp.zeros(n, jnp.int32))
     final, saved, path, fresh, steps = phase(phase(carry, False), True)
-    return saved, path, steps, final, fresh
+    return saved, without_last_segment(path, fresh, states.step, final, event), steps, final, fresh
+
+
+def without_last_segment(path, fresh, start, final: State, event: str):
+    """``path [n, horizon]`` with +inf over the last segment of every episode that ended
+    by an outcome other than ``event`` (static): the periods after its last branch point
+    (``fresh [n, horizon]``) before its end, or after ``start [n]`` (the period the
+    lanes started from, a branch point) where it has none in between.
+
+    Such a segment's path is fixed at its start (no draw inside it), so its
+    values cannot guide a branching (a clone branched in it would repeat it);
+    scoring it +inf keeps the running score a function of the chain observed at
+    its branch points, and the event still the running score ``<= 0``.
+    """
+    t = jnp.arange(path.shape[1])[None]
+    end = final.step[:, None]
+    inner = fresh & (t >= start[:, None]) & (t < end - 1)
+    seg = jnp.max(jnp.where(inner, t + 1, start[:, None]), axis=1, keepdims=True)
+    other = (~final.alive & (final.outcome != EVENTS[event]))[:, None]
+    return jnp.where(other & (t >= seg) & (t < end), jnp.inf, path)
 
 
 class Episodes:

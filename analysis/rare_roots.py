@@ -1,0 +1,60 @@
+"""The root particles of a splitting run beside plain Monte-Carlo on the same episodes (docs/rare.md).
+
+    python analysis/rare_roots.py --episodes 2048 --dt 0.1 --set beacon_speed=1.975 --set K_p=1.25
+
+Runs root episodes ``(seed, cell, 0 .. n-1)`` through the splitting program
+(:class:`jaxherd.splitting.episodes.Episodes`, the breach score) and the
+same episodes through :func:`jaxherd.batch.run_cell`, and prints: whether
+the outcomes and lengths agree episode by episode (``run_cell`` runs the
+step specialised to the cell's one strategy, whose rounding differs), the outcome shares, and
+for the episodes that end by contact, how many keep a finite breach score
+once their last heading segment scores +inf, and that segment's mean length.
+"""
+
+import argparse
+import json
+
+import numpy as np
+
+from jaxherd import batch, scenarios
+from jaxherd.splitting import episodes
+from jaxherd.types import CONTACT, OUTCOMES, Config
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=2048)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--dt", type=float, default=0.1)
+    ap.add_argument("--horizon", type=int, default=2000)
+    ap.add_argument("--lanes", type=int, default=64)
+    ap.add_argument("--set", action="append", default=[])
+    args = ap.parse_args()
+    overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
+    resolved = scenarios.Scenario.resolve("paper", overrides, args.dt)
+    config = Config(dt=args.dt, horizon=args.horizon)
+    params = episodes.stratum_params(resolved.params(), "paper")
+    n = args.episodes
+    system = episodes.Episodes(resolved.name, config, params, "breach", args.seed, 0, args.lanes)
+    states, keys = system.roots(np.arange(n))
+    ext = system.extend(states, keys, np.zeros(n, np.int32), keys)
+    ref = batch.run_cell(resolved.name, config, resolved.params(), n, seed=args.seed, cell=0, chunk=n)
+    outcome = np.asarray(ext.final.outcome)
+    share = {name: int(np.sum(outcome == i)) for i, name in enumerate(OUTCOMES)}
+    ref_share = {name: int(np.sum(ref["outcome"] == i)) for i, name in enumerate(OUTCOMES)}
+    print("episodes with another outcome:", int(np.sum(outcome != ref["outcome"])),
+          "another length:", int(np.sum(ext.final.step != ref["steps"])))
+    print("roots:", share)
+    print("run_cell:", ref_share)
+    t = np.arange(config.horizon)[None]
+    end = ext.final.step[:, None]
+    inner = ext.fresh & (t < end - 1)
+    seg = np.max(np.where(inner, t + 1, 0), axis=1)
+    contact = np.flatnonzero(outcome == CONTACT)
+    finite = np.isfinite(ext.path[contact].min(axis=1))
+    print(f"contact episodes: {contact.size}; finite score without their last segment: {int(finite.sum())}; "
+          f"last segment mean length {np.mean(ext.final.step[contact] - seg[contact]):.1f} periods")
+
+
+if __name__ == "__main__":
+    main()
