@@ -191,6 +191,10 @@ def test_episode_scores_mark_their_event(breachy):
         np.testing.assert_array_equal(ext.steps, ext.final.step)
         assert np.all(np.isinf(ext.path[np.arange(n), ext.steps]))  # nothing after the end
         assert 0 < np.sum(outcome == BREACH) < n and np.sum(outcome == CONTACT) > 0
+        # The last period of an episode that ended by another outcome scores +inf (its last
+        # segment does), that of one that ended by it a finite value <= 0.
+        last = ext.path[np.arange(n), ext.steps - 1]
+        np.testing.assert_array_equal(np.isinf(last), outcome != code)
     ref = batch.run_batch(batch.episode_keys(1, 0, np.arange(n)), BREACHY_CONFIG,
                           batch.broadcast_params(system.params, n), "paper")
     np.testing.assert_array_equal(np.asarray(ref.outcome), outcome)
@@ -287,6 +291,27 @@ def test_branch_cut():
                       [False, False, False, True, True],
                       [False, True, False, False, True]])
     np.testing.assert_array_equal(ams.branch_cut(path, fresh, 2.5), [3, 4, 2])
+
+
+def test_without_last_segment():
+    """By hand: the periods after the last branch point before the end score +inf where the
+    episode ended by another outcome; a breach, a live lane and an empty stretch keep theirs."""
+    from collections import namedtuple
+
+    Final = namedtuple("Final", "step alive outcome")
+    path = np.arange(1.0, 7.0)[None].repeat(5, axis=0)
+    fresh = np.array([[False, True, False, False, True, False]] * 5)
+    fresh[np.arange(5), [4, 4, 5, 4, 2]] = True  # each lane's last stepped period ends it
+    start = np.array([0, 0, 0, 3, 2])
+    final = Final(step=np.array([5, 5, 6, 5, 2]), alive=np.array([False, False, True, False, False]),
+                  outcome=np.array([CONTACT, BREACH, -1, CONTACT, CONTACT]))
+    out = np.asarray(episodes.without_last_segment(path, fresh, start, final, "breach"))
+    inf = np.inf
+    np.testing.assert_array_equal(out, [[1, 2, inf, inf, inf, 6],  # last branch point after period 2
+                                        [1, 2, 3, 4, 5, 6],  # ended by the event
+                                        [1, 2, 3, 4, 5, 6],  # still running
+                                        [1, 2, 3, inf, inf, 6],  # no branch point after its start (3)
+                                        [1, 2, 3, 4, 5, 6]])  # started at its end: stepped nothing
 
 
 def test_in_lanes_pads_to_one_shape():
