@@ -157,22 +157,28 @@ def test_toy_coverage(walk):
     assert np.mean(means) == pytest.approx(p, rel=0.1)
 
 
-# Episodes: a breach-heavy cell (coarse dt, fast beacons) keeps these small.
+# Episodes: a breach-heavy cell (coarse dt, fast beacons) keeps these small; every program
+# below is compiled once for the session (one lane count, one particle count).
 
 BREACHY = dict(beacon_speed=3.0)
 BREACHY_CONFIG = Config(dt=0.2, horizon=400)
+LANES = 16
 
 
 @pytest.fixture(scope="session")
 def breachy():
+    """The cell's systems by name and their first LANES root episodes, each run to its end."""
     from jaxherd import scenarios
 
     params = scenarios.Scenario.resolve("paper", BREACHY, 0.2).params()
-    systems = {event: episodes.Episodes("paper", BREACHY_CONFIG, params, event, seed=1, lanes=16)
+    systems = {event: episodes.Episodes("paper", BREACHY_CONFIG, params, event, seed=1, lanes=LANES)
                for event in ("breach", "contact")}
-    systems["judgment"] = episodes.Episodes("paper", BREACHY_CONFIG, params, "breach", seed=1, lanes=16,
+    systems["judgment"] = episodes.Episodes("paper", BREACHY_CONFIG, params, "breach", seed=1, lanes=LANES,
                                             score="judgment")
-    return systems
+    states, keys = systems["breach"].roots(np.arange(LANES))
+    zero = np.zeros(LANES, np.int32)
+    roots = {name: system.extend(states, keys, zero, keys) for name, system in systems.items()}
+    return systems, states, keys, roots
 
 
 @pytest.mark.slow
@@ -181,11 +187,10 @@ def test_episode_scores_mark_their_event(breachy):
     splitting program steps the episodes as run_batch does."""
     from jaxherd import batch
 
-    n = 32
-    for event, code in (("breach", BREACH), ("contact", CONTACT), ("judgment", BREACH)):
-        system = breachy[event]
-        states, keys = system.roots(np.arange(n))
-        ext = system.extend(states, keys, np.zeros(n, np.int32), keys)
+    systems, _, _, roots = breachy
+    n = LANES
+    for name, code in (("breach", BREACH), ("contact", CONTACT), ("judgment", BREACH)):
+        ext = roots[name]
         outcome = ext.final.outcome
         np.testing.assert_array_equal(ext.path.min(axis=1) <= 0, outcome == code)
         np.testing.assert_array_equal(ext.steps, ext.final.step)
@@ -196,7 +201,7 @@ def test_episode_scores_mark_their_event(breachy):
         last = ext.path[np.arange(n), ext.steps - 1]
         np.testing.assert_array_equal(np.isinf(last), outcome != code)
     ref = batch.run_batch(batch.episode_keys(1, 0, np.arange(n)), BREACHY_CONFIG,
-                          batch.broadcast_params(system.params, n), "paper")
+                          batch.broadcast_params(systems["breach"].params, n), "paper", lanes=LANES)
     np.testing.assert_array_equal(np.asarray(ref.outcome), outcome)
     np.testing.assert_array_equal(np.asarray(ref.steps), ext.final.step)
 
@@ -205,10 +210,8 @@ def test_episode_scores_mark_their_event(breachy):
 def test_episode_branching(breachy):
     """A branch state continued with the same key reproduces the path bit for bit; a fresh key
     changes the future of some lanes but never the past."""
-    system = breachy["breach"]
-    n = 16
-    states, keys = system.roots(np.arange(n))
-    ext = system.extend(states, keys, np.zeros(n, np.int32), keys)
+    systems, states, keys, roots = breachy
+    system, ext = systems["breach"], roots["breach"]
     cut = np.maximum(ext.steps // 2, 1).astype(np.int32)
     half = system.extend(states, keys, cut, keys)
     np.testing.assert_array_equal(half.path, ext.path)
@@ -257,15 +260,16 @@ def test_cli_refuses(argv, word, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_cli_resume_and_replay(tmp_path, capsys):
+def test_cli_resume_and_replay(breachy, tmp_path, capsys):
     """A run, then the same command on the same DIR: every repeat read back, the same summary;
     a failing particle replays to its event."""
     import json
 
     from jaxherd import cli
 
-    argv = ["rare", "paper", "--dt", "0.2", "--horizon", "400", "--set", "beacon_speed=3", "--particles", "8",
-            "--quantile", "0.25", "--repeats", "2", "--lanes", "16", "--seed", "1", "--out", str(tmp_path)]
+    argv = ["rare", "paper", "--dt", "0.2", "--horizon", "400", "--set", "beacon_speed=3", "--particles",
+            str(LANES), "--quantile", "0.25", "--repeats", "2", "--lanes", str(LANES), "--seed", "1",
+            "--out", str(tmp_path)]
     assert cli.main(argv) == 0
     first = json.loads((tmp_path / "summary.json").read_text())
     assert "repeat 0" in capsys.readouterr().err or first["strata"][0]["levels"] == 0
