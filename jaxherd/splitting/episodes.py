@@ -16,7 +16,10 @@ In the period that ends an episode the attacker and the fence are taken at
 the instant it ended (``State.event_time``), so a contact that ends the
 episode before the attacker crosses the fence does not score as a breach.
 The outcome decides the sign: a period that ends the episode by the event
-scores ``min(value, 0)``, every other period ``max(value, 1e-6)``.
+scores ``min(value, 0)``, every other period ``max(value, 1e-6)``; the last
+heading segment of an episode that ends by another outcome scores +inf
+(:func:`without_last_segment`: its path is fixed at its start, so it cannot
+guide a branching).
 
 **Strata.** The only randomness after the reset is the attacker's heading
 segments (counter-based draws from the episode key, :mod:`jaxherd.attackers`),
@@ -357,4 +360,5 @@ def replay(path, index: int = 0):
 
 
 __all__ = ["EVENTS", "SCORES", "SPLITTABLE", "Episodes", "Stratum", "extend_lanes", "load_failures",
-           "monte_carlo", "period_score", "replay", "replay_keys", "replay_state", "strata", "stratum_params"]
+           "monte_carlo", "period_score", "replay", "replay_keys", "replay_state", "strata", "stratum_params",
+           "without_last_segment"]

@@ -50,6 +50,8 @@ def _identity(resolved, config: Config, event, score, settings: ams.AMSSettings,
                cell=cell, lanes=lanes)
     if score != "distance":  # the runs before the option existed stay resumable
         run["score"] = score
+    # The runs before a last segment ending otherwise scored +inf are not resumed under it.
+    run["last_segment"] = "inf"
     return run
 
 
