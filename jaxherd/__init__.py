@@ -10,7 +10,7 @@ Each name is imported from its module on first use (``import jaxherd``
 alone loads neither JAX nor pandas): ``jaxherd.simulate is jaxherd.batch.simulate``.
 """
 
-import importlib
+from jaxherd.lazy import lazy_names
 
 __version__ = "0.1.0"
 
@@ -30,19 +30,6 @@ _API = {
     "jaxherd.adversary": ("AttackConfig", "attack", "attack_design", "load_attack", "save_attack"),
     "jaxherd.splitting": ("rare", "replay_failure"),
 }
-_MODULE_OF = {name: module for module, names in _API.items() for name in names}
+_MODULE_OF, __getattr__, __dir__ = lazy_names(__name__, _API)
 
 __all__ = sorted(_MODULE_OF)
-
-
-def __getattr__(name):
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module 'jaxherd' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__():
-    return sorted([*globals(), *__all__])

@@ -52,7 +52,7 @@ The statistics (:func:`wilson_interval`, pooling of cells) are
 :mod:`jaxherd.stats`, shared with the plots.
 """
 
-import importlib
+from jaxherd.lazy import lazy_names
 
 _API = {
     "jaxherd.stats": ("Z95", "wilson_interval"),
@@ -69,9 +69,9 @@ _API = {
     "jaxherd.sweep.tables": ("ADVERSARY_COLUMNS", "CELL_ONLY", "SUMMARY_COLUMNS", "adversary_columns",
                              "cells_table", "episode_rows"),
 }
-_MODULE_OF = {name: module for module, names in _API.items() for name in names}
 _SUBMODULES = ("adaptive", "compare", "directory", "estimate", "execute", "plan", "progress", "reproduce",
                "run", "tables")
+_MODULE_OF, __getattr__, __dir__ = lazy_names(__name__, _API, _SUBMODULES)
 
 __all__ = [
     "ADVERSARY_COLUMNS", "CALIBRATION_HORIZON", "CELL_ONLY", "COMPARE_COLUMNS", "LOCK_NAME",
@@ -82,19 +82,3 @@ __all__ = [
     "strategy_label", "wilson_interval", "worst_case_episodes", "write_chunk",
 ]
 
-
-def __getattr__(name):
-    # Each name is imported from its module on first use, like jaxherd's own: importing one
-    # module of the package (jaxherd.executors imports jaxherd.sweep.execute) runs no other.
-    if name in _SUBMODULES:
-        return importlib.import_module(f"{__name__}.{name}")
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__():
-    return sorted([*globals(), *__all__])
