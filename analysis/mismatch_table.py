@@ -1,7 +1,9 @@
-"""The model-mismatch findings table of docs/findings.md, from the five sweep directories.
+"""The model-mismatch findings tables of docs/findings.md, from the nine sweep directories.
 
     for s in speed noise delay inertia; do jaxherd sweep sweeps/mismatch_$s.toml --out runs/mismatch_$s; done
     jaxherd sweep sweeps/mismatch.toml --out runs/mismatch
+    for s in "" _accel _speed _alpha; do
+        jaxherd sweep sweeps/mismatch_margin$s.toml --out runs/mismatch_margin$s; done
     python analysis/mismatch_table.py runs
 
 prints one markdown table per sweep: each cell's design, its mismatch, success with its 95 %
@@ -17,7 +19,9 @@ import pandas as pd
 
 SWEEPS = (("mismatch_speed", ["att_speed"]), ("mismatch_noise", ["sense_sigma", "estimator"]),
           ("mismatch_delay", ["delay"]), ("mismatch_inertia", ["accel_max"]),
-          ("mismatch", ["sense_sigma", "delay"]))
+          ("mismatch", ["sense_sigma", "delay"]), ("mismatch_margin", ["K_p", "delay"]),
+          ("mismatch_margin_accel", ["K_p", "accel_max"]), ("mismatch_margin_speed", ["K_p", "att_speed"]),
+          ("mismatch_margin_alpha", ["K_p", "delay"]))
 RATES = ("breach_rate", "contact_rate", "collision_rate", "intrusion_rate", "timeout_rate")
 
 
