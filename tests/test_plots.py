@@ -269,6 +269,33 @@ def test_snapshot_instants_span_the_escort(episode):
     assert np.all(tr.stage[ks] == 1)
 
 
+def test_the_trajectory_dots_the_measured_positions_under_noise(episode, tmp_path, monkeypatch):
+    """``jaxherd run --plot`` under noise: one dotted line per agent and panel beside the true
+    paths, and a legend entry; none without noise (the episode's frames, measured positions
+    put beside them by hand: no noisy episode is compiled)."""
+    config, res = episode
+    drawn = []
+    monkeypatch.setattr(figures.plt, "close", drawn.append)  # keep the figure; close_figures closes it
+    offset = np.float32(0.05)
+    noisy = res.frames._replace(x_A_measured=res.frames.x_A + offset, x_D_measured=res.frames.x_D - offset)
+    for frames in (res.frames, noisy):
+        figures.plot_trajectory(frames, res.obstacles, res.params, config, tmp_path / "ep.png")
+
+    def dots(ax):  # dotted lines (the escort panel also dots its formation snapshots, after the paths)
+        return [ln for ln in ax.lines if ln.get_marker() == "." and ln.get_linestyle() == "None"]
+
+    measured = np.concatenate([np.asarray(noisy.x_A_measured)[:, None], np.asarray(noisy.x_D_measured)], 1)
+    clean, dotted = drawn
+    for ax, ax_noisy in zip(clean.axes, dotted.axes, strict=True):  # the capture and the escort panel
+        assert len(dots(ax_noisy)) - len(dots(ax)) == config.N + 1
+        added = np.stack([ln.get_xydata() for ln in dots(ax_noisy)[:config.N + 1]], axis=1)  # [k, N + 1, 2]
+        start = int(np.argmin(np.linalg.norm(measured[:, 0] - added[0, 0], axis=-1)))
+        assert len(added) > 1
+        np.testing.assert_allclose(added, measured[start:start + len(added)], atol=1e-6)
+    for fig, want in ((clean, False), (dotted, True)):
+        assert ("measured positions" in [t.get_text() for t in fig.legends[0].get_texts()]) == want
+
+
 @pytest.mark.slow
 def test_paper_figures_writes_six_files(episode, tmp_path):
     config, res = episode
