@@ -19,7 +19,7 @@ question of what could produce the rise:
 - ``feedforward``: without noise, the game layer's attacker-velocity feed-forward (the
   finite difference of the delayed attacker position) scaled by 0.5 or 0 (an experiment:
   :func:`jaxherd.escort.game_layer` replaced here by one handed ``c (x_A - xA_prev) / dt``),
-  at delay 3 and, for c = 0, at delay 0.
+  at delay 3 and, for c = 0, at delay 0 and at delay 3 with noise.
 
 Each distinct program compiles once; the ``channel`` rows are compiled between two
 ``jax.clear_caches()``, so the patched function is traced into them alone.
@@ -107,11 +107,11 @@ def experiments(episodes: int, groups):
                                                                      delay=3.0)
         jax.clear_caches()
     if "feedforward" in groups:
-        for c, d in ((0.5, 3.0), (0.0, 3.0), (0.0, 0.0)):
+        for c, d, sigma in ((0.5, 3.0, 0.0), (0.0, 3.0, 0.0), (0.0, 0.0, 0.0), (0.0, 3.0, 0.05)):
             jax.clear_caches()
             with mock.patch.object(escort, "game_layer", scaled_feedforward(c)):
-                yield f"delay {d:g}, sigma 0, feed-forward x {c:g}", cell(delayed, episodes, sense_sigma=0.0,
-                                                                         delay=d)
+                yield f"delay {d:g}, sigma {sigma:g}, feed-forward x {c:g}", cell(
+                    delayed, episodes, sense_sigma=sigma, delay=d)
         jax.clear_caches()
 
 
