@@ -16,13 +16,13 @@ question of what could produce the rise:
 - ``dt``: the same delays in seconds at dt = 0.025 s (6, 8 and 10 periods: 0.15, 0.2 and
   0.25 s), with and without noise, over the same 200 s horizon;
 - ``nodelay``: the same noise without delay (what noise does alone);
-- ``feedforward``: without noise, the game layer's attacker-velocity feed-forward (the
-  finite difference of the delayed attacker position) scaled by 0.5 or 0 (an experiment:
-  :func:`jaxherd.escort.game_layer` replaced here by one handed ``c (x_A - xA_prev) / dt``),
-  at delay 3 and, for c = 0, at delay 0 and at delay 3 with noise.
+- ``feedforward``: the game layer's attacker-velocity feed-forward (the finite difference
+  of the delayed attacker position) scaled by c = 0.5 or 0 (an experiment:
+  :func:`jaxherd.escort.game_layer` replaced here by one handed ``c (x_A - xA_prev) / dt``):
+  without noise at delay 3, c = 0 also at delay 0 and with sigma 0.05 at delay 3.
 
-Each distinct program compiles once; the ``channel`` rows are compiled between two
-``jax.clear_caches()``, so the patched function is traced into them alone.
+Each distinct program compiles once; the ``channel`` and ``feedforward`` rows each between
+two ``jax.clear_caches()``, so a patched function is traced into its own rows alone.
 """
 
 import argparse
