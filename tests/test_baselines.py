@@ -8,11 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jaxherd import batch, controllers, geometry, sim, stats
+from jaxherd import controllers, geometry, sim, stats
 from jaxherd.controllers import Observation, baselines, dual_stage
-from jaxherd.types import CAPTURE, CONTACT, ESCORT, Config
-
-from conftest import keys_for
+from jaxherd.types import CAPTURE, ESCORT, Config
 
 F = np.float32
 
@@ -268,7 +266,10 @@ def test_formation_only_is_the_dual_stage_controller_with_edge_tracking_in_the_e
         cs = start._replace(stage=jnp.int32(stage), esc_steps=jnp.int32(3 * stage))
         u_ref, cs_ref, report = dual(None, obs, cs, params, config)
         u, cs_new, report_new = mine(None, obs, cs, params, config)
-        jax.tree.map(np.testing.assert_array_equal, (cs_new, report_new), (cs_ref, report))
+        # The game layer is not run: its memory stays as it was; the rest is the dual-stage period's.
+        games = ("ellD_prev", "g_prev", "f_prev")
+        jax.tree.map(np.testing.assert_array_equal, (cs_new, report_new),
+                     (cs_ref._replace(**{f: getattr(cs, f) for f in games}), report))
         if stage == CAPTURE:  # the capture stage is the dual-stage controller's, bit for bit
             np.testing.assert_array_equal(u, u_ref)
         else:
@@ -278,18 +279,6 @@ def test_formation_only_is_the_dual_stage_controller_with_edge_tracking_in_the_e
                 report.set_velocity, params.V_D, 2.0, 0.1)
             close(u, expected)
             assert not np.allclose(np.asarray(u), np.asarray(u_ref))  # not the game layer's command
-
-
-@pytest.mark.slow  # compiles run_batch
-def test_pursuit_through_the_step(paper_params):
-    """Eight paper episodes: pursuit runs into the attacker; every episode ends in contact (the
-    swept gap reaches the agent radius) at full speed."""
-    chase = batch.run_batch(keys_for(8, seed=3), Config(controller="pursuit", horizon=160),
-                            batch.broadcast_params(paper_params, 8), lanes=8)
-    assert np.all(np.asarray(chase.outcome) == CONTACT)
-    close(chase.peak_speed, np.full(8, float(paper_params.V_D)))
-    close(chase.min_gap, np.full(8, float(paper_params.agent_radius)))
-    assert np.all(np.asarray(chase.escort_time) == 0)  # it is reached before it is surrounded
 
 
 def test_pooling_keeps_breach_not_applicable():

@@ -69,13 +69,19 @@ def init(key, obs: Observation, params: Params, config: Config) -> DualStageStat
 
 
 def act(key, obs: Observation, cs: DualStageState, params: Params, config: Config,
-        escort_only: bool = False):
+        escort_only: bool = False, escort_law=None):
     """One control period of the dual-stage controller.
 
     ``escort_only`` (static) leaves out the capture stage's work (event test,
     assignment, capture-complete test, tracking), for a state in the escort
     stage: the same controller at about half the cost, equal to the whole step
     up to rounding in the last bits (XLA fuses the two programs differently).
+
+    ``escort_law`` (static) replaces the game layer in the escort:
+    ``escort_law(obs, vertices [N, 2], slot [N], v_Fc [2], params) -> u_D [N, 2]``,
+    given the fence's vertices and velocity this period (``formation_only``). The
+    game layer is then not computed, and its memory (``ellD_prev``, ``g_prev``,
+    ``f_prev``) stays as it was; None: the games.
 
     Returns:
       ``(u_D [N, 2], next state, report)``.
@@ -117,14 +123,21 @@ def act(key, obs: Observation, cs: DualStageState, params: Params, config: Confi
     B_e, t_e, n_e = B[slot], t_all[slot], n_all[slot]
     ev = geometry.edge_variables(x_A, x_D, B_e, t_e, n_e)
     v_Fc = escort.plan_layer(config, x_D, dist_D, unit_D, V_B, obs.x_P, obs.x_T, p)
-    u_D, ell_D, g_t, f_t = escort.game_layer(
-        config, ev, x_A, cs.xA_prev, t_e, n_e, v_Fc,
-        cs.esc_steps.astype(dtype) * dt, cs.ellD_prev, cs.g_prev, cs.f_prev,
-        cs.esc_steps > 0, p, v_hat)
+    u_D = None
+    if escort_law is None:
+        u_D, ell_D, g_t, f_t = escort.game_layer(
+            config, ev, x_A, cs.xA_prev, t_e, n_e, v_Fc,
+            cs.esc_steps.astype(dtype) * dt, cs.ellD_prev, cs.g_prev, cs.f_prev,
+            cs.esc_steps > 0, p, v_hat)
+    else:
+        ell_D, g_t, f_t = cs.ellD_prev, cs.g_prev, cs.f_prev
     if not escort_only:
         u_cap = capture.tracking_control(x_D, targets[slot], dist_D, unit_D, p)
-        u_D = jnp.where(escorting, u_D, u_cap)
+        u_D = u_cap if u_D is None else jnp.where(escorting, u_D, u_cap)
         v_Fc = jnp.where(escorting, v_Fc, 0.0)
+    if escort_law is not None:
+        u_law = escort_law(obs, B, slot, v_Fc, p)
+        u_D = u_law if u_D is None else jnp.where(escorting, u_law, u_D)
 
     J = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], alpha)
     J_hat = geometry.judgment_positions(ev["l_a"], ev["l_d"], ev["rho"], p.alpha_hat)
@@ -137,9 +150,10 @@ def act(key, obs: Observation, cs: DualStageState, params: Params, config: Confi
     return u_D, new, report
 
 
-def act_escort(key, obs: Observation, cs: DualStageState, params: Params, config: Config):
+def act_escort(key, obs: Observation, cs: DualStageState, params: Params, config: Config,
+               escort_law=None):
     """:func:`act` for a state in the escort stage (``escort_only``)."""
-    return act(key, obs, cs, params, config, escort_only=True)
+    return act(key, obs, cs, params, config, escort_only=True, escort_law=escort_law)
 
 
 DUAL_STAGE = Controller(

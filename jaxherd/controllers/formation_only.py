@@ -8,14 +8,12 @@ measures is what those games buy.
 It declares what the dual-stage controller declares (the fence as its containment set,
 the guards, the phase, J and the pursuit-circle events), and shares its state and its
 parameters (``alpha_hat``, ``K_p``, the gains ...); its own are ``formation_only.gain``
-K [1/s] and ``formation_only.standoff`` s [m]. It draws nothing. Each period runs the
-dual-stage period whole and replaces its escort command, so it costs a dual-stage period
-and a little more (the game layer's command is computed, then discarded).
+K [1/s] and ``formation_only.standoff`` s [m]. It draws nothing. Each period is the
+dual-stage period with its game layer left out (``dual_stage.act``'s ``escort_law``):
+it costs a dual-stage period less the games, plus the tracking.
 """
 
 from __future__ import annotations
-
-import jax.numpy as jnp
 
 from jaxherd.controllers import baselines, dual_stage
 from jaxherd.controllers.protocol import Controller, Observation
@@ -24,24 +22,21 @@ DEFAULTS = {"gain": 4.0, "standoff": 0.0}
 RANGES = {"gain": (0.0, float("inf"), False, False), "standoff": (0.0, float("inf"), True, False)}
 
 
-def _track_edges(obs: Observation, period, params):
-    """A dual-stage ``period`` (``(u_D, state, report)``) with edge-point tracking in the escort."""
-    u_D, cs, report = period
+def _track_edges(obs: Observation, vertices, slot, v_F, params):
+    """The escort command: each defender tracks its edge point (``dual_stage.act``'s ``escort_law``)."""
     c = params.ctrl
-    u_edge = baselines.edge_point_tracking(
-        obs.x_A, obs.x_D, report.set_centre + report.set_offsets, report.guards, report.set_velocity,
-        params.V_D, c["gain"], c["standoff"])
-    return jnp.where(report.escorting, u_edge, u_D), cs, report
+    return baselines.edge_point_tracking(obs.x_A, obs.x_D, vertices, slot, v_F, params.V_D,
+                                         c["gain"], c["standoff"])
 
 
 def act(key, obs: Observation, cs, params, config):
-    """One period: :func:`jaxherd.controllers.dual_stage.act`, the escort's command replaced."""
-    return _track_edges(obs, dual_stage.act(key, obs, cs, params, config), params)
+    """One period: :func:`jaxherd.controllers.dual_stage.act` with edge tracking for the games."""
+    return dual_stage.act(key, obs, cs, params, config, escort_law=_track_edges)
 
 
 def act_escort(key, obs: Observation, cs, params, config):
     """:func:`act` for a state in the escort stage (:func:`jaxherd.controllers.dual_stage.act_escort`)."""
-    return _track_edges(obs, dual_stage.act_escort(key, obs, cs, params, config), params)
+    return dual_stage.act_escort(key, obs, cs, params, config, escort_law=_track_edges)
 
 
 FORMATION_ONLY = Controller(
