@@ -1,6 +1,7 @@
 """Sweeps as Ray tasks on a local two-CPU cluster: the same tables as a local run,
-through a ``file://`` URL and a plain path, after a worker is SIGKILLed mid-sweep,
-on resume; and the command line's dry run and errors.
+through a ``file://`` URL and a plain path, after a worker is SIGKILLed mid-sweep
+(with a controller the workers import by its import path), on resume; and the
+command line's dry run and errors.
 
 The spec is test_sweep's without its N axis: 6 cells, 18 episodes, one static
 group, run locally at chunk size 8 and on Ray at chunk size 4 (5 tasks).
@@ -89,15 +90,33 @@ def test_ray_tables_equal_local_ones_through_a_file_url(cluster, local, spec_pat
     assert "ray: would submit 0 tasks" in capsys.readouterr().out
 
 
+MY_HERDER = """
+import dataclasses
+from jaxherd.controllers import dual_stage
+MINE = dataclasses.replace(dual_stage.DUAL_STAGE, name="my_herder", source="")
+"""
+"""A user's controller (the dual-stage one under a name of its own) for a module outside the package."""
+
+
 @pytest.mark.slow
-def test_a_worker_killed_mid_sweep_is_retried(cluster, local, spec_path, cache_dir, tmp_path):
+def test_a_worker_killed_mid_sweep_is_retried(cluster, local, spec_path, cache_dir, tmp_path, monkeypatch):
+    # The sweep's controller is named by an import path into a module only this process can import
+    # (tmp_path joined its sys.path after the cluster started): the workers import it from the
+    # PYTHONPATH the executor gives them, and run it as the local run ran dual_stage.
+    (tmp_path / "my_herder.py").write_text(MY_HERDER)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = tmp_path / "mine.toml"
+    spec.write_text(spec_path.read_text().replace("[fixed]\n", '[fixed]\ncontroller = "my_herder:MINE"\n'))
     marker = tmp_path / "killed"
     executor = executors.RayExecutor(cache_dir=str(cache_dir), env={faults.KILL_TASK_ENV: str(marker)})
     out = tmp_path / "ray"
-    report = sweep.run_sweep(spec_path, out, chunk_size=4, executor=executor)
+    report = sweep.run_sweep(spec, out, chunk_size=4, executor=executor)
     assert marker.exists(), "no worker was killed"
     assert report.chunks_run == TASKS
-    assert_same_tables(local, out)
+    for x, y in zip(tables(local), tables(out), strict=True):
+        assert set(y["controller"]) == {"my_herder:MINE"}
+        assert_frame_equal(x.drop(columns="controller", errors="ignore"), y.drop(columns="controller"),
+                           check_exact=True)
     assert sorted(p.name for p in (out / "episodes").iterdir()) == [
         sweep.chunk_name(0, k) for k in range(TASKS)]
 

@@ -130,15 +130,21 @@ def source_record(name: str) -> dict:
 
 
 def import_roots(names) -> list:
-    """The ``sys.path`` entries the import-path controllers among ``names`` were imported
-    from, so that another process (a Ray worker) can import them too."""
+    """The directories the modules of the import-path controllers among ``names`` were
+    imported from (the module ``pkg.mod`` of ``"pkg.mod:X"`` in ``ROOT/pkg/mod.py`` or
+    ``ROOT/pkg/mod/__init__.py``: ``ROOT``), so that another process (a Ray worker) can
+    import them too. The module named by the path, not the file of the controller's
+    ``act``: a module may build its controller from functions defined elsewhere."""
     roots = []
     for name in names:
-        if ":" not in alias_of(name):
+        path = alias_of(name)
+        if ":" not in path:
             continue
-        path = _source_file(get(name))
-        entries = [Path(entry or ".").resolve() for entry in sys.path]
-        root = next((str(entry) for entry in entries if path.is_relative_to(entry)), None)
-        if root is not None and root not in roots:
-            roots.append(root)
+        get(path)  # imports the module
+        module_name = path.partition(":")[0]
+        root = Path(inspect.getsourcefile(sys.modules[module_name])).resolve()
+        for _ in range(module_name.count(".") + (2 if root.name == "__init__.py" else 1)):
+            root = root.parent
+        if str(root) not in roots:
+            roots.append(str(root))
     return roots
