@@ -2,6 +2,8 @@
 
     jaxherd sweep sweeps/baselines.toml --out runs/baselines
     python analysis/baselines_table.py runs/baselines
+    python analysis/baselines_table.py runs/baselines runs/baselines_strategies   # pooled over both
+    PYTHONPATH=examples python analysis/baselines_table.py runs/bring_your_own
 
 Prints, per controller, design (alpha_hat) and speed ratio V_A / V_D, pooled over the
 attacker strategies: the success rate with its Wilson 95 % interval, the paired success
@@ -9,6 +11,8 @@ difference against dual_stage at the same design with Newcombe's 95 % interval (
 episodes: same world, same attacker), the breach rate (n/a for a controller that declares
 no containment set), the contact, collision, intrusion and timeout rates, and the median
 time to the safe area over the successful episodes; then the success rate per strategy.
+Several directories (sweeps of the same grid over other strategies) are pooled, each
+episode paired with the dual_stage episode of its own sweep.
 """
 
 import argparse
@@ -18,6 +22,7 @@ import pandas as pd
 
 from jaxherd import controllers
 from jaxherd.stats import paired_table, wilson_interval
+from jaxherd.types import make_params
 
 REFERENCE = "dual_stage"
 KEYS = ["controller", "alpha_hat", "alpha_V"]
@@ -25,10 +30,17 @@ KEYS = ["controller", "alpha_hat", "alpha_V"]
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run_dir", help="a sweep directory of sweeps/baselines*.toml")
+    parser.add_argument("run_dirs", nargs="+",
+                        help="sweep directories of sweeps/baselines*.toml (or bring_your_own.toml)")
     args = parser.parse_args(argv)
-    ep = pd.read_parquet(f"{args.run_dir}/episodes")
+    runs = [pd.read_parquet(f"{d}/episodes") for d in args.run_dirs]
+    offsets = np.cumsum([0] + [int(r["key_cell"].max()) + 1 for r in runs[:-1]])
+    # Key indices of different sweeps apart, so that an episode pairs within its own sweep only.
+    ep = pd.concat([r.assign(key_cell=r["key_cell"] + k) for r, k in zip(runs, offsets, strict=True)],
+                   ignore_index=True)
     ep["alpha_V"] = (ep["V_A"] / 3.0).round(3)  # V_D = 3 m/s in these sweeps
+    if "alpha_hat" not in ep:  # a sweep without the design axis runs Table I's
+        ep["alpha_hat"] = round(float(make_params().alpha_hat), 3)
     order = {name: i for i, name in enumerate(ep["controller"].drop_duplicates())}
     paired = paired_table(ep, "controller", REFERENCE, KEYS).set_index(KEYS)
     rows = []
