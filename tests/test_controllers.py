@@ -202,19 +202,44 @@ def test_a_sweep_refuses_a_bad_controller_before_anything_runs(names, extra, mes
 
 
 @pytest.mark.slow
-def test_a_user_controller_in_a_sweep_beside_dual_stage(tmp_path, examples_path):
-    spec = _spec(tmp_path, ["dual_stage", "ring_herder:RING_HERDER"], sweep='compare = "dual_stage"\n')
+def test_a_user_controller_in_a_sweep_beside_dual_stage_and_two_baselines(tmp_path, examples_path, capsys):
+    """Done-when 1 of issue 22: the import-path controller, dual_stage, pursuit and arc_drive in one
+    sweep (from Python), paired with dual_stage in the cells table, and the difference heatmap (from
+    the command line). 40 s episodes: the arc drive herds some of them, pursuit runs into the attacker
+    (test_baselines' hand values and invariants check its law; this its run through the step)."""
+    names = ["dual_stage", "ring_herder:RING_HERDER", "pursuit", "arc_drive"]
+    spec = _spec(tmp_path, names, "V_A = [0.9]\n", 'compare = "dual_stage"\nlanes = 4\n')
+    spec.write_text(spec.read_text().replace("horizon = 60", "horizon = 800"))
     report = run_sweep(spec, tmp_path / "out")
     cells = report.table.set_index("controller")
+    assert list(cells.index) == names and report.compiles == 4
     assert np.isnan(cells.loc["ring_herder:RING_HERDER", "breach_rate"])
-    assert cells.loc["dual_stage", "breach_rate"] == 0.0 and "success_diff" in cells
-    assert (cells["key_cell"] == 0).all()  # both meet the same episodes
-    episodes = pd.read_parquet(tmp_path / "out" / "episodes")
-    ring = episodes["controller"] == "ring_herder:RING_HERDER"
-    assert episodes.loc[ring, "breaches"].isna().all() and (episodes.loc[~ring, "breaches"] == 0).all()
+    assert cells.loc["dual_stage", "breach_rate"] == 0.0
+    assert (cells["key_cell"] == 0).all()  # all four meet the same episodes
+    assert (cells["compare_cell"] == 0).all() and np.isnan(cells.loc["dual_stage", "diff_ci_low"])
+    episodes = pd.read_parquet(tmp_path / "out" / "episodes").sort_values(["cell", "episode"])
+    won = {c: episodes.loc[episodes["controller"] == c, "success"].to_numpy(bool) for c in names}
+    for name in names[1:]:  # the paired columns, counted again from the episodes
+        row = cells.loc[name]
+        assert row["n10"] == (won[name] & ~won["dual_stage"]).sum()
+        assert row["n01"] == (~won[name] & won["dual_stage"]).sum()
+        assert row["success_diff"] == pytest.approx((row["n10"] - row["n01"]) / 4)
+        assert row["diff_ci_low"] <= row["success_diff"] <= row["diff_ci_high"]
+    assert cells.loc["arc_drive", "n10"] > 0
+    # Pursuit through the step: it runs into the attacker at full speed before surrounding it.
+    chase = episodes[episodes["controller"] == "pursuit"]
+    assert (chase["outcome"] == "contact").all() and (chase["escort_time"] == 0).all()
+    np.testing.assert_allclose(chase["peak_speed"], make_params().V_D, rtol=1e-6)
+    np.testing.assert_allclose(chase["min_gap"], make_params().agent_radius, rtol=1e-5)
+    fenced = episodes["controller"] == "dual_stage"  # the one that declares a containment set
+    assert episodes.loc[~fenced, "breaches"].isna().all() and (episodes.loc[fenced, "breaches"] == 0).all()
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert manifest["controllers"]["ring_herder:RING_HERDER"]["sha256"] == hashlib.sha256(
         (Path(EXAMPLES) / "ring_herder.py").read_bytes()).hexdigest()
+    figure = tmp_path / "diff.png"
+    assert cli.main(["heatmap", str(tmp_path / "out"), "--x", "V_A", "--y", "controller",
+                     "--diff-from", "dual_stage", "--out", str(figure)]) == 0
+    assert capsys.readouterr().out == f"{figure}\n" and figure.stat().st_size > 0
 
 
 def test_a_controllers_ranges_are_checked_at_their_ends():
