@@ -135,7 +135,7 @@ def act(key, obs: Observation, cs: DualStageState, params: Params, config: Confi
         u_cap = capture.tracking_control(x_D, targets[slot], dist_D, unit_D, p)
         u_D = u_cap if u_D is None else jnp.where(escorting, u_D, u_cap)
         v_Fc = jnp.where(escorting, v_Fc, 0.0)
-    if escort_law is not None:
+    if escort_law is not None:  # last, from the v_Fc reported: this order keeps formation_only's bits
         u_law = escort_law(obs, B, slot, v_Fc, p)
         u_D = u_law if u_D is None else jnp.where(escorting, u_law, u_D)
 
