@@ -5,6 +5,7 @@ two commits can be compared bit for bit.
     PYTHONPATH=CHECKOUT_B python analysis/same_bits.py b.pkl --against a.pkl
 
 prints, per cell, the summary fields equal in both, those that differ and those only the second has.
+``--n N`` runs the three cells with N defenders (default 3).
 """
 
 import argparse
@@ -23,8 +24,10 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", help="where to save this checkout's cells (pickle)")
     parser.add_argument("--against", help="the other checkout's saved cells, to compare with")
+    parser.add_argument("--n", type=int, default=3, help="defenders (Config.N)")
     args = parser.parse_args()
-    cells = {name: batch.run_cell(scenario, Config(), scenarios.scenario_params(scenario, **over), 512,
+    config = Config(N=args.n)
+    cells = {name: batch.run_cell(scenario, config, scenarios.scenario_params(scenario, **over), 512,
                                   seed=0, cell=3)
              for name, scenario, over in CELLS}
     with open(args.out, "wb") as f:

@@ -5,11 +5,18 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax import custom_batching
 
 from jaxherd import assignment, geometry, numerics, world
 from jaxherd.types import Config
 
 CROSSING_PENALTY = 1.0  # [s] of travel time charged per pair of crossing paths
+
+REASSIGN_LANES = 4
+"""Episodes of a vmapped batch whose assignments :func:`reassign` computes together, as
+many rounds as the batch has events (a pursuit-circle event fires in a few of a batch's
+lanes a period; every lane evaluating the N! permutations each period cost most of the
+capture step at N = 5 and 6, docs/performance.md)."""
 
 
 def assign(config: Config, x_D, targets, V_D):
@@ -17,6 +24,45 @@ def assign(config: Config, x_D, targets, V_D):
     if config.exact_assignment:
         return assignment.assign_exact(x_D, targets, V_D, CROSSING_PENALTY)
     return assignment.assign_hungarian(x_D, targets, V_D)
+
+
+def reassign(config: Config, event, x_D, targets, V_D, slot):
+    """:func:`assign` where ``event``, else ``slot``: the slot of every defender ``[N]``.
+
+    One episode's value is ``jnp.where(event, assign(...), slot)``. Under ``vmap`` the
+    assignment is computed only for the lanes whose event fired, gathered
+    :data:`REASSIGN_LANES` at a time and scattered back: the same function of the same
+    inputs, so the same slots, at the cost of the events rather than of every lane.
+
+    Args:
+      event: bool, the pursuit-circle event fired this period.
+      x_D: defenders ``[N, 2]``; targets: formation targets ``[N, 2]``; V_D: defender speed.
+      slot: the current slots ``[N]`` int32.
+    """
+    def assign_one(x_D, targets, V_D):
+        return assign(config, x_D, targets, V_D)
+
+    @custom_batching.custom_vmap
+    def pick(event, x_D, targets, V_D, slot):
+        return jnp.where(event, assign_one(x_D, targets, V_D), slot)
+
+    @pick.def_vmap
+    def _gathered(lanes, batched, event, x_D, targets, V_D, slot):
+        event, x_D, targets, V_D, slot = (
+            a if b else jnp.broadcast_to(a, (lanes,) + jnp.shape(a))
+            for a, b in zip((event, x_D, targets, V_D, slot), batched, strict=True))
+        width = min(REASSIGN_LANES, lanes)
+
+        def body(carry):
+            pending, slot = carry
+            (lane,) = jnp.nonzero(pending, size=width, fill_value=lanes)  # lanes: none (dropped)
+            take = jnp.minimum(lane, lanes - 1)
+            new = jax.vmap(assign_one)(x_D[take], targets[take], V_D[take])
+            return pending.at[lane].set(False, mode="drop"), slot.at[lane].set(new, mode="drop")
+
+        return jax.lax.while_loop(lambda c: jnp.any(c[0]), body, (event, slot))[1], True
+
+    return pick(event, x_D, targets, V_D, slot)
 
 
 def tracking_control(x_D, targets_of_defender, obs_dist, obs_unit, params):

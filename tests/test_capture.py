@@ -4,12 +4,13 @@ for the whole step)."""
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxherd import capture, geometry
-from jaxherd.types import make_params
+from jaxherd.types import Config, make_params
 
 # Table I formation (N = 3): eps_D = 1.3159, eps_B = 1.6449 (tests/test_design.py pins both).
 EPS_D, EPS_B = 1.3159, 1.6449
@@ -83,3 +84,27 @@ def test_pursuit_event_on_the_circle():
     assert not bool(capture.pursuit_event(jnp.asarray([1.0, 2.49]), r_pc, eps_P))
     assert bool(capture.pursuit_event(jnp.asarray([1.31, 1.6]), r_pc, eps_P))  # |(0.31, -0.4)| = 0.506
     assert not bool(capture.pursuit_event(jnp.asarray([1.2, 1.7]), r_pc, eps_P))  # 0.36
+
+
+
+def test_reassign_under_vmap_is_the_per_lane_assignment():
+    # 14 lanes of N = 4 (the exact search); the events fire in no lane, one, or nine (more than
+    # REASSIGN_LANES: the gathered rule takes several rounds). Every lane's slots must equal the
+    # per-lane where(event, assign, slot), vmapped as it was before the gathering.
+    config = Config(N=4)
+    rng = np.random.default_rng(7)
+    x_D = jnp.asarray(rng.normal(size=(14, 4, 2)) * 3, jnp.float32)
+    targets = jnp.asarray(rng.normal(size=(14, 4, 2)) * 3, jnp.float32)
+    V_D = jnp.asarray(rng.uniform(1.0, 3.0, size=14), jnp.float32)
+    slot = jnp.asarray(np.tile([3, 2, 1, 0], (14, 1)), jnp.int32)
+    gathered = jax.jit(jax.vmap(lambda *a: capture.reassign(config, *a)))
+    every_lane = jax.jit(jax.vmap(lambda e, x, t, v, s: jnp.where(e, capture.assign(config, x, t, v), s)))
+    fresh = every_lane(jnp.ones(14, bool), x_D, targets, V_D, slot)
+    assert int(jnp.sum(jnp.any(fresh != slot, axis=1))) >= 10  # most events do change the slots
+    for events in ((), (0,), (1, 2, 4, 5, 7, 8, 10, 11, 13)):
+        event = jnp.zeros(14, bool).at[jnp.asarray(events, jnp.int32)].set(True)
+        np.testing.assert_array_equal(gathered(event, x_D, targets, V_D, slot),
+                                      every_lane(event, x_D, targets, V_D, slot))
+    assert 9 > capture.REASSIGN_LANES
+    np.testing.assert_array_equal(capture.reassign(config, True, x_D[1], targets[1], V_D[1], slot[1]),
+                                  fresh[1])

@@ -103,7 +103,7 @@ def act(key, obs: Observation, cs: DualStageState, params: Params, config: Confi
         event = capturing & capture.pursuit_event(x_A, cs.r_pc, p.eps_P)
         r_pc = jnp.where(event, x_A, cs.r_pc)
         targets = geometry.formation_targets(r_pc, dsn.eps_D, n)
-        slot = jnp.where(event, capture.assign(config, x_D, targets, p.V_D), cs.slot)
+        slot = capture.reassign(config, event, x_D, targets, p.V_D, cs.slot)
         done_capture = capturing & capture.capture_complete(
             x_A, x_D, slot, r_pc, dsn.eps_D, dsn.eps_B, p, n)
         escorting = ~capturing | done_capture
