@@ -5,10 +5,14 @@ Run from the repository root::
     python benchmarks/throughput.py --quick          # < 2 minutes
     python benchmarks/throughput.py                  # the full table
     python benchmarks/throughput.py --devices 1      # one XLA host device
+    python benchmarks/throughput.py --scaling        # only the N and M rows
 
 Writes a markdown table to stdout and ``--json`` (default
 ``benchmarks/results.json``). "Alive env-steps" count only the control periods
-of episodes still running; compile time is reported apart.
+of episodes still running; compile time is reported apart. A row's ns per
+defender-step is its time over alive env-steps times N: wall time, and the
+process CPU time of both devices' threads (which a shared machine's other jobs
+disturb less).
 """
 
 from __future__ import annotations
@@ -27,6 +31,9 @@ import time
 def _parse():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="a small subset (< 2 minutes)")
+    p.add_argument("--scaling", action="store_true",
+                   help="only the rows of N = 3, 4, 5, 6, 8 and M = 4, 8, 16 (and nothing else)")
+    p.add_argument("--scaling-batch", type=int, default=4096, help="episodes of each N and M row")
     p.add_argument("--devices", type=int, default=2, help="XLA host devices (default 2: one per core)")
     p.add_argument("--json", default="benchmarks/results.json")
     p.add_argument("--baseline-episodes", type=int, default=2)
@@ -59,17 +66,19 @@ def rollout_rate(n_batch, config, scenario, reps=1):
     compiled = batch.run_batch.lower(keys, config, params, scenario).compile()
     compile_s = time.perf_counter() - t0
     jax.block_until_ready(compiled(keys, params))
-    best = np.inf
+    best, best_cpu = np.inf, np.inf
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = jax.block_until_ready(compiled(keys, params))
-        best = min(best, time.perf_counter() - t0)
+        best, best_cpu = min(best, time.perf_counter() - t0), min(best_cpu, time.process_time() - c0)
     alive = int(np.asarray(out.steps).sum())
     general = (config.strategies, config.obstacle_kinds) == (Config().strategies, Config().obstacle_kinds)
     step = "general" if general else "specialised"
     return dict(batch=n_batch, N=config.N, M=config.M, scenario=scenario, step=step,
                 controller=controllers.alias_of(config.controller),
-                alive_steps_per_s=alive / best, seconds=best, compile_s=compile_s,
+                alive_steps_per_s=alive / best, seconds=best, cpu_seconds=best_cpu, compile_s=compile_s,
+                ns_per_defender_step=1e9 * best / (alive * config.N),
+                cpu_ns_per_defender_step=1e9 * best_cpu / (alive * config.N),
                 mean_steps=alive / n_batch,
                 success=float(np.mean(np.asarray(out.outcome) == 0)))
 
@@ -179,8 +188,46 @@ def sweep_command_rate():
     return result
 
 
+SCALING = tuple(("paper", n, 8) for n in (3, 4, 5, 6, 8)) + tuple(("random", 3, m) for m in (4, 8, 16)) + (
+    ("paper", 3, 16),)
+"""The (scenario, N, M) rows of the cost's growth with N and M (the paper world needs
+M >= 6, so the M = 4 row and its M = 8, 16 neighbours are the random world's)."""
+
+
+def scaling_rows():
+    """The :data:`SCALING` rows, ``--scaling-batch`` episodes each; each printed to stderr as it ends."""
+    rows = []
+    for scenario, n, m in SCALING:
+        rows.append(rollout_rate(ARGS.scaling_batch, Config(N=n, M=m), scenario))
+        print(scaling_markdown(rows).splitlines()[-1], file=sys.stderr, flush=True)
+    return rows
+
+
+def scaling_markdown(rows):
+    lines = ["| scenario | N | M | batch | alive env-steps/s | ns per defender-step (wall) | "
+             "CPU ns per defender-step | vs N = 3 (CPU) | compile [s] | success |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    base = {r["scenario"]: r for r in rows if (r["N"], r["M"]) == (3, 8)}
+    for r in rows:
+        ref = base.get(r["scenario"])
+        ratio = f"{r['cpu_ns_per_defender_step'] / ref['cpu_ns_per_defender_step']:.2f}" if ref else ""
+        lines.append(f"| {r['scenario']} | {r['N']} | {r['M']} | {r['batch']} | "
+                     f"{r['alive_steps_per_s'] / 1e6:.3f} M | "
+                     f"{r['ns_per_defender_step']:.0f} | {r['cpu_ns_per_defender_step']:.0f} | {ratio} | "
+                     f"{r['compile_s']:.1f} | {r['success']:.3f} |")
+    return "\n".join(lines)
+
+
 def main():
     quick = ARGS.quick
+    if ARGS.scaling:
+        rows = scaling_rows()
+        with open(ARGS.json, "w") as fh:
+            json.dump(dict(machine=dict(platform=platform.platform(), cpus=os.cpu_count(),
+                                        devices=[str(d) for d in jax.devices()], jax=jax.__version__),
+                           scaling=rows), fh, indent=2)
+        print(scaling_markdown(rows))
+        return
     rows = []
     batches = (64, 4096) if quick else (1, 64, 1024, 4096, 16384)
     for b in batches:
@@ -189,11 +236,7 @@ def main():
     # The step specialised to the paper scenario's one strategy and two obstacle kinds.
     special = batch.specialised_config(Config(), "paper", scenarios.scenario_params("paper").weights)
     rows.append(rollout_rate(4096, special, "paper"))
-    if not quick:
-        for n, m in ((5, 8), (8, 8), (3, 16)):
-            rows.append(rollout_rate(4096, Config(N=n, M=m), "paper"))
-        if "random" in scenarios.SCENARIOS:
-            rows.append(rollout_rate(4096, Config(), "random"))
+    scaling = [] if quick else scaling_rows()
     for name in controllers.names():  # every other registered controller, on the reference row's shape
         if name != "dual_stage":
             rows.append(rollout_rate(4096, Config(controller=name), "paper"))
@@ -205,7 +248,7 @@ def main():
     sweep_row = sweep_command_rate()
     kernels, kernel_us, kernel_count = kernel_profile()
     ref_row = reference_row(rows)
-    result = dict(
+    result = dict(scaling=scaling,
         machine=dict(platform=platform.platform(), processor=platform.processor(),
                      cpus=os.cpu_count(), devices=[str(d) for d in jax.devices()],
                      jax=jax.__version__, numpy=np.__version__),
@@ -250,6 +293,8 @@ def markdown(r):
                      f"{x['step']} | "
                      f"{x['alive_steps_per_s'] / 1e6:.3f} M | {x['compile_s']:.1f} | "
                      f"{x['mean_steps']:.0f} | {x['success']:.3f} |")
+    if r["scaling"]:
+        lines += ["", scaling_markdown(r["scaling"])]
     lines.append("")
     for s in r["stage_costs"]:
         lines.append(f"- batch {s['batch']}: capture-stage step {s['capture_step_ns']:.0f} ns, "
