@@ -38,6 +38,9 @@ def reassign(config: Config, event, x_D, targets, V_D, slot):
       event: bool, the pursuit-circle event fired this period.
       x_D: defenders ``[N, 2]``; targets: formation targets ``[N, 2]``; V_D: defender speed.
       slot: the current slots ``[N]`` int32.
+
+    Returns:
+      ``slot [N]`` int32: defender i goes to target ``slot[i]``.
     """
     def assign_one(x_D, targets, V_D):
         return assign(config, x_D, targets, V_D)
