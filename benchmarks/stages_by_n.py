@@ -17,6 +17,9 @@ For each N (paper scenario, M = 8) prints, per env-step and per defender-step:
   process CPU time per alive defender-step, from ``run_batch`` (one device) of
   ``--share-batch`` paper episodes, compiled and then timed warm.
 
+``--cost`` prints XLA's cost model instead (flops per env-step of the whole step,
+the escort-only step and the assignment, one episode, nothing timed).
+
 To compare two checkouts, run it with each on ``PYTHONPATH`` in turn (the script
 needs only ``capture.assign``, which both have).
 """
@@ -106,6 +109,28 @@ def rollout(config: Config, n_batch: int):
     return float((steps - escort).sum() / steps.sum()), seconds / (steps.sum() * config.N) * 1e9
 
 
+def step_flops(config: Config):
+    """XLA's cost-model flops of the whole step, the escort-only step and the assignment (one episode)."""
+    from profile_step import cost  # benchmarks/ is the script's directory
+
+    p = make_params()
+    key = batch.episode_key(0, 0, 0)
+    s = scenarios.paper_state(key, config, p)
+    dsn = design.design(p.alpha_hat, p.K_p, p.eps_P, p.V_A, p.V_D, config.N)
+    targets = geometry.formation_targets(s.ctrl.r_pc, dsn.eps_D, config.N)
+    return (cost(lambda k, s: sim.step(k, s, config, p), key, s)[0],
+            cost(lambda k, s: sim.step(k, s, config, p, escort_only=True), key, s)[0],
+            cost(lambda x, t: capture.assign(config, x, t, p.V_D), s.x_D, targets)[0])
+
+
+def cost_rows(ns):
+    print("| N | whole step [flops] | escort-only step [flops] | per defender | assignment [flops] |")
+    print("|---|---|---|---|---|")
+    for n in ns:
+        whole, escort, assign = step_flops(Config(N=n))
+        print(f"| {n} | {whole} | {escort} | {escort / n:.0f} | {assign} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="+", default=[3, 4, 5, 6, 8])
@@ -113,7 +138,11 @@ def main():
     ap.add_argument("--share-batch", type=int, default=512, help="episodes of the whole-rollout run")
     ap.add_argument("--stages", action=argparse.BooleanOptionalAction, default=True,
                     help="time the stages and the assignment (--no-stages: the rollout alone)")
+    ap.add_argument("--cost", action="store_true", help="XLA's cost model only")
     args = ap.parse_args()
+    if args.cost:
+        cost_rows(args.n)
+        return
     print("| N | capture step [ns/env-step] | escort step [ns/env-step] | assignment alone [ns/env-step] "
           "| capture share | weighted [ns/defender-step] | rollout [CPU ns/defender-step] |")
     print("|---|---|---|---|---|---|---|")

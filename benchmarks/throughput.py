@@ -205,7 +205,7 @@ def scaling_rows():
 
 def scaling_markdown(rows):
     lines = ["| scenario | N | M | batch | alive env-steps/s | ns per defender-step (wall) | "
-             "CPU ns per defender-step | vs N = 3 (CPU) | compile [s] | success |",
+             "CPU ns per defender-step | vs N = 3, M = 8 (CPU) | compile [s] | success |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     base = {r["scenario"]: r for r in rows if (r["N"], r["M"]) == (3, 8)}
     for r in rows:
