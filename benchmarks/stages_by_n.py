@@ -17,7 +17,9 @@ For each N (paper scenario, M = 8) prints, per env-step and per defender-step:
   process CPU time per alive defender-step, from ``run_batch`` (one device) of
   ``--share-batch`` paper episodes, compiled and then timed warm.
 
-``--cost`` prints XLA's cost model instead (flops per env-step of the whole step,
+``--kernels`` prints the escort-only block's kernel profile at each N instead
+(``profile_step.kernel_profile``: its kernel count, their summed time a period and
+the slowest five); ``--cost`` prints XLA's cost model instead (flops per env-step of the whole step,
 the escort-only step and the assignment, one episode, nothing timed).
 
 To compare two checkouts, run it with each on ``PYTHONPATH`` in turn (the script
@@ -123,6 +125,15 @@ def step_flops(config: Config):
             cost(lambda x, t: capture.assign(config, x, t, p.V_D), s.x_D, targets)[0])
 
 
+def kernel_rows(ns):
+    from profile_step import kernel_profile  # benchmarks/ is the script's directory
+
+    for n in ns:
+        rows, total, kernels = kernel_profile(config=Config(N=n), reps=10)
+        slowest = ", ".join(f"{name} {us:.1f} ({op})" for name, us, _, op in rows[:5])
+        print(f"N = {n}: {kernels} kernels, {total:.0f} us per period; slowest: {slowest}", flush=True)
+
+
 def cost_rows(ns):
     print("| N | whole step [flops] | escort-only step [flops] | per defender | assignment [flops] |")
     print("|---|---|---|---|---|")
@@ -139,9 +150,10 @@ def main():
     ap.add_argument("--stages", action=argparse.BooleanOptionalAction, default=True,
                     help="time the stages and the assignment (--no-stages: the rollout alone)")
     ap.add_argument("--cost", action="store_true", help="XLA's cost model only")
+    ap.add_argument("--kernels", action="store_true", help="the escort-only block's kernel profile only")
     args = ap.parse_args()
-    if args.cost:
-        cost_rows(args.n)
+    if args.cost or args.kernels:
+        (cost_rows if args.cost else kernel_rows)(args.n)
         return
     print("| N | capture step [ns/env-step] | escort step [ns/env-step] | assignment alone [ns/env-step] "
           "| capture share | weighted [ns/defender-step] | rollout [CPU ns/defender-step] |")
