@@ -327,7 +327,9 @@ def _add_rare_parser(sub) -> None:
                    help="episodes of each stratum without path randomness (default 10000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cell", type=int, default=0)
-    p.add_argument("--controller", choices=("corrected", "printed"), default="corrected")
+    p.add_argument("--controller", default=STATIC_DEFAULTS["controller"],
+                   help="a registered controller or an import path module:attr (breach: one that declares "
+                   "a containment set)")
     p.add_argument("--horizon", type=int, default=4000, help="control periods (default 4000)")
     p.add_argument("--dt", type=float, default=0.05, help="control period [s] (default 0.05)")
     p.add_argument("--N", type=int, default=3, help="number of defenders")

@@ -3,16 +3,18 @@
 **Scores.** Each event has a per-period score whose running minimum is
 ``<= 0`` exactly when the episode ends by that event:
 
-- ``breach``: the attacker's inward distance to the fence's boundary
-  (:func:`jaxherd.geometry.polygon_inner_distance`), escort stage only
-  (+inf while capturing, where a breach is undefined);
+- ``breach``: the attacker's inward distance to the boundary of the containment set
+  the controller declares (its :class:`jaxherd.controllers.Report`, as the world
+  judges a breach: :func:`set_inner_distance`), escort stage only (+inf while
+  capturing, where a breach is undefined); refused for a controller that declares
+  no set (:func:`check_event`);
 - ``intrusion``: the attacker's distance to the protected area's boundary;
 - ``collision``: the swept agent-to-obstacle clearance less the agent radius
   (``State.min_clearance``);
 - ``contact``: the swept attacker-defender gap less the agent radius
   (``State.min_gap``).
 
-In the period that ends an episode the attacker and the fence are taken at
+In the period that ends an episode the attacker and the set are taken at
 the instant it ended (``State.event_time``), so a contact that ends the
 episode before the attacker crosses the fence does not score as a breach.
 The outcome decides the sign: a period that ends the episode by the event
@@ -46,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxherd import batch, design, geometry, numerics, scenarios, sim
+from jaxherd import batch, controllers, geometry, numerics, scenarios, sim
 from jaxherd.splitting import ams
 from jaxherd.types import (
     BREACH,
@@ -85,13 +87,16 @@ SCORES = ("distance", "judgment")
 above 0 plus the inward distance (:func:`period_score`)."""
 
 
-def period_score(event: str, s0: State, s1: State, config: Config, params: Params, score: str = "distance"):
+def period_score(event: str, s0: State, s1: State, report, config: Config, params: Params,
+                 score: str = "distance"):
     """The score of the period from ``s0`` to ``s1`` (one episode) for ``event`` (static).
 
-    ``score`` (static, breach only): ``"distance"``, the inward distance;
-    ``"judgment"``, ``max(State.min_J, 0)`` plus the inward distance, which
-    orders paths by the reach-avoid game (J > 0: the defender wins its edge,
-    Theorem 1) until some J is negative, and by the distance from there.
+    ``report`` is the controller's :class:`jaxherd.controllers.Report` of the
+    period (breach reads its containment set). ``score`` (static, breach only):
+    ``"distance"``, the inward distance; ``"judgment"``, ``max(State.min_J, 0)``
+    plus the inward distance, which orders paths by the reach-avoid game (J > 0:
+    the defender wins its edge, Theorem 1) until some J is negative, and by the
+    distance from there.
     """
     dtype = s1.x_A.dtype
     ended = s0.alive & ~s1.alive
@@ -99,7 +104,7 @@ def period_score(event: str, s0: State, s1: State, config: Config, params: Param
     frac = jnp.where(ended, jnp.clip((s1.event_time - t0) / config.dt, 0.0, 1.0), 1.0)
     x_A = s0.x_A + frac * (s1.x_A - s0.x_A)
     if event == "breach":
-        inside = fence_inner_distance(x_A, s0, s1, frac, config, params)
+        inside = set_inner_distance(x_A, report, frac, config)
         if score == "judgment":
             inside = inside + jnp.maximum(s1.min_J, 0.0)
         value = jnp.where(s1.stage == ESCORT, inside, jnp.inf)
@@ -112,17 +117,31 @@ def period_score(event: str, s0: State, s1: State, config: Config, params: Param
     return jnp.where(s1.outcome == EVENTS[event], jnp.minimum(value, 0.0), jnp.maximum(value, TINY))
 
 
-def fence_inner_distance(x_A, s0: State, s1: State, frac, config: Config, params: Params):
-    """The attacker at ``x_A``'s inward distance to the containment set's boundary, the fence
-    at fraction ``frac`` of the period from ``s0`` to ``s1`` (negative outside).
+def set_inner_distance(x_A, report, frac, config: Config):
+    """The attacker at ``x_A``'s inward distance to the boundary of the containment set the
+    controller declared for the period (``report``, a :class:`jaxherd.controllers.Report`),
+    the set at fraction ``frac`` of the period (negative outside).
 
-    The breach score's only reading of the fence: the regular N-gon of circumradius
-    eps_B about the dual-stage controller's ``State.ctrl.c_F``.
+    The breach score's only reading of the set: its vertices at ``frac`` are
+    ``set_centre + frac * dt * set_velocity + set_offsets``, its outward normals
+    ``set_normals``, the polygon the world judges a breach against
+    (:func:`jaxherd.sim.step_frame`).
     """
-    dsn = design.design(params.alpha_hat, params.K_p, params.eps_P, params.V_A, params.V_D, config.N)
-    c_F = s0.ctrl.c_F + frac * (s1.ctrl.c_F - s0.ctrl.c_F)
-    _, n_out = geometry.edge_frames(config.N, x_A.dtype)
-    return geometry.polygon_inner_distance(x_A, geometry.beacons(c_F, dsn.eps_B, config.N), n_out)
+    vertices = report.set_centre + (frac * config.dt) * report.set_velocity + report.set_offsets
+    return geometry.polygon_inner_distance(x_A, vertices, report.set_normals)
+
+
+def check_event(event: str, config: Config) -> None:
+    """Refuse ``event`` where ``config``'s controller cannot have it scored.
+
+    Raises:
+      ConfigError: breach with a controller that declares no containment set (one line).
+    """
+    controller = controllers.get(config.controller)
+    if event == "breach" and "set" not in controller.declares:
+        raise ConfigError(f"event: breach needs a controller that declares a containment set; "
+                          f"{config.controller!r} declares none (intrusion, collision and contact "
+                          f"work with any controller)")
 
 
 @partial(jax.jit, static_argnames=("config", "event", "score"))
@@ -133,7 +152,8 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
     As :func:`jaxherd.batch.run_batch` steps an episode: the whole step while
     its capture stage lasts (lanes already escorting wait), then the
     escort-only step, so which step a period gets is a property of the
-    episode, not of the lanes beside it.
+    episode, not of the lanes beside it; a controller without ``act_escort``
+    takes the whole step throughout.
 
     A period's state is a branch point (``fresh``) where the attacker's
     heading segment has run out (the next escort period draws the next one
@@ -147,20 +167,21 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
     fresh0 = jnp.zeros((n, horizon), bool)
     lanes = jnp.arange(n)
 
-    def phase(carry, escort_only: bool):
-        vstep = jax.vmap(lambda k, s: sim.step(k, s, config, params, escort_only=escort_only))
-        vscore = jax.vmap(lambda a, b: period_score(event, a, b, config, params, score))
+    def phase(carry, escort_only: bool, capture_only: bool):
+        vstep = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params, escort_only=escort_only))
+        vscore = jax.vmap(lambda a, b, r: period_score(event, a, b, r, config, params, score))
 
         def active_of(s):
-            return s.alive if escort_only else s.alive & (s.stage == CAPTURE)
+            return s.alive & (s.stage == CAPTURE) if capture_only else s.alive
 
         def one(_, c):
             s, saved, path, fresh, steps = c
             k = jnp.where((s.step < cut)[:, None], keys, new_keys)
             active = active_of(s)
-            s1 = jax.tree.map(lambda a, b: jnp.where(_rows(active, a), a, b), vstep(k, s), s)
+            stepped, frame = vstep(k, s)
+            s1 = jax.tree.map(lambda a, b: jnp.where(_rows(active, a), a, b), stepped, s)
             at = (lanes, jnp.where(active, s.step, horizon))
-            path = path.at[at].set(vscore(s, s1), mode="drop")
+            path = path.at[at].set(vscore(s, s1, frame.report), mode="drop")
             fresh = fresh.at[at].set((s1.att_timer <= 0) | ~s1.alive, mode="drop")
             hit = active & (s1.step == cut)
             saved = jax.tree.map(lambda a, b: jnp.where(_rows(hit, a), a, b), s1, saved)
@@ -170,7 +191,10 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
                                   lambda c: jax.lax.fori_loop(0, batch.BLOCK, one, c), carry)
 
     carry = (states, states, path0, fresh0, jnp.zeros(n, jnp.int32))
-    final, saved, path, fresh, steps = phase(phase(carry, False), True)
+    if controllers.get(config.controller).act_escort is None:  # one queue, the whole step
+        final, saved, path, fresh, steps = phase(carry, False, False)
+    else:
+        final, saved, path, fresh, steps = phase(phase(carry, False, True), True, False)
     return saved, without_last_segment(path, fresh, states.step, final, event), steps, final, fresh
 
 
@@ -207,6 +231,7 @@ class Episodes:
         if score not in SCORES or (score != "distance" and event != "breach"):
             raise ConfigError(f"score: must be one of {', '.join(SCORES)} (judgment: breach only), "
                               f"got {score!r} for {event}")
+        check_event(event, config)
         config = batch.with_drawn_strategies(config, params.weights)  # wander, where drawn
         self.scenario, self.config, self.params, self.event = scenario, config, params, event
         self.seed, self.cell, self.score = seed, cell, score
@@ -310,8 +335,13 @@ def _record(key0, key_schedule, config: Config, params: Params, scenario: str, l
     escort_step = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params, escort_only=True),
                            in_axes=(None, 0))
 
+    two_queues = controllers.get(config.controller).act_escort is not None
+
     def body(s, k):
-        s1, frame = jax.lax.cond(s.stage[0] == CAPTURE, capture_step, escort_step, k, s)
+        if two_queues:
+            s1, frame = jax.lax.cond(s.stage[0] == CAPTURE, capture_step, escort_step, k, s)
+        else:
+            s1, frame = capture_step(k, s)
         return s1, jax.tree.map(lambda x: x[0], frame)
 
     final, frames = jax.lax.scan(body, states, key_schedule)
@@ -374,6 +404,6 @@ def replay(path, index: int = 0):
     return result, config
 
 
-__all__ = ["EVENTS", "SCORES", "SPLITTABLE", "Episodes", "Stratum", "extend_lanes", "fence_inner_distance",
-           "load_failures", "monte_carlo", "period_score", "replay", "replay_keys", "replay_state", "strata",
-           "stratum_params", "without_last_segment"]
+__all__ = ["EVENTS", "SCORES", "SPLITTABLE", "Episodes", "Stratum", "check_event", "extend_lanes",
+           "load_failures", "monte_carlo", "period_score", "replay", "replay_keys", "replay_state",
+           "set_inner_distance", "strata", "stratum_params", "without_last_segment"]

@@ -230,11 +230,13 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
 
     Raises:
       ConfigError: a bad setting, event or score, a budget that cannot reach the
-        event, a cell with no stratum to split (one line each).
+        event, breach with a controller that declares no containment set, a cell
+        with no stratum to split (one line each).
     """
     settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
                             max_levels=max_levels, floor=floor, stop_below=stop_below,
                             mc_episodes=mc_episodes, score=score).ams(seed)
+    episodes.check_event(event, config)
     episodes.strata(params)
     lanes = batch.resolve_lanes(lanes)
     run = _identity(scenario, overrides, config, event, score, settings, mc_episodes, seed, cell, lanes)
@@ -260,7 +262,9 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     Args:
       scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`.
       event: one of :data:`jaxherd.splitting.episodes.EVENTS`.
-      config: static configuration (default ``Config()``; its dt and horizon).
+      config: static configuration (default ``Config()``; its dt, horizon and
+        controller: any registered or import-path one; breach reads the
+        containment set it declares).
       particles, quantile, repeats, max_levels, floor, stop_below, seed:
         :class:`jaxherd.splitting.ams.AMSSettings`.
       mc_episodes: episodes of each plain Monte-Carlo stratum.
@@ -276,8 +280,9 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
 
     Raises:
       ConfigError: a bad setting, event or override, a budget that cannot
-        reach the event, a cell with no stratum to split, an ``out`` holding
-        another run (one line each).
+        reach the event, breach with a controller that declares no containment
+        set, a cell with no stratum to split, an ``out`` holding another run
+        (one line each).
     """
     config = Config() if config is None else config
     resolved = scenarios.Scenario.resolve(scenario, overrides, config.dt, config)
