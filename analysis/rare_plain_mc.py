@@ -2,6 +2,7 @@
 
     python analysis/rare_plain_mc.py --episodes 1000000 --out runs/rare_mc.json \
         --dt 0.1 --set beacon_speed=1.975 --set K_p=1.25
+    python analysis/rare_plain_mc.py ... --noise --set sense_sigma=0.01   # sensing noise (docs/model.md)
 
 Episodes run in chunks of ``--chunk`` through :func:`jaxherd.batch.run_cell`
 (episode keys ``(seed, cell, e)``); the counts so far are rewritten after
@@ -27,11 +28,12 @@ def main():
     ap.add_argument("--dt", type=float, default=0.05)
     ap.add_argument("--horizon", type=int, default=None, help="default: 200 s")
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--noise", action="store_true", help="sensing noise (Config.noise; --set sense_sigma=S)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
     overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
-    resolved = scenarios.Scenario.resolve(args.scenario, overrides, args.dt)
-    config = Config(dt=args.dt, horizon=args.horizon or int(round(200 / args.dt)))
+    config = Config(dt=args.dt, horizon=args.horizon or int(round(200 / args.dt)), noise=args.noise)
+    resolved = scenarios.Scenario.resolve(args.scenario, overrides, args.dt, config)
     counts, steps, done, start = np.zeros(len(OUTCOMES), np.int64), 0, 0, time.time()
     while done < args.episodes:
         n = min(args.chunk, args.episodes - done)
@@ -43,6 +45,7 @@ def main():
         tally = dict(zip(OUTCOMES, counts.tolist(), strict=True))
         with open(args.out, "w") as f:
             json.dump(dict(scenario=args.scenario, overrides=overrides, dt=args.dt, horizon=config.horizon,
+                           noise=args.noise,
                            seed=args.seed, chunk=args.chunk, episodes=done, env_steps=steps,
                            wall_s=round(time.time() - start, 1), counts=tally),
                       f, indent=1)

@@ -239,6 +239,34 @@ def test_strata():
     assert [(r.strategy, r.method) for r in wander] == [("otp", "monte_carlo"), ("wander", "splitting")]
     with pytest.raises(ConfigError, match="no stratum can be split"):
         episodes.strata(make_params(**strategy_weights("vertex")))
+    # Under sensing noise every period draws from the key: every stratum is split.
+    noisy = make_params(w_paper=0.5, w_dash=0.25, w_feint=0.25, sense_sigma=0.01)
+    assert [r.method for r in episodes.strata(noisy, Config(noise=True))] == ["splitting"] * 3
+    assert [r.method for r in episodes.strata(noisy.__class__(**{**noisy._asdict(), "sense_sigma": 0.0}),
+                                              Config(noise=True))] == [r.method for r in rows]
+    vertex = make_params(**strategy_weights("vertex"), sense_sigma=0.01)
+    assert episodes.strata(vertex, Config(noise=True))[0].method == "splitting"
+    with pytest.raises(ConfigError, match="sense_sigma > 0"):
+        episodes.strata(vertex, Config())
+
+
+@pytest.mark.slow
+def test_noise_makes_every_period_a_branch_point():
+    """Under sensing noise every stepped period is a branch point, and a branch state continued
+    with a fresh key measures other noise: the defenders' future differs, the past does not."""
+    from jaxherd import scenarios
+
+    config = Config(dt=0.2, horizon=12, noise=True)
+    params = scenarios.Scenario.resolve("paper", dict(sense_sigma=0.01), 0.2, config).params()
+    system = episodes.Episodes("paper", config, params, "breach", seed=1, lanes=2)
+    states, keys = system.roots(np.arange(2))
+    cut = np.full(2, 5, np.int32)
+    ext = system.extend(states, keys, cut, keys)
+    assert np.all(ext.fresh) and np.all(ext.steps == config.horizon)
+    same = system.extend(ext.branch, keys, cut, keys)
+    other = system.extend(ext.branch, keys, cut, keys[::-1].copy())
+    np.testing.assert_array_equal(same.final.x_D, ext.final.x_D)
+    assert np.all(np.abs(other.final.x_D - ext.final.x_D).max(axis=(1, 2)) > 1e-4)
 
 
 def test_replay_keys():
@@ -252,6 +280,7 @@ def test_replay_keys():
     (["--max-levels", "5", "--floor", "1e-7"], "cannot reach"),
     (["--set", "w_paper=0", "--set", "w_dash=1"], "no stratum can be split"),
     (["--event", "contact", "--score", "judgment"], "score"), (["--score", "J"], "score"),
+    (["--set", "sense_sigma=0.01"], "sense_sigma: must be 0 unless --noise"),
 ])
 def test_cli_refuses(argv, word, tmp_path, capsys):
     from jaxherd import cli

@@ -21,15 +21,19 @@ heading segment of an episode that ends by another outcome scores +inf
 (:func:`without_last_segment`: its path is fixed at its start, so it cannot
 guide a branching).
 
-**Strata.** The only randomness after the reset is the attacker's heading
-segments (counter-based draws from the episode key, :mod:`jaxherd.attackers`),
-which only ``paper``, ``feint`` and ``wander`` use (and only ``wander`` while it
-evades). A cell is split by its drawn strategy (weights known): those strata
-by splitting, the others by plain Monte-Carlo.
+**Strata.** Without sensing noise the only randomness after the reset is the
+attacker's heading segments (counter-based draws from the episode key,
+:mod:`jaxherd.attackers`), which only ``paper``, ``feint`` and ``wander`` use (and
+only ``wander`` while it evades). A cell is split by its drawn strategy
+(weights known): those strata by splitting, the others by plain Monte-Carlo.
+Under sensing noise (``Config.noise``, ``sense_sigma > 0``) every period draws
+the controller's measurement error from the key (:func:`jaxherd.mismatch.sensing_noise`),
+so every stratum is split.
 
-**Branching** happens at the first heading-segment boundary at or after the
-period the survivor's score crossed the level (:mod:`jaxherd.splitting.ams`:
-between two draws a clone would repeat its parent). Each particle's state
+**Branching** happens at the first branch point at or after the period the
+survivor's score crossed the level (:mod:`jaxherd.splitting.ams`: between two
+draws a clone would repeat its parent): a heading-segment boundary, or under
+sensing noise every period. Each particle's state
 at its last branching is kept, and the survivor is re-run from there to the
 branch period (``resim_env_steps`` counts what re-simulating every clone
 from its root would have cost instead).
@@ -69,8 +73,8 @@ EVENTS = {"breach": BREACH, "intrusion": INTRUSION, "collision": COLLISION, "con
 """The events splitting estimates, by name: their outcome codes."""
 
 SPLITTABLE = ("paper", "feint", "wander")
-"""The strategies with randomness after the reset (their heading segments; ``wander``'s
-also while it evades)."""
+"""The strategies with randomness after the reset without sensing noise (their heading
+segments; ``wander``'s also while it evades). Under sensing noise every strategy has some."""
 
 TINY = 1e-6
 """The least score of a period that does not end the episode by the event [m]."""
@@ -137,7 +141,9 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
 
     A period's state is a branch point (``fresh``) where the attacker's
     heading segment has run out (the next escort period draws the next one
-    from the key) or the episode has ended.
+    from the key) or the episode has ended, and under sensing noise
+    (``config.noise``, ``params.sense_sigma > 0``) every period (the next one
+    measures new noise from the key).
 
     Returns:
       ``(branch, path [n, horizon], steps [n], final, fresh [n, horizon])``.
@@ -146,6 +152,7 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
     path0 = jnp.full((n, horizon), jnp.inf, states.x_A.dtype)
     fresh0 = jnp.zeros((n, horizon), bool)
     lanes = jnp.arange(n)
+    every = (params.sense_sigma > 0) if config.noise else False  # every period a branch point
 
     def phase(carry, escort_only: bool):
         vstep = jax.vmap(lambda k, s: sim.step(k, s, config, params, escort_only=escort_only))
@@ -161,7 +168,7 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
             s1 = jax.tree.map(lambda a, b: jnp.where(_rows(active, a), a, b), vstep(k, s), s)
             at = (lanes, jnp.where(active, s.step, horizon))
             path = path.at[at].set(vscore(s, s1), mode="drop")
-            fresh = fresh.at[at].set((s1.att_timer <= 0) | ~s1.alive, mode="drop")
+            fresh = fresh.at[at].set((s1.att_timer <= 0) | ~s1.alive | every, mode="drop")
             hit = active & (s1.step == cut)
             saved = jax.tree.map(lambda a, b: jnp.where(_rows(hit, a), a, b), s1, saved)
             return s1, saved, path, fresh, steps + active.astype(jnp.int32)
@@ -237,19 +244,28 @@ class Stratum(NamedTuple):
     method: str  # "splitting" or "monte_carlo"
 
 
-def strata(params: Params) -> list[Stratum]:
-    """The strata of a cell: each strategy of positive weight, split where it can be.
+def noisy(config: Config, params: Params) -> bool:
+    """Whether the cell's controller measures sensing noise (``config.noise`` and ``sense_sigma > 0``):
+    then every period draws from the key and every stratum can be split."""
+    return bool(config.noise and float(params.sense_sigma) > 0)
+
+
+def strata(params: Params, config: Config | None = None) -> list[Stratum]:
+    """The strata of a cell: each strategy of positive weight, split where it can be
+    (every one under sensing noise, :func:`noisy`; ``config`` None: noiseless).
 
     Raises:
       ConfigError: no stratum has randomness after the reset (one line).
     """
     w = np.asarray(params.weights, np.float64)
     w = w / w.sum()
-    out = [Stratum(name, float(w[i]), "splitting" if name in SPLITTABLE else "monte_carlo")
+    every = config is not None and noisy(config, params)
+    out = [Stratum(name, float(w[i]), "splitting" if every or name in SPLITTABLE else "monte_carlo")
            for i, name in enumerate(STRATEGIES) if w[i] > 0]
     if not any(s.method == "splitting" for s in out):
         raise ConfigError(f"strategy: no stratum can be split (only {', '.join(SPLITTABLE)} draw anything "
-                          f"after the reset; this cell draws {', '.join(s.strategy for s in out)})")
+                          f"after the reset without sensing noise, --noise with sense_sigma > 0; this cell "
+                          f"draws {', '.join(s.strategy for s in out)})")
     return out
 
 
@@ -375,5 +391,5 @@ def replay(path, index: int = 0):
 
 
 __all__ = ["EVENTS", "SCORES", "SPLITTABLE", "Episodes", "Stratum", "extend_lanes", "fence_inner_distance",
-           "load_failures", "monte_carlo", "period_score", "replay", "replay_keys", "replay_state", "strata",
-           "stratum_params", "without_last_segment"]
+           "load_failures", "monte_carlo", "noisy", "period_score", "replay", "replay_keys", "replay_state",
+           "strata", "stratum_params", "without_last_segment"]

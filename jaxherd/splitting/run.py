@@ -167,7 +167,7 @@ class RareCell:
 
     @property
     def strata(self) -> list:
-        return episodes.strata(self.params)
+        return episodes.strata(self.params, self.config)
 
     def units(self) -> list[Unit]:
         """Every repeat of every split stratum, then every Monte-Carlo stratum."""
@@ -235,7 +235,7 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
     settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
                             max_levels=max_levels, floor=floor, stop_below=stop_below,
                             mc_episodes=mc_episodes, score=score).ams(seed)
-    episodes.strata(params)
+    episodes.strata(params, config)
     lanes = batch.resolve_lanes(lanes)
     run = _identity(scenario, overrides, config, event, score, settings, mc_episodes, seed, cell, lanes)
     return RareCell(scenario, config, params, event, settings, mc_episodes, seed, cell, lanes, score,
@@ -250,7 +250,8 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     """The probability that an episode of a cell ends by ``event``, by splitting.
 
     The cell is stratified by its drawn strategy (weights known): ``paper``,
-    ``feint`` and ``wander`` (randomness after the reset) by generalised adaptive
+    ``feint`` and ``wander`` (randomness after the reset; every strategy under
+    sensing noise, ``config.noise`` with ``sense_sigma > 0``) by generalised adaptive
     multilevel splitting (:mod:`jaxherd.splitting.ams`), ``repeats`` independent
     repeats of ``particles`` particles; the others by ``mc_episodes`` plain
     Monte-Carlo episodes (their floor is plain Monte-Carlo's). The cell's
