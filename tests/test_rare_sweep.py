@@ -89,7 +89,8 @@ def test_sweep_rare_columns_are_jaxherd_rare_and_resume_after_sigkill(tmp_path, 
     spec = tmp_path / "rare.toml"
     spec.write_text(SPEC)
     argv = ["sweep", str(spec), "--chunk-size", "4"]
-    # Killed while writing the checkpoint of the second repeat's first level (the first repeat whole).
+    # Killed while writing the second repeat's first checkpoint (its roots'; the repeats run in
+    # lockstep, so the first repeat's roots are checkpointed, its levels not yet).
     killed, marker = tmp_path / "killed", tmp_path / "once"
     env = dict(os.environ, **{faults.KILL_MID_WRITE_ENV: str(marker),
                               faults.KILL_MATCH_ENV: "paper_repeat0001.pkl"})
@@ -102,8 +103,8 @@ def test_sweep_rare_columns_are_jaxherd_rare_and_resume_after_sigkill(tmp_path, 
     assert not (cell / "checkpoints" / "paper_repeat0001.pkl").exists()
 
     assert cli.main([*argv, "--out", str(killed)]) == 0
-    err = capsys.readouterr().err  # one progress line per level; repeat 0 read back, repeat 1 rerun
-    assert "rare: cell 0 paper: repeat 1 level 1:" in err and "repeat 0 level" not in err
+    err = capsys.readouterr().err  # one progress line per level; repeat 0 resumed, repeat 1 rerun
+    assert "rare: cell 0 paper: repeat 1 level 1:" in err and "rare: cell 0 paper: repeat 0 level 1:" in err
     table = pd.read_parquet(killed / "cells.parquet")
     assert set(RARE_COLUMNS) <= set(table.columns)
 

@@ -137,6 +137,27 @@ def test_resume_is_bit_identical(walk, tmp_path):
     assert resumed == ref
 
 
+def test_repeats_in_lockstep_are_the_repeats_alone(walk, tmp_path):
+    """run_repeats extends the levels of several repeats together: each repeat's bits are its
+    own whichever repeats run beside it, and a lockstep run killed mid-level resumes to them."""
+    settings = ams.AMSSettings(particles=30, quantile=0.2, repeats=3, seed=5)
+    alone = [ams.run_repeat(walk, settings, r) for r in range(3)]
+    assert ams.run_repeats(walk, settings, range(3)) == alone
+    assert ams.run_repeats(walk, settings, [2, 0]) == [alone[2], alone[0]]
+
+    class Kill(Exception):
+        pass
+
+    def stop(line):
+        if line.startswith("repeat 1 level 4:"):
+            raise Kill
+
+    paths = [tmp_path / f"r{r}.pkl" for r in range(3)]
+    with pytest.raises(Kill):
+        ams.run_repeats(walk, settings, range(3), paths, progress=stop)
+    assert ams.run_repeats(walk, settings, range(3), paths) == alone
+
+
 def test_relative_variance():
     assert ams.relative_variance(10, 0.1, 0.5, 100) == pytest.approx((10 * 0.1 / 0.9 + 1.0) / 100)
     assert math.isinf(ams.relative_variance(3, 0.1, 0.0, 100))
@@ -225,6 +246,15 @@ def test_episode_branching(breachy):
     past = t < cut[:, None]
     assert np.all(np.isinf(fresh.path[past]))
     assert np.any(fresh.path[~past] != cont.path[~past])
+
+
+@pytest.mark.slow
+def test_episode_repeats_in_lockstep_are_the_repeats_alone(breachy):
+    """The same on episodes: a lane's result does not depend on the lanes beside it."""
+    system = breachy[0]["breach"]
+    settings = ams.AMSSettings(particles=LANES, quantile=0.25, repeats=2, seed=1)
+    alone = [ams.run_repeat(system, settings, r) for r in range(2)]
+    assert ams.run_repeats(system, settings, range(2)) == alone
 
 
 def test_strata():

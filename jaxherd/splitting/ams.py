@@ -213,11 +213,9 @@ def _put(tree, idx, values):
     return jax.tree.map(put, tree, values)
 
 
-def _start(system: System, settings: AMSSettings, repeat: int) -> _Run:
+def _start(settings: AMSSettings, ids, keys, ext: Extension) -> _Run:
+    """A repeat at level 0: its roots ``ids`` (keys ``keys``) extended to their end (``ext``)."""
     n = settings.particles
-    ids = repeat * n + np.arange(n)
-    states, keys = system.roots(ids)
-    ext = system.extend(states, keys, np.zeros(n, np.int32), keys)
     steps = int(ext.steps.sum())
     return _Run(level=0, log_weight=0.0, killed=[], thresholds=[], root=np.array(ids),
                 keys=np.array(keys, np.uint32), base=np.zeros(n, np.int64),
@@ -238,27 +236,43 @@ def _upper95(run: _Run, settings: AMSSettings) -> float:
     return min(1.0, math.exp(log_weight + 1.645 * rel))
 
 
-def _level(system: System, settings: AMSSettings, repeat: int, run: _Run) -> bool:
-    """One level: returns False once the repeat is done (``run.stop`` says why)."""
+class _Request(NamedTuple):
+    """One level's extension of a repeat: its killed particles re-drawn from survivors."""
+
+    level: float
+    dead: np.ndarray  # [K] the killed particles
+    parents: np.ndarray  # [K] the survivor each copies
+    cut: np.ndarray  # [K] the period each branches at
+    new_keys: np.ndarray  # [K, 2] the key each continues with
+
+
+def _plan(settings: AMSSettings, repeat: int, run: _Run) -> _Request | None:
+    """The next level's request, or None once the repeat is done (``run.stop`` says why)."""
     n = settings.particles
     score = run.path.min(axis=1)
     level = float(np.sort(score)[::-1][settings.kill - 1])
     if level <= 0:
         run.stop = "event"
-        return False
+        return None
     dead = np.flatnonzero(score >= level)
     if dead.size == n:
         run.stop = "extinct"
         run.log_weight = -math.inf
-        return False
+        return None
     live = np.flatnonzero(score < level)
     rng = np.random.default_rng([settings.seed, repeat, run.level])
     parents = live[rng.integers(0, live.size, dead.size)]
     new_keys = rng.integers(0, 2**32, (dead.size, 2), dtype=np.uint64).astype(np.uint32)
     cut = branch_cut(run.path[parents], run.fresh[parents], level)
-    ext = system.extend(_take(run.states, parents), run.keys[parents], cut.astype(np.int32), new_keys)
+    return _Request(level, dead, parents, cut.astype(np.int32), new_keys)
+
+
+def _apply(settings: AMSSettings, run: _Run, req: _Request, ext: Extension, horizon: int) -> None:
+    """The level of ``req`` with its extension ``ext``; sets ``run.stop`` where the repeat ends there."""
+    n = settings.particles
+    dead, parents, cut, new_keys = req.dead, req.parents, req.cut, req.new_keys
     skipped = int(run.base[parents].sum())
-    t = np.arange(system.horizon)
+    t = np.arange(horizon)
     prefix = t[None] < cut[:, None]
     path = np.where(prefix, run.path[parents], ext.path)
     run.fresh[dead] = np.where(prefix, run.fresh[parents], ext.fresh)
@@ -275,15 +289,27 @@ def _level(system: System, settings: AMSSettings, repeat: int, run: _Run) -> boo
     run.resim_steps += int(ext.steps.sum()) + skipped
     run.log_weight += math.log1p(-dead.size / n)
     run.killed.append(int(dead.size))
-    run.thresholds.append(level)
+    run.thresholds.append(req.level)
     run.level += 1
     if run.level >= settings.max_levels:
         run.stop = "max_levels"
-        return False
-    if settings.stop_below > 0 and _upper95(run, settings) < settings.stop_below:
+    elif settings.stop_below > 0 and _upper95(run, settings) < settings.stop_below:
         run.stop = "below"
-        return False
-    return True
+
+
+def _extend_together(system: System, parts: list) -> list[Extension]:
+    """``System.extend`` of several ``(states, keys, cut, new_keys)`` parts in one call, split back."""
+    joined = [_concat([p[i] for p in parts]) for i in range(4)]
+    ext = system.extend(*joined)
+    bounds = np.cumsum([0] + [len(p[1]) for p in parts])
+    return [Extension(*_take(tuple(ext), slice(lo, hi)))
+            for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def _concat(trees):
+    import jax
+
+    return jax.tree.map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *trees)
 
 
 class Particle(NamedTuple):
@@ -328,21 +354,62 @@ def run_repeat(system: System, settings: AMSSettings, repeat: int, checkpoint: P
       (the level reached the event), ``extinct`` (every particle tied: 0),
       ``max_levels`` or ``below`` (:attr:`AMSSettings.stop_below` held).
     """
-    run = None
-    if checkpoint is not None and checkpoint.exists():
-        with open(checkpoint, "rb") as f:
-            run = pickle.load(f)
-    if run is None:
-        run = _start(system, settings, repeat)
+    return run_repeats(system, settings, [repeat], [checkpoint], progress)[0]
+
+
+def run_repeats(system: System, settings: AMSSettings, repeats, checkpoints=None,
+                progress: Callable[[str], None] | None = None) -> list[dict]:
+    """Several repeats of one system in lockstep: :func:`run_repeat` of each, with the same bits.
+
+    Every level, the killed particles of all the repeats still running are extended in
+    one :meth:`System.extend` call (and their roots in one), so a level's few particles
+    share a lane batch with the other repeats' instead of filling one alone. A lane's
+    result does not depend on the lanes beside it (:func:`in_lanes`), and each repeat
+    draws from ``(seed, repeat, level)`` alone, so a repeat's bits stay a function of
+    its index, whichever repeats run beside it.
+
+    Args:
+      repeats: the repeats' indices.
+      checkpoints: a file per repeat (None: none), as :func:`run_repeat`'s.
+
+    Returns:
+      :func:`run_repeat`'s result of each repeat, in order.
+    """
+    repeats = list(repeats)
+    checkpoints = [None] * len(repeats) if checkpoints is None else list(checkpoints)
+    runs = [None] * len(repeats)
+    for i, checkpoint in enumerate(checkpoints):
+        if checkpoint is not None and checkpoint.exists():
+            with open(checkpoint, "rb") as f:
+                runs[i] = pickle.load(f)
+    fresh = [i for i, run in enumerate(runs) if run is None]
+    if fresh:
+        n = settings.particles
+        ids = [repeats[i] * n + np.arange(n) for i in fresh]
+        roots = [system.roots(x) for x in ids]
+        exts = _extend_together(system, [(st, k, np.zeros(n, np.int32), k) for st, k in roots])
+        for i, x, (_, k), ext in zip(fresh, ids, roots, exts, strict=True):
+            runs[i] = _start(settings, x, k, ext)
+            _save(checkpoints[i], runs[i])
+    while True:
+        reqs = [(i, _plan(settings, repeats[i], run)) for i, run in enumerate(runs) if not run.stop]
+        reqs = [(i, req) for i, req in reqs if req is not None]
+        if not reqs:
+            break
+        parts = [(_take(runs[i].states, req.parents), runs[i].keys[req.parents], req.cut, req.new_keys)
+                 for i, req in reqs]
+        for (i, req), ext in zip(reqs, _extend_together(system, parts), strict=True):
+            run = runs[i]
+            _apply(settings, run, req, ext, system.horizon)
+            if not run.stop:
+                _save(checkpoints[i], run)
+                if progress is not None:
+                    progress(f"repeat {repeats[i]} level {run.level}: L = {run.thresholds[-1]:.4g}, "
+                             f"killed {run.killed[-1]}, P(reach) = {math.exp(run.log_weight):.3g}, "
+                             f"env-steps {run.env_steps}")
+    for run, checkpoint in zip(runs, checkpoints, strict=True):
         _save(checkpoint, run)
-    while not run.stop and _level(system, settings, repeat, run):
-        _save(checkpoint, run)
-        if progress is not None:
-            progress(f"repeat {repeat} level {run.level}: L = {run.thresholds[-1]:.4g}, "
-                     f"killed {run.killed[-1]}, P(reach) = {math.exp(run.log_weight):.3g}, "
-                     f"env-steps {run.env_steps}")
-    _save(checkpoint, run)
-    return _result(run, settings)
+    return [_result(run, settings) for run in runs]
 
 
 def _save(path: Path | None, run: _Run) -> None:

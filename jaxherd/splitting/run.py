@@ -180,18 +180,36 @@ class RareCell:
         if self.out is not None:
             _claim(self.out, self.run)
 
+    def _system(self, strategy: str) -> episodes.Episodes:
+        return episodes.Episodes(self.scenario, self.config, episodes.stratum_params(self.params, strategy),
+                                 self.event, self.seed, self.cell, self.lanes, self.score)
+
     def run_unit(self, unit: Unit, progress: Callable[[str], None] | None = None) -> dict:
         """One unit, resumed from its checkpoint where there is one (the same bits either way)."""
         sp = episodes.stratum_params(self.params, unit.strategy)
         if unit.repeat < 0:
             return _monte_carlo(self.out, self.scenario, self.config, sp, self.event, self.mc_episodes,
                                 self.seed, self.cell, unit.strategy)
-        system = episodes.Episodes(self.scenario, self.config, sp, self.event, self.seed, self.cell,
-                                   self.lanes, self.score)
-        name = f"{unit.strategy}_repeat{unit.repeat:04d}.pkl"
-        checkpoint = None if self.out is None else self.out / "checkpoints" / name
+        system = self._system(unit.strategy)
+        checkpoint = None if self.out is None else self.out / "checkpoints" / _checkpoint_name(unit)
         say = None if progress is None else (lambda line, s=unit.strategy: progress(f"{s}: {line}"))
         return ams.run_repeat(system, self.settings, unit.repeat, checkpoint, say)
+
+    def run_units(self, units, progress: Callable[[str], None] | None = None) -> dict:
+        """``{unit: result}`` of ``units``: the repeats of each split stratum in lockstep
+        (:func:`jaxherd.splitting.ams.run_repeats`: their levels extended in one lane batch,
+        each repeat's bits those of :meth:`run_unit`), the Monte-Carlo strata one by one."""
+        units = list(units)
+        out = {u: self.run_unit(u, progress) for u in units if u.repeat < 0}
+        for strategy in dict.fromkeys(u.strategy for u in units if u.repeat >= 0):
+            mine = [u for u in units if u.strategy == strategy and u.repeat >= 0]
+            system = self._system(strategy)
+            checkpoints = [None if self.out is None else self.out / "checkpoints" / _checkpoint_name(u)
+                           for u in mine]
+            say = None if progress is None else (lambda line, s=strategy: progress(f"{s}: {line}"))
+            results = ams.run_repeats(system, self.settings, [u.repeat for u in mine], checkpoints, say)
+            out.update(zip(mine, results, strict=True))
+        return {u: out[u] for u in units}
 
     def report(self, results: dict) -> RareReport:
         """The cell's report from every unit's result (``{unit: result}``), written to :attr:`out`."""
@@ -220,6 +238,10 @@ class RareCell:
             _write(self.out / "summary.json", dict(run=self.run, summary=summary, strata=rows))
             _write(self.out / "failures.json", dict(run=self.run, particles=failures))
         return report
+
+
+def _checkpoint_name(unit: Unit) -> str:
+    return f"{unit.strategy}_repeat{unit.repeat:04d}.pkl"
 
 
 def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, particles: int = 100,
@@ -292,7 +314,7 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
                     mc_episodes=mc_episodes, seed=seed, cell=cell, lanes=lanes, score=score, out=out,
                     overrides=resolved.overrides)
     job.claim()
-    return job.report({unit: job.run_unit(unit, progress) for unit in job.units()})
+    return job.report(job.run_units(job.units(), progress))
 
 
 def _monte_carlo(out, name, config, params, event, episodes_n, seed, cell, strategy) -> dict:

@@ -7,7 +7,8 @@ as the sweep's), in ``DIR/rare/cell-NNNNNN/`` (``jaxherd rare``'s directory:
 ``run.json``, checkpoints per level, ``summary.json``, ``failures.json``, which
 ``jaxherd rare --replay`` draws). Its units (every repeat of every split stratum,
 every Monte-Carlo stratum) are independent, so all the cells' units run through
-the sweep's executor at once: in this process, or one Ray task each. A sweep
+the sweep's executor at once: in this process a cell's units together (the repeats
+of a stratum in lockstep, their levels in one lane batch), or one Ray task each. A sweep
 killed at any point resumes from each repeat's last level, with the same bits.
 """
 
@@ -54,35 +55,40 @@ def cell_jobs(plan, settings: RareSettings, rare_dir: Path | None) -> list:
     return sorted(jobs, key=lambda cj: cj[0])
 
 
-def _unit(item) -> dict:
-    job, unit, progress = item
-    return job.run_unit(unit, progress)
+def _units(item) -> dict:
+    job, units, progress = item
+    return job.run_units(units, progress)
 
 
 def rare_columns(plan, table, settings: RareSettings, rare_dir: Path, runner, message=None):
     """Every cell's splitting estimate, as :data:`RARE_COLUMNS` of ``table`` (the cells table).
 
-    ``message``: called with one line per level (a local run) or per finished
-    repeat (Ray), e.g. the progress bar's.
+    In this process a cell's units run together (the repeats of a stratum in lockstep,
+    :meth:`jaxherd.splitting.run.RareCell.run_units`); on Ray each unit is a task.
+    ``message``: called with one line per level (a local run) or per finished repeat
+    (Ray), e.g. the progress bar's.
     """
     rare_dir.mkdir(exist_ok=True)
     jobs = cell_jobs(plan, settings, rare_dir)
     for _, job in jobs:
         job.claim()
-    items = [(c, job, unit) for c, job in jobs for unit in job.units()]
     local = isinstance(runner, executors.LocalExecutor)
+    if local:
+        items = [(c, job, tuple(job.units())) for c, job in jobs]
+    else:
+        items = [(c, job, (unit,)) for c, job in jobs for unit in job.units()]
     # In this process a unit reports every level; a Ray task its end (the callable stays here).
-    args = [(job, unit, _prefixed(message, c) if local else None) for c, job, unit in items]
+    args = [(job, units, _prefixed(message, c) if local else None) for c, job, units in items]
     results = {}
-    for i, result in runner.map(_unit, args):
-        c, _, unit = items[i]
+    for i, result in runner.map(_units, args):
+        c, _, units = items[i]
         results[i] = result
         if message and not local:
-            message(f"rare: cell {c} {unit.strategy} repeat {unit.repeat} done")
+            message(f"rare: cell {c} {units[0].strategy} repeat {units[0].repeat} done")
     rows = {}
     for c, job in jobs:
-        mine = [i for i, item in enumerate(items) if item[0] == c]
-        s = job.report({items[i][2]: results[i] for i in mine}).summary
+        mine = {u: r for i, item in enumerate(items) if item[0] == c for u, r in results[i].items()}
+        s = job.report(mine).summary
         rows[c] = dict(p_hat=s["p_hat"], p_low=s["p_low"], p_high=s["p_high"], rare_env_steps=s["env_steps"],
                        levels=s["levels"])
     out = table.copy()
