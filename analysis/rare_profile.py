@@ -5,11 +5,13 @@
         --rounds 2 --out runs/rare_profile.json
 
 The repeats of one cell (the breach event), run to ``--levels`` levels with a
-checkpoint per level, in two ways, alternated ``--rounds`` times in one process
-after a first run that compiles: ``sequential``, one repeat after the other
+checkpoint per level, in the ``--modes`` given, alternated ``--rounds`` times in one
+process after a first run that compiles: ``sequential``, one repeat after the other
 (:func:`jaxherd.splitting.ams.run_repeat` each, as a sweep ran a cell's repeats
 before the lockstep), and ``lockstep`` (:func:`jaxherd.splitting.ams.run_repeats`:
-each level's extensions of every repeat in one lane batch). Each run is timed by
+each level's extensions of every repeat in one lane batch, longest expected first).
+``--modes sequential`` also runs on the code of an older commit (``PYTHONPATH``),
+the before of a change; ``results_sha256`` fingerprints the repeats' results (bits). Each run is timed by
 parts: the roots' extension, the levels' extensions
 (:meth:`jaxherd.splitting.episodes.Episodes.extend`), the checkpoint writes and the
 rest (the host's bookkeeping). ``lane_periods`` counts what the lanes stepped: each
@@ -20,6 +22,7 @@ over the mean of the timed ones. Both ways give the same bits (checked here too)
 """
 
 import argparse
+import hashlib
 import json
 import tempfile
 import time
@@ -45,6 +48,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--levels", type=int, default=8)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--modes", default="sequential,lockstep",
+                    help="comma-separated: sequential, lockstep (sequential alone runs on older commits)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
     overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
@@ -96,19 +101,23 @@ def main():
         part["env_steps_per_s"] = part["env_steps"] / wall
         return part, results
 
-    first, ref = once("lockstep")
-    runs = {"sequential": [], "lockstep": []}
+    modes = args.modes.split(",")
+    first, ref = once(modes[0])
+    runs = {m: [] for m in modes}
     for _ in range(args.rounds):
         for mode in runs:
             part, results = once(mode)
             assert results == ref, f"{mode}: other bits"
             runs[mode].append(part)
     mean = {m: {k: float(np.mean([p[k] for p in ps])) for k in ps[0]} for m, ps in runs.items()}
-    out = dict(args=vars(args), compile_s=first["wall_s"] - mean["lockstep"]["wall_s"], mean=mean, runs=runs,
-               levels=[r["levels"] for r in ref], p_hats=[r["p_hat"] for r in ref],
-               speedup=mean["sequential"]["wall_s"] / mean["lockstep"]["wall_s"])
+    bits = hashlib.sha256(json.dumps(ref, sort_keys=True, default=str).encode()).hexdigest()
+    out = dict(args=vars(args), compile_s=first["wall_s"] - mean[modes[0]]["wall_s"], mean=mean, runs=runs,
+               levels=[r["levels"] for r in ref], p_hats=[r["p_hat"] for r in ref], results_sha256=bits)
+    if len(modes) == 2:
+        out["speedup"] = mean[modes[0]]["wall_s"] / mean[modes[1]]["wall_s"]
     Path(args.out).write_text(json.dumps(out, indent=1))
-    print(json.dumps(dict(compile_s=out["compile_s"], speedup=out["speedup"], mean=mean), indent=1))
+    print(json.dumps(dict(compile_s=out["compile_s"], speedup=out.get("speedup"), results_sha256=bits,
+                          mean=mean), indent=1))
 
 
 if __name__ == "__main__":

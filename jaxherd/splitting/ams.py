@@ -297,13 +297,28 @@ def _apply(settings: AMSSettings, run: _Run, req: _Request, ext: Extension, hori
         run.stop = "below"
 
 
-def _extend_together(system: System, parts: list) -> list[Extension]:
-    """``System.extend`` of several ``(states, keys, cut, new_keys)`` parts in one call, split back."""
+def _extend_together(system: System, parts: list, remaining=None) -> list[Extension]:
+    """``System.extend`` of several ``(states, keys, cut, new_keys)`` parts in one call, split back.
+
+    ``remaining`` (one ``[n]`` array per part, optional): each lane's expected periods to
+    its end. The lanes then run longest first, so lanes of like length share a chunk of
+    :func:`in_lanes` (a chunk runs until its longest lane ends); a lane's result does not
+    depend on its place, so the order changes the time, not the bits.
+    """
     joined = [_concat([p[i] for p in parts]) for i in range(4)]
-    ext = system.extend(*joined)
+    order = np.arange(len(joined[1])) if remaining is None else np.argsort(-np.concatenate(remaining),
+                                                                           kind="stable")
+    ext = system.extend(*_take(tuple(joined), order))
+    ext = Extension(*_take(tuple(ext), np.argsort(order)))
     bounds = np.cumsum([0] + [len(p[1]) for p in parts])
     return [Extension(*_take(tuple(ext), slice(lo, hi)))
             for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def _ends(path: np.ndarray) -> np.ndarray:
+    """``[n]``: one past the last period of each row of ``path [n, T]`` with a finite score."""
+    finite = np.isfinite(path)
+    return np.where(finite.any(axis=1), path.shape[1] - np.argmax(finite[:, ::-1], axis=1), 0)
 
 
 def _concat(trees):
@@ -398,7 +413,9 @@ def run_repeats(system: System, settings: AMSSettings, repeats, checkpoints=None
             break
         parts = [(_take(runs[i].states, req.parents), runs[i].keys[req.parents], req.cut, req.new_keys)
                  for i, req in reqs]
-        for (i, req), ext in zip(reqs, _extend_together(system, parts), strict=True):
+        # A clone is expected to last about as long as its parent did after the branch.
+        remaining = [_ends(runs[i].path[req.parents]) - req.cut for i, req in reqs]
+        for (i, req), ext in zip(reqs, _extend_together(system, parts, remaining), strict=True):
             run = runs[i]
             _apply(settings, run, req, ext, system.horizon)
             if not run.stop:

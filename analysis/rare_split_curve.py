@@ -1,0 +1,89 @@
+"""The breach probability against the beacon speed by splitting (docs/rare.md): a sweep with
+``[sweep] rare`` per line of the curve.
+
+    jaxherd sweep sweeps/rare_breach.toml --out runs/rare_breach     # and the others
+    python analysis/rare_split_curve.py runs/rare_breach runs/rare_breach_fine \\
+        --plot docs/figures/rare_split_curve.png
+
+Reads each sweep's ``cells.parquet`` and every cell's ``rare/cell-CCCCCC/summary.json``
+and prints one row per cell and split stratum: the plain episodes' breach, contact and
+success shares, the splitting estimate with its 95 % interval, how the repeats stopped
+(their estimates), the env-steps splitting spent and the mean levels of a repeat.
+``--plot`` draws log p with its interval against the beacon speed, one line per sweep
+(a stratum of its own where a cell has several); a cell whose estimate is 0 (every
+repeat extinct) or whose repeats stopped below ``stop_below`` is drawn as its 95 %
+upper bound (a down-triangle).
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+
+def rows_of(sweep: Path) -> list[dict]:
+    table = pd.read_parquet(sweep / "cells.parquet")
+    spec = json.loads((sweep / "manifest.json").read_text())["spec_name"]
+    out = []
+    for _, cell in table.iterrows():
+        summary = json.loads((sweep / "rare" / f"cell-{int(cell['cell']):06d}" / "summary.json").read_text())
+        for st in summary["strata"]:
+            out.append(dict(
+                sweep=spec, dt=float(cell["dt"]), scenario=cell["scenario"],
+                beacon_speed=float(cell["beacon_speed"]), n=int(cell["n"]), breach=float(cell["breach_rate"]),
+                contact=float(cell["contact_rate"]),
+                success=float(cell["success_rate"]), strategy=st["strategy"], weight=st["weight"],
+                method=st["method"], p_hat=st["p_hat"], p_low=st["p_low"], p_high=st["p_high"],
+                stops=st.get("stops", []), p_hats=st.get("p_hats", []), env_steps=st["env_steps"],
+                levels=st.get("levels", 0.0), below=st.get("below", False)))
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("sweeps", nargs="+")
+    ap.add_argument("--plot", default=None)
+    args = ap.parse_args()
+    rows = [r for s in args.sweeps for r in rows_of(Path(s))]
+    print("| sweep | dt [s] | beacon speed / bound | stratum | plain (n): breach, contact, success | p "
+          "| 95 % | repeats: how they stopped (their p) | env-steps | levels (mean) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        reps = ", ".join(f"{p:.2g}" for p in r["p_hats"])
+        print(f"| {r['sweep']} | {r['dt']:g} | {r['beacon_speed']:g} | {r['strategy']} ({r['weight']:.2g}) "
+              f"| ({r['n']}) {r['breach']:.0%}, {r['contact']:.0%}, {r['success']:.0%} | {r['p_hat']:.2g} "
+              f"| {r['p_low']:.2g} .. {r['p_high']:.2g} | {', '.join(r['stops'])} ({reps}) "
+              f"| {r['env_steps']:,} | {r['levels']:.1f} |")
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5.6, 3.6))
+        lines = list(dict.fromkeys((r["sweep"], r["dt"], r["scenario"], r["strategy"]) for r in rows))
+        for i, (sweep, dt, scenario, strategy) in enumerate(lines):
+            mine = sorted((r for r in rows if (r["sweep"], r["dt"], r["scenario"], r["strategy"]) ==
+                           (sweep, dt, scenario, strategy)), key=lambda r: r["beacon_speed"])
+            v, p, low, high = (np.array([r[k] for r in mine])
+                               for k in ("beacon_speed", "p_hat", "p_low", "p_high"))
+            seen = (p > 0) & ~np.array([r["below"] for r in mine])
+            label = f"{scenario}, {strategy}, dt = {dt:g} s"
+            color = f"C{i}"
+            ax.errorbar(v[seen], p[seen], yerr=[p[seen] - np.maximum(low[seen], p[seen] * 1e-3),
+                                                high[seen] - p[seen]],
+                        fmt="o-", color=color, capsize=3, label=label)
+            ax.plot(v[~seen], high[~seen], "v", color=color, markerfacecolor="none",
+                    label=f"{label}: 95 % upper bound" if np.any(~seen) else None)
+        ax.set_yscale("log")
+        ax.set_xlabel("beacon speed / Theorem-3 bound")
+        ax.set_ylabel("P(breach)")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=120)
+
+
+if __name__ == "__main__":
+    main()
