@@ -10,9 +10,11 @@ and prints one row per cell and split stratum: the plain episodes' breach, conta
 success shares, the splitting estimate with its 95 % interval, how the repeats stopped
 (their estimates), the env-steps splitting spent and the mean levels of a repeat.
 ``--plot`` draws log p with its interval against the beacon speed, one line per sweep
-(a stratum of its own where a cell has several); a cell whose estimate is 0 (every
-repeat extinct) or whose repeats stopped below ``stop_below`` is drawn as its 95 %
-upper bound (a down-triangle).
+(a stratum of its own where a cell has several, the lines side by side); a cell whose
+estimate is 0 (every repeat extinct or below ``stop_below``) is drawn as its 95 % upper
+bound (a down-triangle), one with an estimate as a dot with its t-interval (a low end of
+0 runs to the foot of the axis) and its repeats' estimates as crosses; the dotted line
+is 1e-7.
 """
 
 import argparse
@@ -62,7 +64,8 @@ def main():
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(5.6, 3.6))
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        floor = 1e-8
         lines = list(dict.fromkeys((r["sweep"], r["dt"], r["scenario"], r["strategy"]) for r in rows))
         for i, (sweep, dt, scenario, strategy) in enumerate(lines):
             mine = sorted((r for r in rows if (r["sweep"], r["dt"], r["scenario"], r["strategy"]) ==
@@ -72,11 +75,19 @@ def main():
             seen = (p > 0) & ~np.array([r["below"] for r in mine])
             label = f"{scenario}, {strategy}, dt = {dt:g} s"
             color = f"C{i}"
-            ax.errorbar(v[seen], p[seen], yerr=[p[seen] - np.maximum(low[seen], p[seen] * 1e-3),
-                                                high[seen] - p[seen]],
-                        fmt="o-", color=color, capsize=3, label=label)
-            ax.plot(v[~seen], high[~seen], "v", color=color, markerfacecolor="none",
-                    label=f"{label}: 95 % upper bound" if np.any(~seen) else None)
+            shift = 0.02 * (i - (len(lines) - 1) / 2)  # the lines side by side
+            if np.any(seen):
+                ax.errorbar(v[seen] + shift, p[seen], yerr=[p[seen] - np.maximum(low[seen], floor),
+                                                            high[seen] - p[seen]],
+                            fmt="o", color=color, capsize=3, label=f"{label}: p, 95 % (t)")
+                for r in mine:
+                    if r["p_hat"] > 0:
+                        reps = [q for q in r["p_hats"] if q > 0]
+                        ax.plot([r["beacon_speed"] + shift] * len(reps), reps, "x", color=color, ms=4)
+            ax.plot(v[~seen] + shift, high[~seen], "v", color=color, markerfacecolor="none",
+                    label=f"{label}: 0, 95 % bound of its reach")
+        ax.axhline(1e-7, color="0.6", lw=0.8, ls=":")
+        ax.set_ylim(floor, 1.0)
         ax.set_yscale("log")
         ax.set_xlabel("beacon speed / Theorem-3 bound")
         ax.set_ylabel("P(breach)")
