@@ -399,8 +399,10 @@ def test_an_extinct_repeat_bounds_the_estimate_by_its_last_level(walk):
     """An extinct repeat estimates 0; the interval's high end is at least the 95 % bound of the
     probability of the level it reached (its weight before the extinction), not 0."""
     settings = ams.AMSSettings(particles=10, quantile=0.1, repeats=2)
-    run = ams._start(walk, settings, 0)
-    run.killed, run.log_weight = [2, 3], -math.inf  # as _level leaves an extinct repeat
+    ids = np.arange(10)
+    states, keys = walk.roots(ids)
+    run = ams._start(settings, ids, keys, walk.extend(states, keys, np.zeros(10, np.int32), keys))
+    run.killed, run.log_weight = [2, 3], -math.inf  # as _plan leaves an extinct repeat
     reach = math.exp(math.log1p(-0.2) + math.log1p(-0.3) + 1.645 * math.sqrt(2 * 0.25 / 0.75 / 10))
     assert ams._upper95(run, settings) == pytest.approx(reach)
     rep = dict(p_hat=0.0, rel_var=1.0, levels=2, env_steps=10, resim_env_steps=10)
