@@ -11,10 +11,12 @@ plain ``S (1 - p) / p`` per unit of 1 / e^2 (``S`` env-steps per episode),
 splitting ``C Var(p_hat) / p^2`` (``C`` env-steps per repeat, the variance
 that of its repeats), both at the plain ``p``; and splitting's with its mean
 squared error about the plain ``p`` instead of its variance (what counts
-where its mean is off). From the checkpoints: the most particles one level
-killed in each repeat, and how many final particles of the extinct repeats
-were branched at the end of a parent that had ended by contact (their
-branch state has ended so).
+where its mean is off); and the variance ratio again at splitting's own mean
+(``plain_over_splitting_at_split_p``: the ratio is proportional to the ``p``
+it is evaluated at, which matters where the plain count is small). From
+the checkpoints: the most particles one level killed in each repeat, and
+how many final particles of the extinct repeats were branched at the end of
+a parent that had ended by contact (their branch state has ended so).
 """
 
 import argparse
@@ -26,6 +28,11 @@ import numpy as np
 
 from jaxherd.stats import wilson_interval
 from jaxherd.types import OUTCOMES
+
+
+def _ratio_at(p, per_episode, per_repeat, p_hats):
+    """Plain over splitting env-steps at equal relative error, both at probability ``p``."""
+    return per_episode * (1 - p) / p / (per_repeat * p_hats.var(ddof=1) / p**2)
 
 
 def main():
@@ -53,7 +60,9 @@ def main():
                               env_steps_per_repeat=per_repeat, levels=row["levels"], stops=row["stops"]),
                covers=row["p_low"] <= p <= row["p_high"],
                work_plain=mc_work, work_splitting=split_work, plain_over_splitting=mc_work / split_work,
-               work_splitting_mse=split_work_mse, plain_over_splitting_mse=mc_work / split_work_mse)
+               work_splitting_mse=split_work_mse, plain_over_splitting_mse=mc_work / split_work_mse,
+               plain_over_splitting_at_split_p=_ratio_at(float(p_hats.mean()), mc["env_steps"] / n,
+                                                         per_repeat, p_hats))
     largest, dead_copies, extinct_particles = [], 0, 0
     for path in sorted(glob.glob(f"{args.split}/checkpoints/*_repeat*.pkl")):
         with open(path, "rb") as f:
