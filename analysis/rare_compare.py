@@ -2,6 +2,9 @@
 
     python analysis/rare_compare.py --mc runs/rare_mc.json --split runs/rare_cell2
 
+``--mc`` takes one or more plain runs of the same cell with different seeds
+(their counts and env-steps pooled).
+
 Reads the plain run of ``analysis/rare_plain_mc.py`` and the summary of a
 ``jaxherd rare --out DIR`` run of the same cell and event (one splitting
 stratum) and prints: the plain estimate with its Wilson 95 % interval, the
@@ -30,6 +33,22 @@ from jaxherd.stats import wilson_interval
 from jaxherd.types import OUTCOMES
 
 
+def _pooled(runs: list) -> dict:
+    """Plain runs of one cell (different seeds) as one: counts, episodes, env-steps, wall summed."""
+    if len({run["seed"] for run in runs}) < len(runs):
+        raise SystemExit("--mc: the plain runs must have different seeds")
+    summed = ("seed", "counts", "episodes", "env_steps", "wall_s")
+    first = {k: v for k, v in runs[0].items() if k not in summed}
+    for run in runs[1:]:
+        if {k: run[k] for k in first} != first:
+            raise SystemExit("--mc: the plain runs are of different cells")
+    out = dict(first, seeds=[run["seed"] for run in runs])
+    for key in ("episodes", "env_steps", "wall_s"):
+        out[key] = sum(run[key] for run in runs)
+    out["counts"] = {k: sum(run["counts"][k] for run in runs) for k in runs[0]["counts"]}
+    return out
+
+
 def _ratio_at(p, per_episode, per_repeat, p_hats):
     """Plain over splitting env-steps at equal relative error, both at probability ``p``."""
     return per_episode * (1 - p) / p / (per_repeat * p_hats.var(ddof=1) / p**2)
@@ -37,11 +56,11 @@ def _ratio_at(p, per_episode, per_repeat, p_hats):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--mc", required=True)
+    ap.add_argument("--mc", required=True, nargs="+")
     ap.add_argument("--split", required=True)
     ap.add_argument("--event", default="breach")
     args = ap.parse_args()
-    mc = json.load(open(args.mc))
+    mc = _pooled([json.load(open(path)) for path in args.mc])
     hits, n = mc["counts"][args.event], mc["episodes"]
     p = hits / n
     low, high = wilson_interval(hits, n)
