@@ -3,7 +3,10 @@
     python analysis/rare_compare.py --mc runs/rare_mc.json --split runs/rare_cell2
 
 ``--mc`` takes one or more plain runs of the same cell with different seeds
-(their counts and env-steps pooled).
+(their counts and env-steps pooled). ``--groups G`` also splits the repeats
+into G consecutive groups, each an independent estimate: its mean, its
+Student's t 95 % interval (as ``jaxherd rare``'s, from the group's repeats)
+and whether it covers the plain estimate.
 
 Reads the plain run of ``analysis/rare_plain_mc.py`` and the summary of a
 ``jaxherd rare --out DIR`` run of the same cell and event (one splitting
@@ -49,6 +52,17 @@ def _pooled(runs: list) -> dict:
     return out
 
 
+def _group(p_hats, p) -> dict:
+    """A group of repeats as one estimate: mean, t 95 % interval, whether it covers ``p``."""
+    from scipy import stats
+
+    mean = float(p_hats.mean())
+    half = float(stats.t.ppf(0.975, len(p_hats) - 1) * p_hats.std(ddof=1) / np.sqrt(len(p_hats)))
+    low, high = max(0.0, mean - half), mean + half
+    return dict(repeats=len(p_hats), p=mean, low=low, high=high, covers=low <= p <= high,
+                reached=int(np.sum(p_hats > 0)))
+
+
 def _ratio_at(p, per_episode, per_repeat, p_hats):
     """Plain over splitting env-steps at equal relative error, both at probability ``p``."""
     return per_episode * (1 - p) / p / (per_repeat * p_hats.var(ddof=1) / p**2)
@@ -59,6 +73,7 @@ def main():
     ap.add_argument("--mc", required=True, nargs="+")
     ap.add_argument("--split", required=True)
     ap.add_argument("--event", default="breach")
+    ap.add_argument("--groups", type=int, default=0, help="independent groups of the repeats to check")
     args = ap.parse_args()
     mc = _pooled([json.load(open(path)) for path in args.mc])
     hits, n = mc["counts"][args.event], mc["episodes"]
@@ -91,6 +106,8 @@ def main():
             extinct_particles += len(run.root)
             dead_copies += int(np.sum(np.asarray(run.states.outcome) == OUTCOMES.index("contact")))
     out.update(largest_kill=largest, extinct_particles=extinct_particles, branched_at_a_contact=dead_copies)
+    if args.groups:
+        out["groups"] = [_group(g, p) for g in np.array_split(p_hats, args.groups)]
     print(json.dumps(out, indent=1))
 
 
