@@ -2,6 +2,12 @@
 
     python analysis/rare_compare.py --mc runs/rare_mc.json --split runs/rare_cell2
 
+``--mc`` takes one or more plain runs of the same cell with different seeds
+(their counts and env-steps pooled). ``--groups G`` also splits the repeats
+into G consecutive groups, each an independent estimate: its mean, its
+Student's t 95 % interval (as ``jaxherd rare``'s, from the group's repeats)
+and whether it covers the plain estimate.
+
 Reads the plain run of ``analysis/rare_plain_mc.py`` and the summary of a
 ``jaxherd rare --out DIR`` run of the same cell and event (one splitting
 stratum) and prints: the plain estimate with its Wilson 95 % interval, the
@@ -11,10 +17,12 @@ plain ``S (1 - p) / p`` per unit of 1 / e^2 (``S`` env-steps per episode),
 splitting ``C Var(p_hat) / p^2`` (``C`` env-steps per repeat, the variance
 that of its repeats), both at the plain ``p``; and splitting's with its mean
 squared error about the plain ``p`` instead of its variance (what counts
-where its mean is off). From the checkpoints: the most particles one level
-killed in each repeat, and how many final particles of the extinct repeats
-were branched at the end of a parent that had ended by contact (their
-branch state has ended so).
+where its mean is off); and the variance ratio again at splitting's own mean
+(``plain_over_splitting_at_split_p``: the ratio is proportional to the ``p``
+it is evaluated at, which matters where the plain count is small). From
+the checkpoints: the most particles one level killed in each repeat, and
+how many final particles of the extinct repeats were branched at the end of
+a parent that had ended by contact (their branch state has ended so).
 """
 
 import argparse
@@ -28,13 +36,46 @@ from jaxherd.stats import wilson_interval
 from jaxherd.types import OUTCOMES
 
 
+def _pooled(runs: list) -> dict:
+    """Plain runs of one cell (different seeds) as one: counts, episodes, env-steps, wall summed."""
+    if len({run["seed"] for run in runs}) < len(runs):
+        raise SystemExit("--mc: the plain runs must have different seeds")
+    summed = ("seed", "counts", "episodes", "env_steps", "wall_s")
+    first = {k: v for k, v in runs[0].items() if k not in summed}
+    for run in runs[1:]:
+        if {k: run[k] for k in first} != first:
+            raise SystemExit("--mc: the plain runs are of different cells")
+    out = dict(first, seeds=[run["seed"] for run in runs])
+    for key in ("episodes", "env_steps", "wall_s"):
+        out[key] = sum(run[key] for run in runs)
+    out["counts"] = {k: sum(run["counts"][k] for run in runs) for k in runs[0]["counts"]}
+    return out
+
+
+def _group(p_hats, p) -> dict:
+    """A group of repeats as one estimate: mean, t 95 % interval, whether it covers ``p``."""
+    from scipy import stats
+
+    mean = float(p_hats.mean())
+    half = float(stats.t.ppf(0.975, len(p_hats) - 1) * p_hats.std(ddof=1) / np.sqrt(len(p_hats)))
+    low, high = max(0.0, mean - half), mean + half
+    return dict(repeats=len(p_hats), p=mean, low=low, high=high, covers=low <= p <= high,
+                reached=int(np.sum(p_hats > 0)))
+
+
+def _ratio_at(p, per_episode, per_repeat, p_hats):
+    """Plain over splitting env-steps at equal relative error, both at probability ``p``."""
+    return per_episode * (1 - p) / p / (per_repeat * p_hats.var(ddof=1) / p**2)
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--mc", required=True)
+    ap.add_argument("--mc", required=True, nargs="+")
     ap.add_argument("--split", required=True)
     ap.add_argument("--event", default="breach")
+    ap.add_argument("--groups", type=int, default=0, help="independent groups of the repeats to check")
     args = ap.parse_args()
-    mc = json.load(open(args.mc))
+    mc = _pooled([json.load(open(path)) for path in args.mc])
     hits, n = mc["counts"][args.event], mc["episodes"]
     p = hits / n
     low, high = wilson_interval(hits, n)
@@ -53,7 +94,9 @@ def main():
                               env_steps_per_repeat=per_repeat, levels=row["levels"], stops=row["stops"]),
                covers=row["p_low"] <= p <= row["p_high"],
                work_plain=mc_work, work_splitting=split_work, plain_over_splitting=mc_work / split_work,
-               work_splitting_mse=split_work_mse, plain_over_splitting_mse=mc_work / split_work_mse)
+               work_splitting_mse=split_work_mse, plain_over_splitting_mse=mc_work / split_work_mse,
+               plain_over_splitting_at_split_p=_ratio_at(float(p_hats.mean()), mc["env_steps"] / n,
+                                                         per_repeat, p_hats))
     largest, dead_copies, extinct_particles = [], 0, 0
     for path in sorted(glob.glob(f"{args.split}/checkpoints/*_repeat*.pkl")):
         with open(path, "rb") as f:
@@ -63,6 +106,8 @@ def main():
             extinct_particles += len(run.root)
             dead_copies += int(np.sum(np.asarray(run.states.outcome) == OUTCOMES.index("contact")))
     out.update(largest_kill=largest, extinct_particles=extinct_particles, branched_at_a_contact=dead_copies)
+    if args.groups:
+        out["groups"] = [_group(g, p) for g in np.array_split(p_hats, args.groups)]
     print(json.dumps(out, indent=1))
 
 
