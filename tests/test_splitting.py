@@ -137,6 +137,27 @@ def test_resume_is_bit_identical(walk, tmp_path):
     assert resumed == ref
 
 
+def test_repeats_in_lockstep_are_the_repeats_alone(walk, tmp_path):
+    """run_repeats extends the levels of several repeats together: each repeat's bits are its
+    own whichever repeats run beside it, and a lockstep run killed mid-level resumes to them."""
+    settings = ams.AMSSettings(particles=30, quantile=0.2, repeats=3, seed=5)
+    alone = [ams.run_repeat(walk, settings, r) for r in range(3)]
+    assert ams.run_repeats(walk, settings, range(3)) == alone
+    assert ams.run_repeats(walk, settings, [2, 0]) == [alone[2], alone[0]]
+
+    class Kill(Exception):
+        pass
+
+    def stop(line):
+        if line.startswith("repeat 1 level 4:"):
+            raise Kill
+
+    paths = [tmp_path / f"r{r}.pkl" for r in range(3)]
+    with pytest.raises(Kill):
+        ams.run_repeats(walk, settings, range(3), paths, progress=stop)
+    assert ams.run_repeats(walk, settings, range(3), paths) == alone
+
+
 def test_relative_variance():
     assert ams.relative_variance(10, 0.1, 0.5, 100) == pytest.approx((10 * 0.1 / 0.9 + 1.0) / 100)
     assert math.isinf(ams.relative_variance(3, 0.1, 0.0, 100))
@@ -227,6 +248,15 @@ def test_episode_branching(breachy):
     assert np.any(fresh.path[~past] != cont.path[~past])
 
 
+@pytest.mark.slow
+def test_episode_repeats_in_lockstep_are_the_repeats_alone(breachy):
+    """The same on episodes: a lane's result does not depend on the lanes beside it."""
+    system = breachy[0]["breach"]
+    settings = ams.AMSSettings(particles=LANES, quantile=0.25, repeats=2, seed=1)
+    alone = [ams.run_repeat(system, settings, r) for r in range(2)]
+    assert ams.run_repeats(system, settings, range(2)) == alone
+
+
 def test_strata():
     from jaxherd.types import make_params, strategy_weights
 
@@ -239,6 +269,34 @@ def test_strata():
     assert [(r.strategy, r.method) for r in wander] == [("otp", "monte_carlo"), ("wander", "splitting")]
     with pytest.raises(ConfigError, match="no stratum can be split"):
         episodes.strata(make_params(**strategy_weights("vertex")))
+    # Under sensing noise every period draws from the key: every stratum is split.
+    noisy = make_params(w_paper=0.5, w_dash=0.25, w_feint=0.25, sense_sigma=0.01)
+    assert [r.method for r in episodes.strata(noisy, Config(noise=True))] == ["splitting"] * 3
+    assert [r.method for r in episodes.strata(noisy.__class__(**{**noisy._asdict(), "sense_sigma": 0.0}),
+                                              Config(noise=True))] == [r.method for r in rows]
+    vertex = make_params(**strategy_weights("vertex"), sense_sigma=0.01)
+    assert episodes.strata(vertex, Config(noise=True))[0].method == "splitting"
+    with pytest.raises(ConfigError, match="sense_sigma > 0"):
+        episodes.strata(vertex, Config())
+
+
+@pytest.mark.slow
+def test_noise_makes_every_period_a_branch_point():
+    """Under sensing noise every stepped period is a branch point, and a branch state continued
+    with a fresh key measures other noise: the defenders' future differs, the past does not."""
+    from jaxherd import scenarios
+
+    config = Config(dt=0.2, horizon=12, noise=True)
+    params = scenarios.Scenario.resolve("paper", dict(sense_sigma=0.01), 0.2, config).params()
+    system = episodes.Episodes("paper", config, params, "breach", seed=1, lanes=2)
+    states, keys = system.roots(np.arange(2))
+    cut = np.full(2, 5, np.int32)
+    ext = system.extend(states, keys, cut, keys)
+    assert np.all(ext.fresh) and np.all(ext.steps == config.horizon)
+    same = system.extend(ext.branch, keys, cut, keys)
+    other = system.extend(ext.branch, keys, cut, keys[::-1].copy())
+    np.testing.assert_array_equal(same.final.x_D, ext.final.x_D)
+    assert np.all(np.abs(other.final.x_D - ext.final.x_D).max(axis=(1, 2)) > 1e-4)
 
 
 def test_replay_keys():
@@ -252,6 +310,7 @@ def test_replay_keys():
     (["--max-levels", "5", "--floor", "1e-7"], "cannot reach"),
     (["--set", "w_paper=0", "--set", "w_dash=1"], "no stratum can be split"),
     (["--event", "contact", "--score", "judgment"], "score"), (["--score", "J"], "score"),
+    (["--set", "sense_sigma=0.01"], "sense_sigma: must be 0 unless --noise"),
 ])
 def test_cli_refuses(argv, word, tmp_path, capsys):
     from jaxherd import cli
@@ -340,8 +399,10 @@ def test_an_extinct_repeat_bounds_the_estimate_by_its_last_level(walk):
     """An extinct repeat estimates 0; the interval's high end is at least the 95 % bound of the
     probability of the level it reached (its weight before the extinction), not 0."""
     settings = ams.AMSSettings(particles=10, quantile=0.1, repeats=2)
-    run = ams._start(walk, settings, 0)
-    run.killed, run.log_weight = [2, 3], -math.inf  # as _level leaves an extinct repeat
+    ids = np.arange(10)
+    states, keys = walk.roots(ids)
+    run = ams._start(settings, ids, keys, walk.extend(states, keys, np.zeros(10, np.int32), keys))
+    run.killed, run.log_weight = [2, 3], -math.inf  # as _plan leaves an extinct repeat
     reach = math.exp(math.log1p(-0.2) + math.log1p(-0.3) + 1.645 * math.sqrt(2 * 0.25 / 0.75 / 10))
     assert ams._upper95(run, settings) == pytest.approx(reach)
     rep = dict(p_hat=0.0, rel_var=1.0, levels=2, env_steps=10, resim_env_steps=10)

@@ -167,7 +167,7 @@ class RareCell:
 
     @property
     def strata(self) -> list:
-        return episodes.strata(self.params)
+        return episodes.strata(self.params, self.config)
 
     def units(self) -> list[Unit]:
         """Every repeat of every split stratum, then every Monte-Carlo stratum."""
@@ -180,18 +180,36 @@ class RareCell:
         if self.out is not None:
             _claim(self.out, self.run)
 
+    def _system(self, strategy: str) -> episodes.Episodes:
+        return episodes.Episodes(self.scenario, self.config, episodes.stratum_params(self.params, strategy),
+                                 self.event, self.seed, self.cell, self.lanes, self.score)
+
     def run_unit(self, unit: Unit, progress: Callable[[str], None] | None = None) -> dict:
         """One unit, resumed from its checkpoint where there is one (the same bits either way)."""
         sp = episodes.stratum_params(self.params, unit.strategy)
         if unit.repeat < 0:
             return _monte_carlo(self.out, self.scenario, self.config, sp, self.event, self.mc_episodes,
                                 self.seed, self.cell, unit.strategy)
-        system = episodes.Episodes(self.scenario, self.config, sp, self.event, self.seed, self.cell,
-                                   self.lanes, self.score)
-        name = f"{unit.strategy}_repeat{unit.repeat:04d}.pkl"
-        checkpoint = None if self.out is None else self.out / "checkpoints" / name
+        system = self._system(unit.strategy)
+        checkpoint = None if self.out is None else self.out / "checkpoints" / _checkpoint_name(unit)
         say = None if progress is None else (lambda line, s=unit.strategy: progress(f"{s}: {line}"))
         return ams.run_repeat(system, self.settings, unit.repeat, checkpoint, say)
+
+    def run_units(self, units, progress: Callable[[str], None] | None = None) -> dict:
+        """``{unit: result}`` of ``units``: the repeats of each split stratum in lockstep
+        (:func:`jaxherd.splitting.ams.run_repeats`: their levels extended in one lane batch,
+        each repeat's bits those of :meth:`run_unit`), the Monte-Carlo strata one by one."""
+        units = list(units)
+        out = {u: self.run_unit(u, progress) for u in units if u.repeat < 0}
+        for strategy in dict.fromkeys(u.strategy for u in units if u.repeat >= 0):
+            mine = [u for u in units if u.strategy == strategy and u.repeat >= 0]
+            system = self._system(strategy)
+            checkpoints = [None if self.out is None else self.out / "checkpoints" / _checkpoint_name(u)
+                           for u in mine]
+            say = None if progress is None else (lambda line, s=strategy: progress(f"{s}: {line}"))
+            results = ams.run_repeats(system, self.settings, [u.repeat for u in mine], checkpoints, say)
+            out.update(zip(mine, results, strict=True))
+        return {u: out[u] for u in units}
 
     def report(self, results: dict) -> RareReport:
         """The cell's report from every unit's result (``{unit: result}``), written to :attr:`out`."""
@@ -222,6 +240,10 @@ class RareCell:
         return report
 
 
+def _checkpoint_name(unit: Unit) -> str:
+    return f"{unit.strategy}_repeat{unit.repeat:04d}.pkl"
+
+
 def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, particles: int = 100,
               quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
               stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
@@ -230,12 +252,14 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
 
     Raises:
       ConfigError: a bad setting, event or score, a budget that cannot reach the
-        event, a cell with no stratum to split (one line each).
+        event, breach with a controller that declares no containment set, a cell
+        with no stratum to split (one line each).
     """
     settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
                             max_levels=max_levels, floor=floor, stop_below=stop_below,
                             mc_episodes=mc_episodes, score=score).ams(seed)
-    episodes.strata(params)
+    episodes.check_event(event, config)
+    episodes.strata(params, config)
     lanes = batch.resolve_lanes(lanes)
     run = _identity(scenario, overrides, config, event, score, settings, mc_episodes, seed, cell, lanes)
     return RareCell(scenario, config, params, event, settings, mc_episodes, seed, cell, lanes, score,
@@ -250,7 +274,8 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     """The probability that an episode of a cell ends by ``event``, by splitting.
 
     The cell is stratified by its drawn strategy (weights known): ``paper``,
-    ``feint`` and ``wander`` (randomness after the reset) by generalised adaptive
+    ``feint`` and ``wander`` (randomness after the reset; every strategy under
+    sensing noise, ``config.noise`` with ``sense_sigma > 0``) by generalised adaptive
     multilevel splitting (:mod:`jaxherd.splitting.ams`), ``repeats`` independent
     repeats of ``particles`` particles; the others by ``mc_episodes`` plain
     Monte-Carlo episodes (their floor is plain Monte-Carlo's). The cell's
@@ -260,7 +285,9 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     Args:
       scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`.
       event: one of :data:`jaxherd.splitting.episodes.EVENTS`.
-      config: static configuration (default ``Config()``; its dt and horizon).
+      config: static configuration (default ``Config()``; its dt, horizon and
+        controller: any registered or import-path one; breach reads the
+        containment set it declares).
       particles, quantile, repeats, max_levels, floor, stop_below, seed:
         :class:`jaxherd.splitting.ams.AMSSettings`.
       mc_episodes: episodes of each plain Monte-Carlo stratum.
@@ -276,8 +303,9 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
 
     Raises:
       ConfigError: a bad setting, event or override, a budget that cannot
-        reach the event, a cell with no stratum to split, an ``out`` holding
-        another run (one line each).
+        reach the event, breach with a controller that declares no containment
+        set, a cell with no stratum to split, an ``out`` holding another run
+        (one line each).
     """
     config = Config() if config is None else config
     resolved = scenarios.Scenario.resolve(scenario, overrides, config.dt, config)
@@ -286,7 +314,7 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
                     mc_episodes=mc_episodes, seed=seed, cell=cell, lanes=lanes, score=score, out=out,
                     overrides=resolved.overrides)
     job.claim()
-    return job.report({unit: job.run_unit(unit, progress) for unit in job.units()})
+    return job.report(job.run_units(job.units(), progress))
 
 
 def _monte_carlo(out, name, config, params, event, episodes_n, seed, cell, strategy) -> dict:
