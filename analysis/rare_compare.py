@@ -23,6 +23,9 @@ it is evaluated at, which matters where the plain count is small). From
 the checkpoints: the most particles one level killed in each repeat, and
 how many final particles of the extinct repeats were branched at the end of
 a parent that had ended by contact (their branch state has ended so).
+``z``: the splitting mean less the plain estimate over their combined
+standard error (the repeats' and the binomial's), whether the two disagree
+beyond their own noise where an interval misses the other's point.
 """
 
 import argparse
@@ -93,6 +96,7 @@ def main():
                               reached=int(np.sum(p_hats > 0)), env_steps=row["env_steps"],
                               env_steps_per_repeat=per_repeat, levels=row["levels"], stops=row["stops"]),
                covers=row["p_low"] <= p <= row["p_high"],
+               z=float((p_hats.mean() - p) / np.sqrt(p_hats.var(ddof=1) / len(p_hats) + p * (1 - p) / n)),
                work_plain=mc_work, work_splitting=split_work, plain_over_splitting=mc_work / split_work,
                work_splitting_mse=split_work_mse, plain_over_splitting_mse=mc_work / split_work_mse,
                plain_over_splitting_at_split_p=_ratio_at(float(p_hats.mean()), mc["env_steps"] / n,
