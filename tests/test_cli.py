@@ -82,7 +82,7 @@ def test_run_json_and_plot(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["outcome"] == "success"
     assert out["capture_time"] == pytest.approx(6.05, abs=1e-5)
-    assert out["escort_time"] == pytest.approx(69.45, abs=1e-4)
+    assert out["escort_time"] == pytest.approx(69.45, abs=0.1 + 1e-4)  # a period either way by CPU (test_sim)
     assert out["min_J"] > 0
     assert png.stat().st_size > 10_000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

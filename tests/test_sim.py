@@ -39,18 +39,20 @@ def run_steps(key, state, config, params, n, step_fn):
 
 @pytest.mark.slow
 def test_paper_episode_reproduces_the_paper(paper_config):
-    """The deterministic paper episode, pinned. Counts exactly; the times are whole periods (float32
-    rounding only); min_J and the event time to 2e-4: rewrites of the step that changed its last bits
-    moved them by under 1e-6 (three variants in the session that pinned them), and 2e-4 is far below
-    the spread of min_J between episodes (0.13-0.15 m over randomised paper episodes)."""
+    """The deterministic paper episode, pinned to what holds on every CPU. The capture counts exactly;
+    the end of the escort moves by a period with the instruction set XLA compiles for (its last bits:
+    ``XLA_FLAGS=--xla_cpu_max_isa=SSE4_2 | AVX | AVX2`` give 1,511, 1,510 and 1,509 periods, min J
+    0.1385, 0.1418 and 0.1439 m, min J-hat 0.044448 m in all three; AVX-512 gave 1,510 and 0.14152 m),
+    so the end is pinned to two periods and min J to 5e-3 m, far below what a changed law moves
+    (docs/mutation.md: 1,530 periods without the fence feed-forward)."""
     s = batch.simulate("paper", seed=0, config=paper_config).summary
     assert s["outcome_name"] == "success" and s["breaches"] == 0
-    assert s["steps"] == 1510 and s["pc_events"] == 12
+    assert abs(s["steps"] - 1510) <= 2 and s["pc_events"] == 12
     assert s["capture_time"] == pytest.approx(6.05, abs=1e-5)
-    assert s["escort_time"] == pytest.approx(69.45, abs=1e-4)
-    assert s["event_time"] == pytest.approx(75.4507, abs=2e-4)
-    assert s["min_J"] == pytest.approx(0.14152, abs=2e-4)
-    assert s["min_J_hat"] == pytest.approx(0.04445, abs=2e-4)
+    assert s["escort_time"] == pytest.approx(69.45, abs=0.1 + 1e-4)
+    assert s["event_time"] == pytest.approx(75.45, abs=0.1)
+    assert s["min_J"] == pytest.approx(0.1415, abs=5e-3)
+    assert s["min_J_hat"] == pytest.approx(0.044448, abs=2e-5)
 
 
 @pytest.mark.slow
