@@ -42,9 +42,9 @@ def test_paper_episode_reproduces_the_paper(paper_config):
     """The deterministic paper episode, pinned to what holds on every CPU. The capture counts exactly;
     the end of the escort moves by a period with the instruction set XLA compiles for (its last bits:
     ``XLA_FLAGS=--xla_cpu_max_isa=SSE4_2 | AVX | AVX2`` give 1,511, 1,510 and 1,509 periods, min J
-    0.1385, 0.1418 and 0.1439 m, min J-hat 0.044448 m in all three; the machine that pinned it gave 1,510 and 0.14152 m),
-    so the end is pinned to two periods and min J to 5e-3 m, far below what a changed law moves
-    (docs/mutation.md: 1,530 periods without the fence feed-forward)."""
+    0.1385, 0.1418 and 0.1439 m, min J-hat 0.044448 m in all three; the machine that pinned it gave
+    1,510 and 0.14152 m), so the end is pinned to two periods and min J to 5e-3 m, far below what a
+    changed law moves (docs/mutation.md: 1,530 periods without the fence feed-forward)."""
     s = batch.simulate("paper", seed=0, config=paper_config).summary
     assert s["outcome_name"] == "success" and s["breaches"] == 0
     assert abs(s["steps"] - 1510) <= 2 and s["pc_events"] == 12
