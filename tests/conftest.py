@@ -61,9 +61,19 @@ SLOW_FIXTURES = {
 every test that uses one is in the slow tier (``-m slow``), since the first of them pays for it."""
 
 
+HEAVY_FIRST = ("test_sim", "test_sweep", "test_ray", "test_splitting", "test_rare_sweep", "test_compare",
+               "test_controllers", "test_worlds", "test_adversary", "test_mismatch")
+"""The modules that take longest, longest first (measured: docs/testing.md): collected first, so
+that ``--dist loadfile`` hands them out before the short ones and no worker is left with a long
+file at the end (the order of the tests within a module stays as written)."""
+
+
 def pytest_collection_modifyitems(items):
-    """Mark ``slow`` every test that uses a fixture of :data:`SLOW_FIXTURES`."""
+    """Mark ``slow`` every test that uses a fixture of :data:`SLOW_FIXTURES`; put the modules of
+    :data:`HEAVY_FIRST` first."""
     for item in items:
         slow = SLOW_FIXTURES["conftest"] | SLOW_FIXTURES.get(item.module.__name__, set())
         if slow & set(item.fixturenames):
             item.add_marker(pytest.mark.slow)
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.module.__name__, len(rank)))
