@@ -171,6 +171,13 @@ def _drain(start, advance, finished, store, total: int, lanes: int):
     return jax.lax.while_loop(cond, body, carry)[-1]
 
 
+def two_queues(config: Config) -> bool:
+    """Whether ``config``'s controller is stepped in two queues: the whole step while it
+    captures, then its ``act_escort`` (False: a controller without one, the whole step
+    throughout)."""
+    return controllers.get(config.controller).act_escort is not None
+
+
 def _run_local(keys, params: Params, config: Config, scenario: str, lanes: int) -> Summary:
     """Run a batch on one device, in two queues of ``lanes`` lanes (one for a controller
     without ``act_escort``).
@@ -221,7 +228,7 @@ def _run_local(keys, params: Params, config: Config, scenario: str, lanes: int) 
     def summaries(lane):
         return jax.vmap(lambda s: sim.summarize(s, config))(lane[2])
 
-    if controllers.get(config.controller).act_escort is None:  # one queue, the whole step
+    if not two_queues(config):  # one queue, the whole step
         out = _drain(start_capture, blocks(lambda k, s, p: sim.step(k, s, config, p)),
                      lambda lane: ~lane[2].alive, summaries, total, lanes)
         return jax.tree.map(lambda x: x[:n], out)
@@ -336,10 +343,10 @@ def record_episode(key, config: Config, params: Params, scenario: str = "paper",
     keys, lane_params, states = _lane_states(key, config, params, scenario, lanes)
     capture_step = jax.vmap(lambda k, s, p: sim.step_frame(k, s, config, p))
     escort_step = jax.vmap(lambda k, s, p: sim.step_frame(k, s, config, p, escort_only=True))
-    two_queues = controllers.get(config.controller).act_escort is not None
+    stages = two_queues(config)
 
     def body(s, _):  # the step run_batch takes: the escort-only one once the capture is over
-        if two_queues:
+        if stages:
             s1, frame = jax.lax.cond(s.stage[0] == CAPTURE, capture_step, escort_step, keys, s, lane_params)
         else:
             s1, frame = capture_step(keys, s, lane_params)

@@ -198,7 +198,7 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
                                   lambda c: jax.lax.fori_loop(0, batch.BLOCK, one, c), carry)
 
     carry = (states, states, path0, fresh0, jnp.zeros(n, jnp.int32))
-    if controllers.get(config.controller).act_escort is None:  # one queue, the whole step
+    if not batch.two_queues(config):  # one queue, the whole step
         final, saved, path, fresh, steps = phase(carry, False, False)
     else:
         final, saved, path, fresh, steps = phase(phase(carry, False, True), True, False)
@@ -351,10 +351,10 @@ def _record(key0, key_schedule, config: Config, params: Params, scenario: str, l
     escort_step = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params, escort_only=True),
                            in_axes=(None, 0))
 
-    two_queues = controllers.get(config.controller).act_escort is not None
+    stages = batch.two_queues(config)
 
     def body(s, k):
-        if two_queues:
+        if stages:
             s1, frame = jax.lax.cond(s.stage[0] == CAPTURE, capture_step, escort_step, k, s)
         else:
             s1, frame = capture_step(k, s)
