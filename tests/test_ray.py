@@ -68,28 +68,6 @@ def local(spec_path, tmp_path_factory):
     return out
 
 
-@pytest.mark.slow
-def test_ray_tables_equal_local_ones_through_a_file_url(cluster, local, spec_path, cache_dir, tmp_path,
-                                                        monkeypatch, capsys):
-    monkeypatch.setenv(executors.CACHE_ENV, str(cache_dir))  # passed on to the workers
-    out = tmp_path / "ray"
-    assert cli.main(ray_argv(spec_path, f"file://{out}", "--quiet")) == 0
-    text = capsys.readouterr().out
-    assert f"{TASKS} chunks of 4 on Ray tasks (local cluster)" in text and f"ran {TASKS} chunks" in text
-    assert_same_tables(local, out)
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["chunks_done"] == manifest["chunks_total"] == TASKS
-    assert manifest["runs"][-1]["executor"] == "ray"
-    assert list(cache_dir.glob("jit_run_batch-*")), "the workers left no compiled run_batch in the cache"
-
-    # Resume: a finished directory submits nothing, and its dry run says so.
-    report = sweep.run_sweep(spec_path, f"file://{out}", chunk_size=4, executor="ray")
-    assert report.chunks_run == 0 and report.chunks_done == TASKS
-    assert_same_tables(local, out)
-    assert cli.main(ray_argv(spec_path, out, "--dry-run")) == 0
-    assert "ray: would submit 0 tasks" in capsys.readouterr().out
-
-
 MY_HERDER = """
 import dataclasses
 from jaxherd.controllers import dual_stage
@@ -99,10 +77,15 @@ MINE = dataclasses.replace(dual_stage.DUAL_STAGE, name="my_herder", source="")
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_sweep_is_retried(cluster, local, spec_path, cache_dir, tmp_path, monkeypatch):
-    # The sweep's controller is named by an import path into a module only this process can import
-    # (tmp_path joined its sys.path after the cluster started): the workers import it from the
-    # PYTHONPATH the executor gives them, and run it as the local run ran dual_stage.
+def test_ray_tables_equal_local_ones_through_a_file_url_after_a_worker_is_killed(cluster, local, spec_path,
+                                                                                 cache_dir, tmp_path,
+                                                                                 monkeypatch, capsys):
+    # One Ray sweep tries three things at once (each a compile of the workers' own):
+    # - its controller is named by an import path into a module only this process can import
+    #   (tmp_path joined its sys.path after the cluster started): the workers import it from the
+    #   PYTHONPATH the executor gives them, and run it as the local run ran dual_stage;
+    # - a worker is SIGKILLed after its first chunk, and its task is retried;
+    # - the tables are written through a file:// URL.
     (tmp_path / "my_herder.py").write_text(MY_HERDER)
     monkeypatch.syspath_prepend(str(tmp_path))
     spec = tmp_path / "mine.toml"
@@ -110,15 +93,25 @@ def test_a_worker_killed_mid_sweep_is_retried(cluster, local, spec_path, cache_d
     marker = tmp_path / "killed"
     executor = executors.RayExecutor(cache_dir=str(cache_dir), env={faults.KILL_TASK_ENV: str(marker)})
     out = tmp_path / "ray"
-    report = sweep.run_sweep(spec, out, chunk_size=4, executor=executor)
+    report = sweep.run_sweep(spec, f"file://{out}", chunk_size=4, executor=executor)
     assert marker.exists(), "no worker was killed"
-    assert report.chunks_run == TASKS
+    assert report.chunks_run == TASKS and report.devices == "Ray tasks (local cluster)"
     for x, y in zip(tables(local), tables(out), strict=True):
         assert set(y["controller"]) == {"my_herder:MINE"}
         assert_frame_equal(x.drop(columns="controller", errors="ignore"), y.drop(columns="controller"),
                            check_exact=True)
     assert sorted(p.name for p in (out / "episodes").iterdir()) == [
         sweep.chunk_name(0, k) for k in range(TASKS)]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["chunks_done"] == manifest["chunks_total"] == TASKS
+    assert manifest["runs"][-1]["executor"] == "ray"
+    assert list(cache_dir.glob("jit_run_batch-*")), "the workers left no compiled run_batch in the cache"
+
+    # Resume: a finished directory submits nothing, and its dry run says so.
+    report = sweep.run_sweep(spec, f"file://{out}", chunk_size=4, executor="ray")
+    assert report.chunks_run == 0 and report.chunks_done == TASKS
+    assert cli.main(ray_argv(spec, out, "--dry-run")) == 0
+    assert "ray: would submit 0 tasks" in capsys.readouterr().out
 
 
 def test_dry_run_counts_the_tasks_and_writes_nothing(ray, spec_path, tmp_path, capsys):

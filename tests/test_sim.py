@@ -1,4 +1,5 @@
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -25,6 +26,14 @@ from jaxherd.types import (
 from conftest import keys_for
 
 step_jit = jax.jit(sim.step_frame, static_argnames="config")
+LANES = 64  # the vmapped steps' batch: one compile per (config, escort_only) for the whole module
+
+
+@functools.cache
+def vstep(config, escort_only=False):
+    """The step vmapped over LANES episodes, the parameters traced and shared: ``f(keys, states, params)``."""
+    return jax.jit(jax.vmap(lambda k, s, p: sim.step(k, s, config, p, escort_only=escort_only),
+                            in_axes=(0, 0, None)))
 
 
 def stack_params(*overrides):
@@ -157,11 +166,10 @@ def test_vmap_equals_loop(paper_config, paper_params):
     chaotic (a one-ulp difference from a different fusion grows), so a rollout
     comparison would test the dynamics' sensitivity, not the batching.
     """
-    keys = keys_for(8, seed=11)
+    keys = keys_for(LANES, seed=11)
     states = jax.vmap(lambda k: scenarios.paper_state(k, paper_config, paper_params))(keys)
-    vstep = jax.jit(jax.vmap(lambda k, s: sim.step(k, s, paper_config, paper_params)))
     for t in range(160):  # capture (events, assignments) and the start of the escort
-        nxt = vstep(keys, states)
+        nxt = vstep(paper_config)(keys, states, paper_params)
         if t % 8 == 0 or t in range(118, 128):
             for i in range(8):
                 state_i = jax.tree.map(lambda x, i=i: x[i], states)
@@ -288,15 +296,14 @@ def test_escort_only_step_is_the_whole_step_in_the_escort_stage(paper_config, pa
     # run_batch steps escorting episodes without the capture stage's work: from
     # any escort-stage state the two steps must agree (to rounding), discrete
     # leaves exactly, the next period's obstacle geometry included.
-    keys = keys_for(16, seed=5)
-    vfull = jax.jit(jax.vmap(lambda k, s: sim.step(k, s, paper_config, paper_params)))
-    vesc = jax.jit(jax.vmap(lambda k, s: sim.step(k, s, paper_config, paper_params, escort_only=True)))
+    keys = keys_for(LANES, seed=5)
+    full, esc = vstep(paper_config), vstep(paper_config, escort_only=True)
     s = jax.vmap(lambda k: scenarios.paper_state(k, paper_config, paper_params))(keys)
     for _ in range(200):
-        s = vfull(keys, s)
+        s = full(keys, s, paper_params)
     assert bool(jnp.all(s.stage == ESCORT))
     for _ in range(20):
-        a, b = vfull(keys, s), vesc(keys, s)
+        a, b = full(keys, s, paper_params), esc(keys, s, paper_params)
         for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
             if jnp.issubdtype(x.dtype, jnp.floating):
                 np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
@@ -318,20 +325,18 @@ def test_the_specialised_step_is_the_general_one_to_rounding(scenario, weights):
     special = batch.specialised_config(general, scenarios.Scenario.load(scenario).world, params.weights)
     assert special.strategies == (("paper",) if scenario == "paper" else ("vertex", "otp", "feint", "goal"))
     assert special.obstacle_kinds == (("static", "sine") if scenario == "paper" else general.obstacle_kinds)
-    keys = keys_for(64, seed=3)
-    steps = {(cfg, esc): jax.jit(jax.vmap(lambda k, s, cfg=cfg, esc=esc: sim.step(k, s, cfg, params,
-                                                                                escort_only=esc)))
-             for cfg in (general, special) for esc in (False, True)}
+    keys = keys_for(LANES, seed=3)
     s = jax.vmap(lambda k: scenarios.scenario_state(scenario, k, general, params))(keys)
     stages, escort_only_compared = set(), False
     for period in range(300):
-        a = steps[general, False](keys, s)
+        a = vstep(general)(keys, s, params)
         if period % 15 == 0:
             # The whole step, and on the lanes in the escort stage the escort-only step run_batch takes.
             escorting = np.asarray(s.stage == ESCORT)
-            pairs = [(a, steps[special, False](keys, s), np.ones_like(escorting))]
+            pairs = [(a, vstep(special)(keys, s, params), np.ones_like(escorting))]
             if escorting.any():
-                pairs.append((steps[general, True](keys, s), steps[special, True](keys, s), escorting))
+                pairs.append((vstep(general, True)(keys, s, params), vstep(special, True)(keys, s, params),
+                              escorting))
             for want, got, lanes in pairs:
                 for x, y in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
                     x, y = np.asarray(x)[lanes], np.asarray(y)[lanes]
