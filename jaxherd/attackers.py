@@ -62,13 +62,13 @@ def draw_strategy(u, params: Params):
 
 def sample_traits(key, params: Params) -> Traits:
     """Draw an episode's strategy, escape range, speed fraction and headings."""
-    dtype = params.V_A.dtype
-    k_s, k_r, k_v, k_h = jax.random.split(key, 4)
+    # rows: strategy, R_e, speed, headings; each row's first value is uniform(key_i, ()), bit for bit
+    u = numerics.uniform_rows(jax.random.split(key, 4), 2, params.V_A.dtype)
     return Traits(
-        strategy=draw_strategy(jax.random.uniform(k_s, (), dtype), params),
-        escape_range=numerics.from_range(jax.random.uniform(k_r, (), dtype), params.R_e),
-        speed_fraction=numerics.from_range(jax.random.uniform(k_v, (), dtype), params.att_speed),
-        headings=jax.random.uniform(k_h, (2,), dtype, 0.0, 2 * jnp.pi),
+        strategy=draw_strategy(u[0, 0], params),
+        escape_range=numerics.from_range(u[1, 0], params.R_e),
+        speed_fraction=numerics.from_range(u[2, 0], params.att_speed),
+        headings=2 * jnp.pi * u[3],  # uniform(key_3, (2,), dtype, 0, 2 pi)
     )
 
 

@@ -8,6 +8,7 @@ still poison the gradient).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 TINY = 1e-12
@@ -89,6 +90,19 @@ def hash_uniform(k0, k1, counter):
     x = _lowbias32(x ^ k0)
     x = _lowbias32(x + k1)
     return (x >> jnp.uint32(8)).astype(jnp.float32) * jnp.float32(1.0 / (1 << 24))
+
+
+def uniform_rows(keys, size: int, dtype=jnp.float32):
+    """``jax.random.uniform(keys[i], (size,), dtype)`` of every key ``[K]``, as one draw ``[K, size]``.
+
+    Under JAX's partitionable threefry (its default) a draw's values are those of its
+    flat counters, so ``row[:n].reshape(shape)`` equals ``jax.random.uniform(keys[i],
+    shape, dtype)`` bit for bit for any ``shape`` of ``n <= size`` values, and ``a + (b -
+    a) * value`` its draw on [a, b) where ``b - a`` is a power of two or ``a`` is 0
+    (tests/test_numerics.py holds both). Each call of ``jax.random`` is a threefry loop
+    compiled apart; one call for the draws of several keys and shapes compiles once.
+    """
+    return jax.vmap(lambda k: jax.random.uniform(k, (size,), dtype))(keys)
 
 
 def _lowbias32(x):

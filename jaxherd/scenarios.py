@@ -77,10 +77,11 @@ def paper_obstacles(key, config: Config, params: Params) -> Obstacles:
         raise ValueError(f"the paper scenario needs M >= {k} obstacle slots, got M={config.M}")
     dtype = params.V_A.dtype
     table = jnp.asarray(PAPER_OBSTACLES, dtype)
-    k_jit, k_phase = jax.random.split(key)
-    jitter = jax.random.uniform(k_jit, (k, 2), dtype, -1.0, 1.0) * params.obstacle_jitter
+    # uniform(k_jit, (k, 2), dtype, -1, 1) and uniform(k_phase, (k,), dtype, 0, 2 pi) in one draw
+    u = numerics.uniform_rows(jax.random.split(key), 2 * k, dtype)
+    jitter = (2.0 * u[0].reshape(k, 2) - 1.0) * params.obstacle_jitter
     moving = table[:, 5] > 0
-    drawn = jax.random.uniform(k_phase, (k,), dtype, 0.0, 2 * jnp.pi)
+    drawn = 2 * jnp.pi * u[1, :k]
     phase = jnp.where(moving & (params.random_phase > 0), drawn, table[:, 6])
     pad = config.M - k
 
@@ -115,8 +116,9 @@ def paper_state(key, config: Config, params: Params) -> State:
     """
     dtype = params.V_A.dtype
     x_A = jnp.asarray(PAPER_ATTACKER_START, dtype)
-    traits = attackers.sample_traits(jax.random.fold_in(key, 1), params)
-    u = jax.random.uniform(jax.random.fold_in(key, 2), (2,), dtype)
+    k_traits, k_areas = jax.vmap(lambda d: jax.random.fold_in(key, d))(jnp.arange(1, 3))  # one threefry
+    traits = attackers.sample_traits(k_traits, params)
+    u = jax.random.uniform(k_areas, (2,), dtype)
     areas = (params.x_P, numerics.from_range(u[0], params.r_P),
              params.x_T, numerics.from_range(u[1], params.r_T))
     return sim.initial_state(x_A, paper_defenders(config, params), paper_obstacles(key, config, params),

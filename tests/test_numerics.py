@@ -50,3 +50,20 @@ def test_hash_uniform_is_deterministic_and_uniform():
     assert ((counts - 2000) ** 2 / 2000).sum() < 27.9
     other = np.asarray(numerics.hash_uniform(k0, jnp.uint32(679), jnp.arange(100, dtype=jnp.uint32)))
     assert not np.allclose(u[:100], other)
+
+
+
+def test_uniform_rows_are_jax_uniform_draws_bit_for_bit():
+    """Row i's first n values are ``jax.random.uniform(keys[i], shape)`` for any shape of n values,
+    and the scaled rows the draws on [0, 2 pi) and [-1, 1) (what the reset's draws rely on; the
+    jitted reset is held to the oracle's jax.random draws in tests/test_reference.py)."""
+    keys = jax.random.split(jax.random.key(3), 2)
+    rows = numerics.uniform_rows(keys, 12)
+    for i in range(2):
+        for shape in ((), (6,), (6, 2)):
+            n = int(np.prod(shape))
+            np.testing.assert_array_equal(rows[i, :n].reshape(shape), jax.random.uniform(keys[i], shape))
+        np.testing.assert_array_equal(2 * jnp.pi * rows[i, :2],
+                                      jax.random.uniform(keys[i], (2,), minval=0.0, maxval=2 * jnp.pi))
+        np.testing.assert_array_equal(2.0 * rows[i].reshape(6, 2) - 1.0,
+                                      jax.random.uniform(keys[i], (6, 2), minval=-1.0, maxval=1.0))
