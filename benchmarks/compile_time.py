@@ -3,6 +3,7 @@
     python benchmarks/compile_time.py               # two XLA host devices, batch 4,096
     python benchmarks/compile_time.py --devices 1
     python benchmarks/compile_time.py --reset       # the reset's parts, each compiled alone
+    python benchmarks/compile_time.py --only reset  # one program, nothing printed (time the process)
 
 Prints, in seconds of wall and of process CPU time: tracing and lowering of
 :func:`jaxherd.batch.run_batch` apart from XLA's compilation of it, and the
@@ -18,7 +19,8 @@ of its parts alone, vmapped over the same lanes: the threefry draws of the
 attacker's traits and the area radii, the obstacles' (jitter and phases), the
 obstacle motion at t = 0 and t = dt, the agent-obstacle geometry, the
 controller's ``init`` (the design and the first assignment), and for scale one
-threefry draw and one counter-based hash.
+threefry draw and one counter-based hash; with the ``while`` loops of each
+compiled program (each ``jax.random`` call is one on the CPU).
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ def _parse():
     p.add_argument("--devices", type=int, default=2, help="XLA host devices (default 2)")
     p.add_argument("--batch", type=int, default=4096)
     p.add_argument("--reset", action="store_true", help="the reset's parts instead")
+    p.add_argument("--only", choices=("run_batch", "reset"),
+                   help="compile that program alone and print nothing (to time the whole process)")
     return p.parse_args()
 
 
@@ -114,14 +118,15 @@ def reset_parts(config: Config, lanes: int = batch.CPU_LANES):
 
 
 def reset_main():
-    print(f"| reset part ({batch.CPU_LANES} lanes) | compile wall [s] | compile CPU [s] |")
-    print("|---|---|---|")
+    print(f"| reset part ({batch.CPU_LANES} lanes) | compile wall [s] | compile CPU [s] | while loops |")
+    print("|---|---|---|---|")
     for name, fn, args in reset_parts(Config()):
         low = jax.jit(fn).lower(*args)
         clock = Clock()
-        low.compile()
+        compiled = low.compile()
         wall, cpu = clock.read()
-        print(f"| {name} | {wall:.2f} | {cpu:.2f} |", flush=True)
+        loops = compiled.as_text().count(" while(")  # each threefry call is one
+        print(f"| {name} | {wall:.2f} | {cpu:.2f} | {loops} |", flush=True)
 
 
 def main():
@@ -132,6 +137,13 @@ def main():
     n = ARGS.batch
     params = batch.broadcast_params(scenarios.scenario_params("paper"), n)
     keys = batch.episode_keys(0, 0, np.arange(n))
+    if ARGS.only == "reset":
+        _, fn, args = reset_parts(config)[0]
+        jax.jit(fn).lower(*args).compile()
+        return
+    if ARGS.only == "run_batch":
+        batch.run_batch.lower(keys, config, params, "paper").compile()
+        return
     rows = []
     clock = Clock()
     lowered = batch.run_batch.lower(keys, config, params, "paper")
