@@ -1,9 +1,10 @@
 """The layout experiment of issue 26: the escort-only period's heaviest parts on
 coordinate-major arrays, against today's ``[..., 2]`` layout (paper scenario, N = 3, M = 8).
 
-    python benchmarks/layout.py parts             # per-part process CPU time of the escort-only period
-    python benchmarks/layout.py compare --reps 8  # today's block against the xy block, alternated
-    python benchmarks/layout.py check             # the two agree on the same states
+    python benchmarks/layout.py parts --lane-minor  # each part of the escort-only period alone
+    python benchmarks/layout.py marginal --reps 4   # what each part costs inside the block
+    python benchmarks/layout.py compare --reps 8    # today's block against the xy block, alternated
+    python benchmarks/layout.py check               # the two agree on the same states
 
 Every timing is one 64-lane block (``batch.CPU_LANES``) of escort-stage states, vmapped per
 episode as :func:`jaxherd.batch.run_batch` steps them, on one device, in process CPU time
@@ -15,13 +16,18 @@ or ended).
 vmapped over the lanes in a loop of :data:`jaxherd.batch.BLOCK` periods, on that period's
 inputs: the controller (``act_escort``), the attacker (segment and velocity), the obstacle
 motion, the agent-obstacle geometry and the judge (:func:`jaxherd.sim._judge`), beside the
-whole escort-only step.
+whole escort-only step. ``--lane-minor`` adds the agent-obstacle geometry and the obstacle
+tests alone three ways: today's, coordinate-major (vmapped) and coordinate-major written
+without ``vmap`` on ``[N + 1, M, lanes]`` arrays (lane axis minor).
+
+``marginal`` times today's block against the block with one part (:data:`KNOCKOUTS`) replaced
+by a constant of its shape, alternated, ``--reps`` pairs each (``--only WORD ...``: the parts
+whose name holds a word): the time saved is what the part costs inside the compiled block.
 
 ``compare`` times today's escort-only block against the same block with the agent-obstacle
 geometry and the judge's swept tests written on coordinate-major arrays (x and y apart:
 :func:`geometry_xy`, :func:`judge_xy`; still per-episode functions, vmapped), the two compiled
-programs run in turn ``--reps`` times, and prints each pair's ratio. ``--lane-minor`` adds the
-same xy parts written without ``vmap`` on ``[..., lanes]`` arrays (lane axis minor), as parts.
+programs run in turn ``--reps`` times, and prints each pair's ratio.
 
 ``check`` runs both blocks from the same states and prints the largest differences of every
 floating state field (float32 rounding, amplified over the block's periods) and whether the
