@@ -29,6 +29,9 @@ geometry and the judge's swept tests written on coordinate-major arrays (x and y
 :func:`geometry_xy`, :func:`judge_xy`; still per-episode functions, vmapped), the two compiled
 programs run in turn ``--reps`` times, and prints each pair's ratio.
 
+``--variant xy_judge`` sets against today's the block with the whole judge coordinate-major
+as well (:func:`_judge_all_xy`: every test, the contact speeds by a one-hot sum).
+
 ``check`` runs both blocks from the same states and prints the largest differences of every
 floating state field (float32 rounding, amplified over the block's periods) and whether the
 discrete fields (outcome, alive, stage, counters) are equal; and one period of the two
@@ -51,7 +54,6 @@ from jaxherd.types import CONTACT, RUNNING, Config, make_params
 
 LANES = batch.CPU_LANES
 PERIODS = batch.BLOCK
-VARIANTS = (("today", False), ("xy", True))
 
 
 def escort_states(config: Config, params, lanes: int = LANES, warm: int = 300):
@@ -240,17 +242,92 @@ def _judge_with(obstacle_tests, state, config, p, start, end, centres1, escortin
     return outcome, s_end, judged
 
 
+def _judge_all_xy(state, config, p, start, end, centres1, escorting, fence, velocities, success_always=False):
+    """``sim._judge`` with x and y apart throughout: every test on coordinate arrays, the
+    contact speeds picked by a one-hot sum instead of a gather."""
+    (x_A, x_D), (x_A1, x_D1) = start, end
+    obs = state.obstacles
+    ax0, ay0, ax1, ay1 = x_A[0], x_A[1], x_A1[0], x_A1[1]
+    dx0, dy0, dx1, dy1 = x_D[:, 0], x_D[:, 1], x_D1[:, 0], x_D1[:, 1]
+    finite = (jnp.isfinite(ax1) & jnp.isfinite(ay1) & jnp.all(jnp.isfinite(dx1))
+              & jnp.all(jnp.isfinite(dy1)))
+    if fence is not None:
+        finite = finite & jnp.all(jnp.isfinite(fence[3]))
+
+    def agents(ax, ay, dx, dy):
+        return jnp.concatenate([ax[None], dx])[:, None], jnp.concatenate([ay[None], dy])[:, None]
+    s_obs, clearance_at = judge_xy(agents(ax0, ay0, dx0, dy0), agents(ax1, ay1, dx1, dy1),
+                                   (state.centres[None, :, 0], state.centres[None, :, 1]),
+                                   (centres1[None, :, 0], centres1[None, :, 1]),
+                                   obs.radius, obs.mask, p.agent_radius)
+    g0x, g0y, g1x, g1y = ax0 - dx0, ay0 - dy0, ax1 - dx1, ay1 - dy1
+    s_contact = disc_entry_xy(g0x, g0y, g1x, g1y, p.agent_radius)
+
+    def area_entry(centre, radius):
+        return disc_entry_xy(ax0 - centre[0], ay0 - centre[1], ax1 - centre[0], ay1 - centre[1], radius)
+    s_intrusion = area_entry(state.x_P, state.r_P)
+    if fence is None:
+        s_breach = jnp.asarray(events.NEVER, x_A.dtype)
+    else:
+        B0, B1, n_out, _ = fence
+        inside0 = -((ax0 - B0[:, 0]) * n_out[:, 0] + (ay0 - B0[:, 1]) * n_out[:, 1])
+        inside1 = -((ax1 - B1[:, 0]) * n_out[:, 0] + (ay1 - B1[:, 1]) * n_out[:, 1])
+        s_breach = jnp.where(escorting, events.polygon_exit(inside0, inside1), events.NEVER)
+    s_arrival = area_entry(state.x_T, state.r_T)
+    s_success = s_arrival if success_always else jnp.where(escorting, s_arrival, events.NEVER)
+    first = jnp.asarray(events.NEVER, x_A.dtype)
+    event_code = jnp.asarray(RUNNING, jnp.int32)
+    times = (jnp.min(s_obs), jnp.min(s_contact), s_intrusion, s_breach, s_success)
+    for s_k, code in reversed(tuple(zip(times, sim.EVENT_PRIORITY, strict=True))):
+        earlier = s_k <= first
+        first = jnp.where(earlier, s_k, first)
+        event_code = jnp.where(earlier, code, event_code)
+    happened = first <= 1.0
+    timeout = state.step + 1 >= config.horizon
+    outcome = jnp.where(happened, event_code, jnp.where(timeout, sim.TIMEOUT, RUNNING))
+    outcome = jnp.where(finite, outcome, sim.NUMERICAL_FAULT).astype(jnp.int32)
+    s_end = jnp.where(finite & happened, first, 1.0)
+    u_A, u_D = velocities
+    onehot = jnp.arange(x_D.shape[0]) == jnp.argmin(s_contact)
+
+    def pick(v):
+        return jnp.sum(jnp.where(onehot, v, 0.0))
+    s_j = jnp.minimum(pick(s_contact), 1.0)
+    tx, ty = pick(g0x) + s_j * (pick(g1x) - pick(g0x)), pick(g0y) + s_j * (pick(g1y) - pick(g0y))
+    sq = tx * tx + ty * ty
+    positive = sq > numerics.TINY
+    root = jnp.sqrt(jnp.where(positive, sq, 1.0))
+    ux, uy = jnp.where(positive, tx / root, 0.0), jnp.where(positive, ty / root, 0.0)
+    judged = sim.Judged(
+        finite=finite, breached=finite & (s_breach <= s_end), clearance=clearance_at(s_end),
+        gap=jnp.min(min_distance_xy(g0x, g0y, g1x, g1y, s_end)),
+        contact_speeds=jnp.stack([-(ux * u_A[0] + uy * u_A[1]), ux * pick(u_D[:, 0]) + uy * pick(u_D[:, 1])]))
+    return outcome, s_end, judged
+
+
+@contextlib.contextmanager
+def xy_judge():
+    """:func:`xy_parts` with the whole judge coordinate-major (:func:`_judge_all_xy`)."""
+    with xy_parts(), patched((sim, "_judge", _judge_all_xy)):
+        yield
+
+
 def escort_block(config: Config, params, keys):
     """One jitted block of :data:`PERIODS` escort-only periods over the lanes."""
     vesc = jax.vmap(lambda k, s: sim.step(k, s, config, params, escort_only=True))
     return jax.jit(lambda s: jax.lax.fori_loop(0, PERIODS, lambda _, s: vesc(keys, s), s))
 
 
-def compiled_block(config, params, keys, states, xy: bool):
-    """:func:`escort_block` traced (with the xy parts where ``xy``) and compiled on ``states``."""
+def compiled_block(config, params, keys, states, variant: str):
+    """:func:`escort_block` traced as :data:`VARIANTS` ``variant`` has it and compiled on ``states``."""
     block = escort_block(config, params, keys)
-    with xy_parts() if xy else contextlib.nullcontext():
+    with VARIANTS[variant]():
         return block.lower(states).compile()
+
+
+VARIANTS = {"today": contextlib.nullcontext, "xy": xy_parts, "xy_judge": xy_judge}
+"""The escort-only blocks compared: today's; the agent-obstacle geometry and the judge's
+obstacle tests coordinate-major; and those with the whole judge coordinate-major."""
 
 
 # --- what each part costs inside the compiled block: knocked out ------------------------------
@@ -469,16 +546,19 @@ def cmd_parts(args):
 def cmd_compare(args):
     config, p = Config(), make_params()
     keys, states = escort_states(config, p)
-    blocks = {name: compiled_block(config, p, keys, states, xy) for name, xy in VARIANTS}
+    other = args.variant
+    blocks = {name: compiled_block(config, p, keys, states, name) for name in ("today", other)}
     per = PERIODS * LANES
-    print("| pair | today [CPU ns/env-step] | xy [CPU ns/env-step] | today / xy |\n|---|---|---|---|")
+    print(f"| pair | today [CPU ns/env-step] | {other} [CPU ns/env-step] | today / {other} |")
+    print("|---|---|---|---|")
     ratios = []
     for r in range(args.reps):
-        order = ("today", "xy") if r % 2 == 0 else ("xy", "today")
+        order = ("today", other) if r % 2 == 0 else (other, "today")
         ns = {name: cpu_seconds(blocks[name], states, reps=args.inner) / per * 1e9 for name in order}
-        ratios.append(ns["today"] / ns["xy"])
-        print(f"| {r + 1} | {ns['today']:.0f} | {ns['xy']:.0f} | {ratios[-1]:.3f} |", flush=True)
-    print(f"\nratio today / xy: median {np.median(ratios):.3f}, min {min(ratios):.3f}, max {max(ratios):.3f}")
+        ratios.append(ns["today"] / ns[other])
+        print(f"| {r + 1} | {ns['today']:.0f} | {ns[other]:.0f} | {ratios[-1]:.3f} |", flush=True)
+    print(f"\nratio today / {other}: median {np.median(ratios):.3f}, min {min(ratios):.3f}, "
+          f"max {max(ratios):.3f}")
 
 
 def cmd_marginal(args):
@@ -506,8 +586,8 @@ def cmd_marginal(args):
 def cmd_check(args):
     config, p = Config(), make_params()
     keys, states = escort_states(config, p)
-    out = {name: compiled_block(config, p, keys, states, xy)(states) for name, xy in VARIANTS}
-    a, b = (jax.tree_util.tree_flatten_with_path(out[k])[0] for k in ("today", "xy"))
+    out = {name: compiled_block(config, p, keys, states, name)(states) for name in ("today", args.variant)}
+    a, b = (jax.tree_util.tree_flatten_with_path(out[k])[0] for k in ("today", args.variant))
     print("| state field | largest abs difference after one block | equal |\n|---|---|---|")
     for (path, x), (_, y) in zip(a, b, strict=True):
         x, y = np.asarray(x), np.asarray(y)
@@ -532,9 +612,10 @@ def cmd_check(args):
         return sim._judge(s, config, p, (s.x_A, s.x_D), (i["x_A1"], i["x_D1"]), s.centres_next,
                           i["escorting"], i["fence"], (i["u_A"], i["u_D"]))
     j_today = jax.jit(jax.vmap(judged))(inputs, states)
-    j_xy = jax.jit(jax.vmap(lambda i, s: _judge_with(judge_xy, s, config, p, (s.x_A, s.x_D),
-                                                     (i["x_A1"], i["x_D1"]), s.centres_next, i["escorting"],
-                                                     i["fence"], (i["u_A"], i["u_D"]))))(inputs, states)
+    judge = partial(_judge_with, judge_xy) if args.variant == "xy" else _judge_all_xy
+    j_xy = jax.jit(jax.vmap(lambda i, s: judge(s, config, p, (s.x_A, s.x_D), (i["x_A1"], i["x_D1"]),
+                                               s.centres_next, i["escorting"], i["fence"],
+                                               (i["u_A"], i["u_D"]))))(inputs, states)
     print("one period's judge: outcomes equal "
           f"{np.array_equal(j_today[0], j_xy[0])}, s_end {np.max(np.abs(j_today[1] - j_xy[1])):.3g}, "
           f"clearance {np.max(np.abs(j_today[2].clearance - j_xy[2].clearance)):.3g}, contacts "
@@ -546,6 +627,8 @@ def main():
     ap.add_argument("command", choices=("parts", "compare", "marginal", "check"))
     ap.add_argument("--reps", type=int, default=5, help="timed calls (parts) or alternated pairs (compare)")
     ap.add_argument("--inner", type=int, default=3, help="calls per timing in compare (the least counts)")
+    ap.add_argument("--variant", choices=tuple(VARIANTS)[1:], default="xy",
+                    help="compare, check: the block set against today's (default xy)")
     ap.add_argument("--only", nargs="+", help="marginal: the knock-outs whose name holds one of these words")
     ap.add_argument("--lane-minor", action="store_true", help="parts: also the xy parts without vmap")
     args = ap.parse_args()
