@@ -1,0 +1,545 @@
+"""Subset simulation over any :class:`LatentSystem`: a whole episode as a function of a latent vector.
+
+The estimator of Au & Beck (2001, *Estimation of small failure probabilities in
+high dimensions by subset simulation*, Probab. Eng. Mech. 16(4)), with the
+preconditioned Crank-Nicolson proposal and the per-level adaptation of its
+spread of Papaioannou, Betz, Zwirglmaier & Straub (2015, *MCMC algorithms for
+subset simulation*, Probab. Eng. Mech. 41). A sample is ``(key, z)``: a key
+(``uint32 [2]``) and a standard-normal vector ``z [dim]``; the system maps it to
+its episode's final score, ``<= 0`` exactly when the event happened. Nothing is
+branched: every move re-simulates the whole episode, so an early draw can change
+and the score moves with ``z``.
+
+One repeat, with ``N`` samples a level and ``p0`` (``quantile``), ``Ns = N p0`` seeds:
+
+1. Level 0: ``N`` samples, keys of root ids ``repeat * N .. (repeat + 1) * N - 1``
+   (:meth:`LatentSystem.keys`), ``z`` i.i.d. standard normal.
+2. The threshold ``b`` is the ``Ns``-th smallest score of the level. If
+   ``b <= 0`` the repeat ends: ``P = prod_k c_k * (share of the level's samples
+   with score <= 0)``. Otherwise the level's conditional probability is
+   ``c = share of its samples with score <= b``: ``p0``, or more where scores tie
+   at ``b`` (the estimator uses the share). The seeds are exactly the ``Ns``
+   lowest scores (ties at ``b`` broken uniformly at random).
+3. Each seed starts a chain; the chains' lengths (the seed counted) add up to
+   ``N`` (``N / Ns`` each where that divides, else the first ``N mod Ns`` chains
+   one longer). A move keeps the chain's key and proposes
+   ``z' = rho z + sqrt(1 - rho^2) xi``, ``xi`` standard normal, accepted iff
+   ``score(key, z') <= b`` (else the chain repeats its sample). The proposal is
+   reversible for the standard normal, so the chain leaves the law of ``z``
+   given the key and ``score <= b`` invariant; whatever the key alone drives
+   stays fixed along a chain and is fresh across level 0's samples. All chains
+   of a level (of every repeat running in lockstep) move in one
+   :meth:`LatentSystem.evaluate` call per move.
+4. The spread ``sigma = sqrt(1 - rho^2)`` of level ``k + 1`` is level ``k``'s
+   times ``exp(2 (a_k - accept))``, ``a_k`` its acceptance rate, at most 1
+   (0.6 at the first level): toward the target acceptance ``accept`` (0.4:
+   Papaioannou et al. recommend 0.4-0.5), fixed within a level so each level's
+   kernel is one Metropolis kernel.
+
+**Its coefficient of variation** (Au & Beck, eqs. 19-25): each share ``c`` of
+a level has ``delta^2 = (1 - c) / (N c) (1 + gamma)``, ``gamma = 2 sum_l
+(pairs(l) / N) rho_I(l)`` with ``rho_I(l)`` the lag-``l`` autocorrelation of the
+indicator ``score <= b`` along the level's chains and ``pairs(l)`` the lag-``l``
+pairs within chains (``N (1 - l Ns / N)`` for equal chains): the chain
+correlation is included; the correlation between levels is not (the
+estimate's ``delta^2`` is the sum over levels, which Au & Beck note understates
+it where levels are correlated). The interval a report leads with is the
+Student-t interval across independent repeats (:func:`combine`).
+
+**Below P at 95 %.** After level ``k`` the probability of reaching it,
+``P_k = prod c``, has the one-sided 95 % upper bound ``P_k exp(1.645 delta_k)``,
+``delta_k^2`` the sum of its levels' ``delta^2`` (a log-normal approximation of
+``P_k``'s law); a repeat with ``stop_below > 0`` stops once that is below it.
+
+The driver is NumPy on the host: a toy with an exact answer
+(:class:`GaussianTail`) and the episodes run through the same code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pickle
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from jaxherd.constants import BREACH, TIMEOUT
+from jaxherd.validate import ConfigError
+
+SIGMA0 = 0.6
+"""The proposal's spread ``sqrt(1 - rho^2)`` at the first level (Papaioannou et al. 2015)."""
+
+GAIN = 1.0
+"""The adaptation's gain: ``sigma`` of a level is the last one's times ``exp(GAIN (a - accept))``."""
+
+SIGMA_MIN = 1e-3
+"""The least spread the adaptation goes to."""
+
+
+class Evaluation(NamedTuple):
+    """What :meth:`LatentSystem.evaluate` returns for ``n`` samples."""
+
+    score: np.ndarray  # float64 [n]: the episode's final score; <= 0 exactly when the event happened
+    env_steps: np.ndarray  # int64 [n]: periods simulated for that sample
+    outcome: np.ndarray  # int32 [n]: the episode's outcome code (jaxherd.types), for the report
+
+
+class LatentSystem(Protocol):
+    """What the estimator needs of a simulation: episodes as functions of ``(key, z)``.
+
+    Attributes:
+      dim: the length of ``z``.
+    """
+
+    dim: int
+
+    def keys(self, ids: np.ndarray) -> np.ndarray:
+        """``uint32 [n, 2]``: the key words of root samples ``ids`` (int64 ``[n]``)."""
+
+    def evaluate(self, keys: np.ndarray, z: np.ndarray) -> Evaluation:
+        """The samples ``(keys [n, 2], z [n, dim])``, any ``n``. Pure: the same inputs, the same bits,
+        whichever samples are evaluated beside them."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SubsetSettings:
+    """Settings of one subset-simulation estimate (the names are those of
+    :class:`jaxherd.splitting.run.RareSettings`).
+
+    Attributes:
+      particles: ``N``, the samples of a level, >= 2.
+      quantile: ``p0``, the share of a level that seeds the next, in (0, 1);
+        ``N p0`` must be an integer >= 1.
+      repeats: independent repeats (the interval comes from their spread), >= 1.
+      max_levels: the most conditional levels a repeat runs, >= 1.
+      floor: the smallest probability the run must be able to resolve: refused
+        when ``p0 ** max_levels`` is above it.
+      stop_below: stop a repeat once the 95 % upper bound of the probability of
+        reaching its current level is below this (0: never).
+      accept: the acceptance rate the proposal's spread is adapted toward, in (0, 1).
+      seed: root of every draw (level 0's ``z``, the moves, the ties).
+    """
+
+    particles: int = 1000
+    quantile: float = 0.1
+    repeats: int = 10
+    max_levels: int = 50
+    floor: float = 1e-9
+    stop_below: float = 0.0
+    accept: float = 0.4
+    seed: int = 0
+
+    def __post_init__(self):
+        if type(self.particles) is not int or self.particles < 2:
+            raise ConfigError(f"particles: the samples per level N must be an integer >= 2, "
+                              f"got {self.particles!r}")
+        if not 0.0 < self.quantile < 1.0:
+            raise ConfigError(f"quantile: p0 must be in (0, 1), got {self.quantile!r}")
+        seeds = self.particles * self.quantile
+        if abs(seeds - round(seeds)) > 1e-9 or round(seeds) < 1:
+            raise ConfigError(f"quantile: particles * quantile (N p0, the seeds of a level) must be an "
+                              f"integer >= 1, got {self.particles} * {self.quantile!r} = {seeds:g}")
+        if type(self.repeats) is not int or self.repeats < 1:
+            raise ConfigError(f"repeats: must be an integer >= 1, got {self.repeats!r}")
+        if type(self.max_levels) is not int or self.max_levels < 1:
+            raise ConfigError(f"max_levels: must be an integer >= 1, got {self.max_levels!r}")
+        if not 0.0 < self.floor < 1.0:
+            raise ConfigError(f"floor: must be in (0, 1), got {self.floor!r}")
+        if not 0.0 <= self.stop_below < 1.0:
+            raise ConfigError(f"stop_below: must be in [0, 1), got {self.stop_below!r}")
+        if not 0.0 < self.accept < 1.0:
+            raise ConfigError(f"accept: must be in (0, 1), got {self.accept!r}")
+        reach = self.quantile ** self.max_levels
+        if reach > self.floor:
+            raise ConfigError(f"max_levels: {self.max_levels} levels of p0 = {self.quantile:g} reach at most "
+                              f"{reach:.3g}, above floor {self.floor:g}: the budget cannot reach the event")
+
+    @property
+    def seeds(self) -> int:
+        """``Ns = N p0``: the seeds (chains) of a level."""
+        return int(round(self.particles * self.quantile))
+
+    def lengths(self) -> np.ndarray:
+        """``[Ns]``: each chain's samples, its seed counted (they add up to ``N``)."""
+        n, ns = self.particles, self.seeds
+        return n // ns + (np.arange(ns) < n % ns).astype(np.int64)
+
+
+def chain_gamma(indicator: np.ndarray, lengths: np.ndarray) -> float:
+    """Au & Beck's ``gamma``: ``2 sum_l (pairs(l) / N) rho(l)``, ``rho(l)`` the lag-``l``
+    autocorrelation of ``indicator [N]`` (0/1, chain after chain, ``lengths [Nc]`` samples each)
+    over the pairs within a chain; 0 for chains of one sample or an indicator without variance."""
+    ind = np.asarray(indicator, np.float64)
+    n, top = len(ind), int(np.max(lengths))
+    p = float(ind.mean())
+    var = p * (1 - p)
+    if top < 2 or var <= 0:
+        return 0.0
+    grid = np.zeros((len(lengths), top))
+    mask = np.arange(top)[None] < np.asarray(lengths)[:, None]
+    grid[mask] = ind
+    gamma = 0.0
+    for lag in range(1, top):
+        pairs = mask[:, :-lag] & mask[:, lag:]
+        count = int(pairs.sum())
+        if count == 0:
+            break
+        r = float((grid[:, :-lag] * grid[:, lag:])[pairs].sum()) / count - p * p
+        gamma += 2.0 * count / n * r / var
+    return gamma
+
+
+def share_delta2(indicator: np.ndarray, lengths: np.ndarray) -> float:
+    """``delta^2 = (1 - c) / (N c) (1 + gamma)`` of the share ``c`` of ``indicator [N]``
+    (:func:`chain_gamma`); inf where ``c = 0``."""
+    c = float(np.mean(indicator))
+    if c <= 0:
+        return math.inf
+    return (1 - c) / (len(indicator) * c) * (1 + chain_gamma(indicator, lengths))
+
+
+@dataclasses.dataclass
+class _Run:
+    """One repeat between levels (what a checkpoint holds): level ``level``'s samples."""
+
+    level: int  # conditional levels done (0: level 0's samples)
+    root: np.ndarray  # [N] the root id whose key each sample has
+    keys: np.ndarray  # [N, 2]
+    z: np.ndarray  # [N, dim]
+    score: np.ndarray  # [N]
+    outcome: np.ndarray  # [N]
+    lengths: np.ndarray  # the level's chain lengths, chain after chain (level 0: N chains of 1)
+    sigma: float  # the next level's proposal spread
+    thresholds: list
+    shares: list
+    delta2: list  # each share's Au-Beck delta^2
+    rho: list  # each level's rho
+    accept: list  # each level's acceptance rate
+    level_env_steps: list  # level 0's, then each level's
+    env_steps: int
+    stop: str = ""
+
+
+def _log_reach(run: _Run) -> float:
+    return float(sum(math.log(c) for c in run.shares))
+
+
+def _upper95(run: _Run) -> float:
+    """One-sided 95 % upper bound of the probability of reaching the current level (log-normal,
+    the levels' Au-Beck delta^2 summed)."""
+    return min(1.0, math.exp(_log_reach(run) + 1.645 * math.sqrt(sum(run.delta2))))
+
+
+class _Level:
+    """One level's chains of one repeat, moved in lockstep with the others'."""
+
+    def __init__(self, settings: SubsetSettings, repeat: int, run: _Run, threshold: float):
+        rng = np.random.default_rng([settings.seed, repeat, run.level + 1])
+        order = np.lexsort((rng.random(len(run.score)), run.score))  # by score, ties at random
+        seeds = order[:settings.seeds]
+        self.threshold = threshold
+        self.lengths = settings.lengths()
+        self.sigma = run.sigma
+        self.rho = math.sqrt(1.0 - run.sigma**2)
+        self.xi = rng.standard_normal((int(self.lengths.max()) - 1, settings.seeds, run.z.shape[1]))
+        self._active = [np.flatnonzero(self.lengths - 1 > m) for m in range(len(self.xi))]
+        self.root, self.keys = run.root[seeds], run.keys[seeds]
+        z, score, outcome = run.z[seeds], run.score[seeds], run.outcome[seeds]
+        self.z, self.score, self.outcome = [z], [score], [outcome]
+        self.accepted = self.proposed = self.env_steps = 0
+
+    @property
+    def moves(self) -> int:
+        return len(self.xi)
+
+    def active(self, m: int) -> np.ndarray:
+        """The chains that move at move ``m``."""
+        return self._active[m]
+
+    def proposal(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """Move ``m``'s ``(keys, z')`` of the chains still moving."""
+        on = self.active(m)
+        return self.keys[on], self.rho * self.z[-1][on] + self.sigma * self.xi[m, on]
+
+    def take(self, m: int, z: np.ndarray, ev: Evaluation) -> None:
+        """Accept or reject move ``m``'s proposals ``z`` with their evaluation ``ev``."""
+        on = self.active(m)
+        ok = np.asarray(ev.score) <= self.threshold
+        nz, ns, no = self.z[-1].copy(), self.score[-1].copy(), self.outcome[-1].copy()
+        nz[on[ok]], ns[on[ok]], no[on[ok]] = z[ok], np.asarray(ev.score)[ok], np.asarray(ev.outcome)[ok]
+        self.z.append(nz)
+        self.score.append(ns)
+        self.outcome.append(no)
+        self.accepted += int(ok.sum())
+        self.proposed += len(on)
+        self.env_steps += int(np.sum(ev.env_steps))
+
+    def samples(self):
+        """The level's samples, chain after chain (each from its seed on)."""
+        mask = np.arange(self.moves + 1)[None] < self.lengths[:, None]  # [Ns, moves + 1]
+
+        def flat(rows):
+            return np.swapaxes(np.stack(rows), 0, 1)[mask]
+        idx = np.broadcast_to(np.arange(len(self.lengths))[:, None], mask.shape)[mask]
+        return self.root[idx], self.keys[idx], flat(self.z), flat(self.score), flat(self.outcome)
+
+
+def _plan(settings: SubsetSettings, repeat: int, run: _Run) -> _Level | None:
+    """The next level's chains, or None once the repeat is done (``run.stop`` says why)."""
+    threshold = float(np.sort(run.score)[settings.seeds - 1])
+    if threshold <= 0:
+        run.stop = "event"
+    elif run.level >= settings.max_levels:
+        run.stop = "max_levels"
+    elif run.thresholds and threshold >= run.thresholds[-1]:
+        run.stop = "stalled"  # more than N p0 samples tie at the last threshold: no progress
+    if run.stop:
+        return None
+    indicator = run.score <= threshold
+    run.shares.append(float(indicator.mean()))
+    run.delta2.append(share_delta2(indicator, run.lengths))
+    run.thresholds.append(threshold)
+    return _Level(settings, repeat, run, threshold)
+
+
+def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
+    """Level ``level``'s samples become the repeat's; ``run.stop`` is set where it stops there."""
+    run.root, run.keys, run.z, run.score, run.outcome = level.samples()
+    run.lengths = level.lengths
+    acc = level.accepted / max(level.proposed, 1)
+    run.rho.append(level.rho)
+    run.accept.append(acc)
+    run.sigma = float(np.clip(level.sigma * math.exp(GAIN * (acc - settings.accept)), SIGMA_MIN, 1.0))
+    run.level_env_steps.append(level.env_steps)
+    run.env_steps += level.env_steps
+    run.level += 1
+    if settings.stop_below > 0 and _upper95(run) < settings.stop_below:
+        run.stop = "below"
+
+
+def _evaluate_together(system: LatentSystem, parts: list) -> list[Evaluation]:
+    """:meth:`LatentSystem.evaluate` of several ``(keys, z)`` parts in one call, split back."""
+    keys = np.concatenate([k for k, _ in parts])
+    z = np.concatenate([x for _, x in parts])
+    ev = system.evaluate(keys, z)
+    bounds = np.cumsum([0] + [len(k) for k, _ in parts])
+    return [Evaluation(*(np.asarray(a)[lo:hi] for a in ev)) for lo, hi in zip(bounds[:-1], bounds[1:],
+                                                                              strict=True)]
+
+
+class Sample(NamedTuple):
+    """A failing sample in replayable form: its root's key and its latent vector."""
+
+    root: int
+    key: list  # [k0, k1]
+    z: list
+    score: float
+    outcome: int
+
+
+def _result(run: _Run, settings: SubsetSettings) -> dict:
+    hit = run.score <= 0
+    share = float(hit.mean())
+    p_hat = math.exp(_log_reach(run)) * share
+    delta2 = sum(run.delta2) + share_delta2(hit, run.lengths)
+    seen, failures = set(), []
+    for i in np.flatnonzero(hit):  # a rejected move repeats its sample: each failure once
+        ident = (int(run.root[i]), run.z[i].tobytes())
+        if ident not in seen:
+            seen.add(ident)
+            failures.append(Sample(int(run.root[i]), [int(k) for k in run.keys[i]], run.z[i].tolist(),
+                                   float(run.score[i]), int(run.outcome[i]))._asdict())
+    return dict(p_hat=p_hat, levels=run.level, stop=run.stop, final_share=share,
+                reach_upper95=_upper95(run), cov=math.sqrt(delta2), rel_var=delta2,
+                env_steps=run.env_steps, resim_env_steps=run.env_steps, thresholds=run.thresholds,
+                shares=run.shares, delta2=run.delta2, rho=run.rho, accept=run.accept,
+                level_env_steps=run.level_env_steps, failures=failures)
+
+
+def _start(settings: SubsetSettings, ids, keys, z, ev: Evaluation) -> _Run:
+    n = settings.particles
+    steps = int(np.sum(ev.env_steps))
+    return _Run(level=0, root=np.array(ids, np.int64), keys=np.array(keys, np.uint32), z=z,
+                score=np.asarray(ev.score, np.float64), outcome=np.asarray(ev.outcome, np.int32),
+                lengths=np.ones(n, np.int64), sigma=SIGMA0, thresholds=[], shares=[], delta2=[], rho=[],
+                accept=[], level_env_steps=[steps], env_steps=steps)
+
+
+def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, checkpoint: Path | None = None,
+               progress: Callable[[str], None] | None = None) -> dict:
+    """One repeat of subset simulation, checkpointed after each level.
+
+    Args:
+      system: the samples (:class:`LatentSystem`).
+      settings: :class:`SubsetSettings`.
+      repeat: the repeat's index (its level-0 keys are those of root ids
+        ``repeat * N .. (repeat + 1) * N - 1``; every draw is seeded by
+        ``(seed, repeat, level)``, so a repeat is the same whether run alone,
+        resumed or beside others).
+      checkpoint: a file to resume from and write after each level (None: none).
+      progress: called with one line per level.
+
+    Returns:
+      ``{p_hat, levels, stop, final_share, reach_upper95, cov, rel_var, env_steps,
+      resim_env_steps, thresholds, shares, delta2, rho, accept, level_env_steps, failures}``:
+      ``cov`` the Au-Beck coefficient of variation (``rel_var`` its square; ``delta2`` each
+      share's ``delta^2``),
+      ``resim_env_steps`` equal to ``env_steps`` (every move re-simulates its whole
+      episode), ``failures`` the distinct samples of the last level at the event
+      (:class:`Sample`); ``stop`` is ``event`` (the threshold reached the event),
+      ``max_levels``, ``below`` (:attr:`SubsetSettings.stop_below` held) or
+      ``stalled`` (more than ``N p0`` samples tied at the last threshold).
+    """
+    return run_repeats(system, settings, [repeat], [checkpoint], progress)[0]
+
+
+def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpoints=None,
+                progress: Callable[[str], None] | None = None) -> list[dict]:
+    """Several repeats of one system in lockstep: :func:`run_repeat` of each, with the same bits.
+
+    Each move of every running repeat's chains is one :meth:`LatentSystem.evaluate`
+    call (and level 0 of the fresh repeats one), so a level's few chains share a
+    lane batch with the other repeats'. A sample's evaluation does not depend on
+    the samples beside it, and each repeat draws from ``(seed, repeat, level)``
+    alone, so a repeat's bits stay a function of its index.
+
+    Args:
+      repeats: the repeats' indices.
+      checkpoints: a file per repeat (None: none), as :func:`run_repeat`'s.
+    """
+    repeats = list(repeats)
+    checkpoints = [None] * len(repeats) if checkpoints is None else list(checkpoints)
+    runs = [None] * len(repeats)
+    for i, checkpoint in enumerate(checkpoints):
+        if checkpoint is not None and checkpoint.exists():
+            with open(checkpoint, "rb") as f:
+                runs[i] = pickle.load(f)
+    fresh = [i for i, run in enumerate(runs) if run is None]
+    if fresh:
+        n = settings.particles
+        ids = [repeats[i] * n + np.arange(n) for i in fresh]
+        parts = [(np.asarray(system.keys(x), np.uint32),
+                  np.random.default_rng([settings.seed, repeats[i], 0]).standard_normal((n, system.dim)))
+                 for i, x in zip(fresh, ids, strict=True)]
+        for i, x, (k, z), ev in zip(fresh, ids, parts, _evaluate_together(system, parts), strict=True):
+            runs[i] = _start(settings, x, k, z, ev)
+            _save(checkpoints[i], runs[i])
+    while True:
+        levels = [(i, _plan(settings, repeats[i], run)) for i, run in enumerate(runs) if not run.stop]
+        levels = [(i, lv) for i, lv in levels if lv is not None]
+        if not levels:
+            break
+        for m in range(max(lv.moves for _, lv in levels)):
+            moving = [(i, lv) for i, lv in levels if m < lv.moves and len(lv.active(m))]
+            parts = [lv.proposal(m) for _, lv in moving]
+            for (_, lv), (_, z), ev in zip(moving, parts, _evaluate_together(system, parts), strict=True):
+                lv.take(m, z, ev)
+        for i, lv in levels:
+            run = runs[i]
+            _apply(settings, run, lv)
+            if not run.stop:
+                _save(checkpoints[i], run)
+            if progress is not None:
+                progress(f"repeat {repeats[i]} level {run.level}: b = {run.thresholds[-1]:.4g}, "
+                         f"share {run.shares[-1]:.3g}, rho {run.rho[-1]:.3f}, accepted {run.accept[-1]:.2f}, "
+                         f"P(reach) = {math.exp(_log_reach(run)):.3g}, env-steps {run.env_steps}")
+    for run, checkpoint in zip(runs, checkpoints, strict=True):
+        _save(checkpoint, run)
+    return [_result(run, settings) for run in runs]
+
+
+def _save(path: Path | None, run: _Run) -> None:
+    if path is None:
+        return
+    from jaxherd import io
+
+    io.write_bytes(path, pickle.dumps(run))  # atomic: a process killed mid-write leaves the last level
+
+
+def combine(results: list[dict], settings: SubsetSettings) -> dict:
+    """The estimate of independent repeats, with two 95 % intervals (the keys of
+    :func:`jaxherd.splitting.ams.combine` where they mean the same).
+
+    ``p_low, p_high``: the mean of the repeats plus or minus Student's t at
+    ``R - 1`` degrees of freedom times their standard error (needs ``R >= 2``;
+    the low end floored at 0), the high end at least ``stalled_reach``: the
+    largest 95 % upper bound of the probability of the level a stalled repeat
+    reached. ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
+    ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R``. ``below``:
+    every repeat stopped by :attr:`SubsetSettings.stop_below`. ``accept_min``:
+    the least acceptance rate of any level (0: some level's chains never moved).
+    """
+    from scipy import stats
+
+    p = np.array([r["p_hat"] for r in results])
+    mean = float(p.mean())
+    if len(p) >= 2:
+        half = float(stats.t.ppf(0.975, len(p) - 1) * p.std(ddof=1) / math.sqrt(len(p)))
+        low, high = max(0.0, mean - half), mean + half
+    else:
+        low, high = math.nan, math.nan
+    stalled = max((r["reach_upper95"] for r in results if r["stop"] == "stalled"), default=0.0)
+    high = max(high, stalled)
+    rel = float(np.mean([r["rel_var"] for r in results])) / len(p)
+    delta = math.sqrt(rel) if math.isfinite(rel) else math.inf
+    return dict(p_hat=mean, p_low=low, p_high=high,
+                asym_low=mean * math.exp(-1.96 * delta), asym_high=mean * math.exp(1.96 * delta),
+                repeats=len(p), particles=settings.particles, seeds=settings.seeds,
+                levels=float(np.mean([r["levels"] for r in results])),
+                env_steps=int(sum(r["env_steps"] for r in results)),
+                resim_env_steps=int(sum(r["resim_env_steps"] for r in results)),
+                below=all(r["stop"] == "below" for r in results), stalled_reach=stalled,
+                accept_min=min((a for r in results for a in r["accept"]), default=math.nan),
+                stops=sorted({r["stop"] for r in results}), p_hats=p.tolist())
+
+
+def estimate(system: LatentSystem, settings: SubsetSettings, out: Path | None = None,
+             progress: Callable[[str], None] | None = None, tag: str = "") -> tuple[dict, list[dict]]:
+    """Every repeat of ``settings`` in lockstep (resumed from ``out`` where checkpointed) and
+    their combination.
+
+    Returns:
+      ``(combined, repeats)``: :func:`combine` and each repeat's :func:`run_repeat`.
+    """
+    reps = range(settings.repeats)
+    checkpoints = None if out is None else [Path(out) / f"{tag}repeat{r:04d}.pkl" for r in reps]
+    results = run_repeats(system, settings, reps, checkpoints, progress)
+    return combine(results, settings), results
+
+
+def exact_tail(a, t: float) -> float:
+    """``P(a . z >= t)`` for ``z`` standard normal: ``Phi(-t / |a|)``."""
+    from scipy import stats
+
+    return float(stats.norm.sf(t / float(np.linalg.norm(a))))
+
+
+class GaussianTail:
+    """A toy :class:`LatentSystem` with an exact answer: the event ``a . z >= t``.
+
+    The score is ``t - a . z`` (``<= 0`` exactly at the event,
+    :func:`exact_tail`), pure NumPy, the same bits per sample whichever samples
+    beside it (the product summed coordinate by coordinate). The key is unused
+    (the event is a function of ``z`` alone); each sample counts one env-step.
+    """
+
+    def __init__(self, a, t: float, seed: int = 0):
+        self.a = np.asarray(a, np.float64)
+        self.t, self.seed = float(t), seed
+        self.dim = len(self.a)
+
+    def keys(self, ids) -> np.ndarray:
+        ids = np.asarray(ids, np.int64)
+        return np.stack([np.full(ids.shape, self.seed, np.uint32), ids.astype(np.uint32)], axis=-1)
+
+    def evaluate(self, keys, z) -> Evaluation:
+        z = np.asarray(z, np.float64)
+        dot = np.zeros(len(z))
+        for j in range(self.dim):
+            dot = dot + z[:, j] * self.a[j]
+        score = self.t - dot
+        return Evaluation(score, np.ones(len(z), np.int64),
+                          np.where(score <= 0, BREACH, TIMEOUT).astype(np.int32))
