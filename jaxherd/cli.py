@@ -297,7 +297,7 @@ def cmd_rare(args) -> int:
     report = rare(scenario, args.event, config=config, particles=args.particles, quantile=args.quantile,
                   repeats=args.repeats, max_levels=args.max_levels, floor=args.floor,
                   stop_below=args.stop_below, mc_episodes=args.mc_episodes, seed=args.seed, cell=args.cell,
-                  lanes=args.lanes, score=args.score, out=args.out,
+                  lanes=args.lanes, score=args.score, method=args.method, accept=args.accept, out=args.out,
                   progress=None if args.quiet else stderr_progress)
     if args.json:
         print(json.dumps(dict(summary=report.summary, strata=report.strata)))
@@ -310,6 +310,12 @@ def _add_rare_parser(sub) -> None:
     p = sub.add_parser("rare", help="a rare failure's probability by splitting episodes (docs/rare.md)")
     p.add_argument("scenario", nargs="?", metavar="SCENARIO_OR_SPEC", help="paper, random or a scenario spec")
     p.add_argument("--event", default="breach", help="breach (default), intrusion, collision or contact")
+    p.add_argument("--method", default="ams",
+                   help="ams (default: adaptive multilevel splitting) or subset (subset simulation over the "
+                   "episodes' latent vector; --particles: samples per level, --quantile: the share p0 that "
+                   "seeds the next)")
+    p.add_argument("--accept", type=float, default=0.4,
+                   help="with --method subset: the acceptance rate its moves adapt toward (default 0.4)")
     p.add_argument("--score", default="distance",
                    help="breach score: distance (default, the inward distance) or judgment (min J above 0 "
                    "plus the distance)")

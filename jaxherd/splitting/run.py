@@ -1,5 +1,6 @@
-""":func:`rare`: a cell's rare-failure probability by splitting, stratified by strategy,
-with its output directory (checkpoints per level, summary, failing particles)."""
+""":func:`rare`: a cell's rare-failure probability by splitting (or subset simulation),
+stratified by strategy, with its output directory (checkpoints per level, summary,
+failing particles or samples)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from jaxherd import batch, scenarios
-from jaxherd.splitting import ams, episodes
+from jaxherd.splitting import ams, episodes, subset
 from jaxherd.types import Config
 from jaxherd.validate import ConfigError
 
@@ -39,17 +40,20 @@ class RareReport(NamedTuple):
                    f"{s['p_high']:.3g}), {s['env_steps']} env-steps{below}")
         if s["monte_carlo_strata"]:
             names = ", ".join(s["monte_carlo_strata"])
-            out.append(f"plain Monte-Carlo (no randomness after the reset): {names}")
+            why = "z moves nothing" if self.run.get("method") == "subset" else "no randomness after the reset"
+            out.append(f"plain Monte-Carlo ({why}): {names}")
         return out
 
 
-def _identity(scenario: str, overrides, config: Config, event, score, settings: ams.AMSSettings, mc_episodes,
-              seed, cell, lanes):
+def _identity(scenario: str, overrides, config: Config, event, score, settings, mc_episodes, seed, cell,
+              lanes):
     run = dict(scenario=scenario, overrides=overrides, config=dataclasses.asdict(config),
                event=event, settings=dataclasses.asdict(settings), mc_episodes=mc_episodes, seed=seed,
                cell=cell, lanes=lanes)
     if score != "distance":  # the runs before the option existed stay resumable
         run["score"] = score
+    if isinstance(settings, subset.SubsetSettings):  # so do the splitting runs before subset simulation
+        run["method"] = "subset"
     # The runs before a last segment ending otherwise scored +inf are not resumed under it.
     run["last_segment"] = "inf"
     return run
@@ -67,10 +71,10 @@ def _claim(out: Path, run: dict) -> None:
     path.write_text(text)
 
 
-def _split_row(combined: dict, settings: ams.AMSSettings) -> dict:
+def _split_row(combined: dict, settings) -> dict:
     keys = ("p_hat", "p_low", "p_high", "asym_low", "asym_high", "env_steps", "resim_env_steps", "levels",
-            "below", "stops", "repeats", "p_hats")
-    row = {k: combined[k] for k in keys}
+            "below", "stops", "repeats", "p_hats", "accept_min")
+    row = {k: combined[k] for k in keys if k in combined}
     if combined["below"]:
         row["p_high"] = max(row["p_high"], settings.stop_below)
     return row
@@ -80,10 +84,18 @@ def _split_row(combined: dict, settings: ams.AMSSettings) -> dict:
 class RareSettings:
     """The settings of :func:`rare` as a sweep gives them (``[sweep] rare``, :mod:`jaxherd.sweep.rare`).
 
+    ``method``: ``"ams"`` (generalised adaptive multilevel splitting,
+    :class:`jaxherd.splitting.ams.AMSSettings`) or ``"subset"`` (subset simulation
+    over the episodes' latent vector, :class:`jaxherd.splitting.subset.SubsetSettings`:
+    ``particles`` is then the samples per level N, ``quantile`` the share p0 of a
+    level that seeds the next, ``accept`` the acceptance rate its proposal is
+    adapted toward).
+
     Raises:
-      ConfigError: an unknown event or score, particles < 2, a quantile outside
-        (0, 1), repeats < 1, a budget that cannot reach the event (one line, naming
-        the key).
+      ConfigError: an unknown event, score or method, particles < 2, a quantile
+        outside (0, 1), repeats < 1, a budget that cannot reach the event, subset's
+        N p0 not an integer >= 1, accept outside (0, 1) or given for ams (one line,
+        naming the key).
     """
 
     event: str = "breach"
@@ -95,6 +107,8 @@ class RareSettings:
     stop_below: float = 0.0
     mc_episodes: int = 10_000
     score: str = "distance"
+    method: str = "ams"
+    accept: float = 0.4
 
     def __post_init__(self):
         if self.event not in episodes.EVENTS:
@@ -104,7 +118,23 @@ class RareSettings:
                               f"got {self.score!r} for {self.event}")
         if type(self.mc_episodes) is not int or self.mc_episodes < 1:
             raise ConfigError(f"mc_episodes: must be an integer >= 1, got {self.mc_episodes!r}")
-        self.ams()
+        if self.method not in METHODS:
+            raise ConfigError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.method == "ams" and self.accept != RareSettings.accept:
+            raise ConfigError(f"accept: only with method = 'subset' (the target acceptance of its moves), "
+                              f"got {self.accept!r} with ams")
+        self.estimator()
+
+    def estimator(self, seed: int = 0):
+        """The settings of each repeat of :attr:`method`: :meth:`ams` or :meth:`subset`."""
+        return self.ams(seed) if self.method == "ams" else self.subset(seed)
+
+    def subset(self, seed: int = 0) -> subset.SubsetSettings:
+        """The subset-simulation settings of each repeat (checked:
+        :class:`jaxherd.splitting.subset.SubsetSettings`)."""
+        return subset.SubsetSettings(particles=self.particles, quantile=self.quantile, repeats=self.repeats,
+                                     max_levels=self.max_levels, floor=self.floor, stop_below=self.stop_below,
+                                     accept=self.accept, seed=seed)
 
     def ams(self, seed: int = 0) -> ams.AMSSettings:
         """The splitting settings of each repeat (checked: :class:`jaxherd.splitting.ams.AMSSettings`)."""
@@ -128,8 +158,19 @@ class RareSettings:
         return cls(**table)
 
     def canonical(self) -> dict:
-        """Everything that decides the results (the spec hash's part)."""
-        return dataclasses.asdict(self)
+        """Everything that decides the results (the spec hash's part; without ``method`` and
+        ``accept`` for ams, so the specs from before subset simulation keep their hashes)."""
+        out = dataclasses.asdict(self)
+        if self.method == "ams":
+            del out["method"], out["accept"]
+        return out
+
+
+METHODS = ("ams", "subset")
+"""The estimators :func:`rare` runs: generalised adaptive multilevel splitting, subset simulation."""
+
+SPLIT = ("splitting", "subset")
+"""The stratum methods estimated by repeats (the others by plain Monte-Carlo)."""
 
 
 class Unit(NamedTuple):
@@ -147,7 +188,9 @@ class RareCell:
 
     Attributes:
       scenario: the scenario's name; config, params: the cell's.
-      event, score, settings, mc_episodes, seed, cell, lanes: as :func:`rare`.
+      event, score, mc_episodes, seed, cell, lanes: as :func:`rare`.
+      settings: each repeat's: :class:`jaxherd.splitting.ams.AMSSettings` (splitting) or
+        :class:`jaxherd.splitting.subset.SubsetSettings` (subset simulation).
       out: the cell's directory (checkpoints per level; None: none).
       run: what identifies the run (``run.json``).
     """
@@ -156,7 +199,7 @@ class RareCell:
     config: Config
     params: object
     event: str
-    settings: ams.AMSSettings
+    settings: ams.AMSSettings | subset.SubsetSettings
     mc_episodes: int
     seed: int
     cell: int
@@ -166,12 +209,23 @@ class RareCell:
     run: dict
 
     @property
+    def method(self) -> str:
+        """``"ams"`` or ``"subset"`` (:data:`METHODS`), by :attr:`settings`."""
+        return "subset" if isinstance(self.settings, subset.SubsetSettings) else "ams"
+
+    @property
+    def _estimator(self):
+        return subset if self.method == "subset" else ams
+
+    @property
     def strata(self) -> list:
+        if self.method == "subset":
+            return episodes.latent_strata(self.params, self.config)
         return episodes.strata(self.params, self.config)
 
     def units(self) -> list[Unit]:
         """Every repeat of every split stratum, then every Monte-Carlo stratum."""
-        split = [Unit(st.strategy, r) for st in self.strata if st.method == "splitting"
+        split = [Unit(st.strategy, r) for st in self.strata if st.method in SPLIT
                  for r in range(self.settings.repeats)]
         return split + [Unit(st.strategy, -1) for st in self.strata if st.method == "monte_carlo"]
 
@@ -180,9 +234,10 @@ class RareCell:
         if self.out is not None:
             _claim(self.out, self.run)
 
-    def _system(self, strategy: str) -> episodes.Episodes:
-        return episodes.Episodes(self.scenario, self.config, episodes.stratum_params(self.params, strategy),
-                                 self.event, self.seed, self.cell, self.lanes, self.score)
+    def _system(self, strategy: str):
+        system = episodes.LatentEpisodes if self.method == "subset" else episodes.Episodes
+        return system(self.scenario, self.config, episodes.stratum_params(self.params, strategy), self.event,
+                      self.seed, self.cell, self.lanes, self.score)
 
     def run_unit(self, unit: Unit, progress: Callable[[str], None] | None = None) -> dict:
         """One unit, resumed from its checkpoint where there is one (the same bits either way)."""
@@ -193,12 +248,13 @@ class RareCell:
         system = self._system(unit.strategy)
         checkpoint = None if self.out is None else self.out / "checkpoints" / _checkpoint_name(unit)
         say = None if progress is None else (lambda line, s=unit.strategy: progress(f"{s}: {line}"))
-        return ams.run_repeat(system, self.settings, unit.repeat, checkpoint, say)
+        return self._estimator.run_repeat(system, self.settings, unit.repeat, checkpoint, say)
 
     def run_units(self, units, progress: Callable[[str], None] | None = None) -> dict:
         """``{unit: result}`` of ``units``: the repeats of each split stratum in lockstep
-        (:func:`jaxherd.splitting.ams.run_repeats`: their levels extended in one lane batch,
-        each repeat's bits those of :meth:`run_unit`), the Monte-Carlo strata one by one."""
+        (:func:`jaxherd.splitting.ams.run_repeats`, :func:`jaxherd.splitting.subset.run_repeats`:
+        their levels extended in one lane batch, each repeat's bits those of :meth:`run_unit`),
+        the Monte-Carlo strata one by one."""
         units = list(units)
         out = {u: self.run_unit(u, progress) for u in units if u.repeat < 0}
         for strategy in dict.fromkeys(u.strategy for u in units if u.repeat >= 0):
@@ -207,7 +263,8 @@ class RareCell:
             checkpoints = [None if self.out is None else self.out / "checkpoints" / _checkpoint_name(u)
                            for u in mine]
             say = None if progress is None else (lambda line, s=strategy: progress(f"{s}: {line}"))
-            results = ams.run_repeats(system, self.settings, [u.repeat for u in mine], checkpoints, say)
+            repeats = [u.repeat for u in mine]
+            results = self._estimator.run_repeats(system, self.settings, repeats, checkpoints, say)
             out.update(zip(mine, results, strict=True))
         return {u: out[u] for u in units}
 
@@ -216,9 +273,9 @@ class RareCell:
         rows, failures = [], []
         for st in self.strata:
             row = dict(strategy=st.strategy, weight=st.weight, method=st.method)
-            if st.method == "splitting":
+            if st.method in SPLIT:
                 reps = [results[Unit(st.strategy, r)] for r in range(self.settings.repeats)]
-                row.update(_split_row(ams.combine(reps, self.settings), self.settings))
+                row.update(_split_row(self._estimator.combine(reps, self.settings), self.settings))
                 for r, rep in enumerate(reps):
                     failures += [dict(strategy=st.strategy, repeat=r, **f) for f in rep["failures"]]
             else:
@@ -229,8 +286,8 @@ class RareCell:
             p_low=sum(r["weight"] * r["p_low"] for r in rows),
             p_high=sum(r["weight"] * r["p_high"] for r in rows),
             env_steps=sum(r["env_steps"] for r in rows),
-            levels=max((r["levels"] for r in rows if r["method"] == "splitting"), default=0.0),
-            below=all(r["below"] for r in rows if r["method"] == "splitting"),
+            levels=max((r["levels"] for r in rows if r["method"] in SPLIT), default=0.0),
+            below=all(r["below"] for r in rows if r["method"] in SPLIT),
             monte_carlo_strata=[r["strategy"] for r in rows if r["method"] == "monte_carlo"],
         )
         report = RareReport(summary, rows, failures, self.run)
@@ -247,19 +304,21 @@ def _checkpoint_name(unit: Unit) -> str:
 def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, particles: int = 100,
               quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
               stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
-              lanes: int | None = None, score: str = "distance", out=None, overrides=None) -> RareCell:
+              lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
+              out=None, overrides=None) -> RareCell:
     """The :class:`RareCell` of a cell given by its scenario name, config and params.
 
     Raises:
-      ConfigError: a bad setting, event or score, a budget that cannot reach the
-        event, breach with a controller that declares no containment set, a cell
+      ConfigError: a bad setting, event, score or method, a budget that cannot reach
+        the event, breach with a controller that declares no containment set, a cell
         with no stratum to split (one line each).
     """
     settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
                             max_levels=max_levels, floor=floor, stop_below=stop_below,
-                            mc_episodes=mc_episodes, score=score).ams(seed)
+                            mc_episodes=mc_episodes, score=score, method=method,
+                            accept=accept).estimator(seed)
     episodes.check_event(event, config)
-    episodes.strata(params, config)
+    (episodes.latent_strata if method == "subset" else episodes.strata)(params, config)
     lanes = batch.resolve_lanes(lanes)
     run = _identity(scenario, overrides, config, event, score, settings, mc_episodes, seed, cell, lanes)
     return RareCell(scenario, config, params, event, settings, mc_episodes, seed, cell, lanes, score,
@@ -269,9 +328,9 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
 def rare(scenario="paper", event: str = "breach", *, config: Config | None = None, particles: int = 100,
          quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
          stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
-         lanes: int | None = None, score: str = "distance", out=None,
-         progress: Callable[[str], None] | None = None, **overrides) -> RareReport:
-    """The probability that an episode of a cell ends by ``event``, by splitting.
+         lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
+         out=None, progress: Callable[[str], None] | None = None, **overrides) -> RareReport:
+    """The probability that an episode of a cell ends by ``event``, by splitting or subset simulation.
 
     The cell is stratified by its drawn strategy (weights known): ``paper``,
     ``feint`` and ``wander`` (randomness after the reset; every strategy under
@@ -282,6 +341,13 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     estimate is the weighted sum; its interval the weighted sum of the
     strata's 95 % intervals (conservative).
 
+    With ``method="subset"`` the strata a latent vector moves
+    (:func:`jaxherd.splitting.episodes.latent_strata`) are estimated by subset
+    simulation (:mod:`jaxherd.splitting.subset`) over their episodes as functions
+    of ``(key, z)`` (:class:`jaxherd.splitting.episodes.LatentEpisodes`):
+    ``repeats`` repeats of ``particles`` samples a level, ``quantile`` the share
+    p0 of a level that seeds the next, ``accept`` the target acceptance rate.
+
     Args:
       scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`.
       event: one of :data:`jaxherd.splitting.episodes.EVENTS`.
@@ -289,15 +355,18 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
         controller: any registered or import-path one; breach reads the
         containment set it declares).
       particles, quantile, repeats, max_levels, floor, stop_below, seed:
-        :class:`jaxherd.splitting.ams.AMSSettings`.
+        :class:`jaxherd.splitting.ams.AMSSettings` (method ams) or
+        :class:`jaxherd.splitting.subset.SubsetSettings` (method subset, with ``accept``).
+      method: ``"ams"`` (default) or ``"subset"``.
       mc_episodes: episodes of each plain Monte-Carlo stratum.
       seed, cell: root particle ``i`` is episode ``(seed, cell, i)``
         (:func:`jaxherd.batch.episode_key`).
       lanes: episodes stepped together (None: :func:`jaxherd.batch.default_lanes`).
       score: the breach score, one of :data:`jaxherd.splitting.episodes.SCORES`.
       out: a directory: checkpoints after every level, ``summary.json`` and
-        ``failures.json``; a rerun with the same settings resumes (finished
-        repeats are read back) and gives the same bits.
+        ``failures.json`` (subset: the failing samples, ``root``, ``key``, ``z``); a
+        rerun with the same settings resumes (finished repeats are read back) and
+        gives the same bits.
       progress: called with one line per level (None: silent).
       **overrides: parameter values by name.
 
@@ -311,8 +380,8 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     resolved = scenarios.Scenario.resolve(scenario, overrides, config.dt, config)
     job = rare_cell(resolved.name, config, resolved.params(), event, particles=particles, quantile=quantile,
                     repeats=repeats, max_levels=max_levels, floor=floor, stop_below=stop_below,
-                    mc_episodes=mc_episodes, seed=seed, cell=cell, lanes=lanes, score=score, out=out,
-                    overrides=resolved.overrides)
+                    mc_episodes=mc_episodes, seed=seed, cell=cell, lanes=lanes, score=score, method=method,
+                    accept=accept, out=out, overrides=resolved.overrides)
     job.claim()
     return job.report(job.run_units(job.units(), progress))
 

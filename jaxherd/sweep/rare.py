@@ -1,5 +1,6 @@
 """``[sweep] rare = {event = "breach", particles = ..., repeats = ...}``: every cell's rare-event
-probability by splitting (:mod:`jaxherd.splitting`), as cells-table columns.
+probability by splitting (:mod:`jaxherd.splitting`; ``method = "subset"``: by subset simulation),
+as cells-table columns.
 
 After the sweep's chunks, every cell is one :class:`jaxherd.splitting.run.RareCell`
 (its scenario, config and parameters; its episode keys ``(seed, key cell, i)``
@@ -47,7 +48,7 @@ def cell_jobs(plan, settings: RareSettings, rare_dir: Path | None) -> list:
                     particles=settings.particles, quantile=settings.quantile, repeats=settings.repeats,
                     max_levels=settings.max_levels, floor=settings.floor, stop_below=settings.stop_below,
                     mc_episodes=settings.mc_episodes, seed=plan.spec.seed, cell=int(plan.key_cells[c]),
-                    lanes=plan.lanes, score=settings.score,
+                    lanes=plan.lanes, score=settings.score, method=settings.method, accept=settings.accept,
                     out=None if rare_dir is None else Path(rare_dir) / f"cell-{c:06d}",
                     overrides={f: v.tolist() for f, v in values.items()})))
             except ConfigError as err:
