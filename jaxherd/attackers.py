@@ -83,28 +83,36 @@ def nominal_traits(params: Params) -> Traits:
     )
 
 
-def draw_segment(k0, k1, count, params, n: int):
+def draw_segment(k0, k1, count, params, n: int, latent=None):
     """Heading segment number ``count``: hold time, aimed vertex (-1: none), angle.
 
     Three counter-based draws from the episode key words and ``count`` (see
     :func:`jaxherd.numerics.hash_uniform`), used only when a new segment starts.
+    ``latent`` (``[L]`` uniforms, ``State.latent``; None: none) replaces the
+    draws of counter ``< L``: draw ``j`` of segment ``count`` is
+    ``latent[3 count + j]`` where that exists, the hash's past it.
     """
-    u = numerics.hash_uniform(k0, k1, count * jnp.uint32(3) + jnp.arange(3, dtype=jnp.uint32))
+    counter = count * jnp.uint32(3) + jnp.arange(3, dtype=jnp.uint32)
+    u = numerics.hash_uniform(k0, k1, counter)
+    if latent is not None:
+        size = latent.shape[0]
+        u = jnp.where(counter < size, latent[jnp.minimum(counter, size - 1)], u)
     hold = params.hold_min + u[0] * (params.hold_max - params.hold_min)
     vertex = jnp.where(u[1] < params.vertex_prob,
                        jnp.minimum((u[2] * n).astype(jnp.int32), n - 1), -1)
     return hold, vertex, 2 * jnp.pi * u[2]
 
 
-def advance_segment(k0, k1, escorting, timer, count, vertex, angle, dt, params, n: int):
-    """Start a new heading segment whenever the current one has run out (escort only).
+def advance_segment(k0, k1, escorting, timer, count, vertex, angle, dt, params, n: int, latent=None):
+    """Start a new heading segment whenever the current one has run out (escort only;
+    ``latent``: :func:`draw_segment`).
 
     Returns:
       ``(timer, count, vertex, angle)`` after this period; ``count`` is the
       number of segments drawn, so the current one is number ``count - 1``.
     """
     new = escorting & (timer <= 0)
-    hold, v, a = draw_segment(k0, k1, count, params, n)
+    hold, v, a = draw_segment(k0, k1, count, params, n, latent)
     vertex = jnp.where(new, v, vertex)
     angle = jnp.where(new, a, angle)
     timer = jnp.where(new, hold, timer) - jnp.where(escorting, dt, 0.0)

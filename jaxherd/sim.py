@@ -114,11 +114,21 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=jnp.zeros((), jnp.int32),
         event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
         contact_speed_A=zero, contact_speed_D=zero, mism=mismatch.initial(config, x_A, x_D),
+        latent=_hash_latent(key, config),
     )
     controller = controllers.get(config.controller)
     ctrl = controller.init(controllers.controller_key(key, controller), observe(state, config),
                            controller_params(controller, params, dtype), controller.options(config))
     return state._replace(ctrl=ctrl)
+
+
+def _hash_latent(key, config: Config):
+    """``State.latent`` at reset: the hash's own segment draws of ``key``
+    (:func:`jaxherd.attackers.draw_segment`), None where ``config.latent_draws`` is 0."""
+    if not config.latent_draws:
+        return None
+    k0, k1 = _key_words(key)
+    return numerics.hash_uniform(k0, k1, jnp.arange(config.latent_draws, dtype=jnp.uint32))
 
 
 def controller_params(controller, params: Params, dtype) -> Params:
@@ -368,7 +378,7 @@ def step_frame(key, state: State, config: Config, params: Params, u_A=None, esco
     # Attacker: a new heading segment whenever the current one has run out.
     att_timer, att_count, att_vertex, att_angle = attackers.advance_segment(
         k0, k1, escorting, state.att_timer, state.att_count, state.att_vertex, state.att_angle,
-        dt, p, config.N)
+        dt, p, config.N, state.latent)
     traits = attackers.Traits(state.strategy, state.escape_range, state.speed_fraction, state.headings)
     if attacker is not None:
         u_A = attacker(x_A, x_D, report._replace(guards=slot))
@@ -418,7 +428,7 @@ def step_frame(key, state: State, config: Config, params: Params, u_A=None, esco
         peak_speed=jnp.maximum(state.peak_speed, jnp.max(speeds)),
         contact_speed_A=jnp.where(outcome == CONTACT, judged.contact_speeds[0], state.contact_speed_A),
         contact_speed_D=jnp.where(outcome == CONTACT, judged.contact_speeds[1], state.contact_speed_D),
-        mism=mism,
+        mism=mism, latent=state.latent,
     )
     # A finished episode is frozen: every leaf keeps its final value.
     new = jax.tree.map(lambda a, b: jnp.where(state.alive, a, b), new, state)

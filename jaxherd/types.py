@@ -89,6 +89,11 @@ class Config:
         ``accel_max``) or ``"lag"`` (the first-order lag ``lag_tau``, then the limit).
       estimator: ``"none"`` (the dual-stage controller differentiates the attacker's
         position once a period) or ``"alpha_beta"`` (an α-β filter on it).
+      latent_draws: how many of the attacker's counter-based heading-segment draws (3 a
+        segment, counters ``0 .. latent_draws - 1``) come from ``State.latent`` instead of
+        the hash (subset simulation: :class:`jaxherd.splitting.episodes.LatentEpisodes`);
+        0 (the default) compiles the step without it. ``State.latent`` starts as the
+        hash's own draws, so only a state given other values there steps differently.
 
     Each mismatch switch off (the defaults) compiles the step without it.
 
@@ -112,6 +117,7 @@ class Config:
     delay_max: int = STATIC_DEFAULTS["delay_max"]
     inertia: str = STATIC_DEFAULTS["inertia"]
     estimator: str = STATIC_DEFAULTS["estimator"]
+    latent_draws: int = 0
 
     def __post_init__(self):
         if self.N < 3:
@@ -142,6 +148,9 @@ class Config:
         if isinstance(self.delay_max, bool) or not isinstance(self.delay_max, int) \
                 or not low <= self.delay_max <= high:
             raise ValueError(f"delay_max must be an integer in [{low}, {high}], got {self.delay_max!r}")
+        if isinstance(self.latent_draws, bool) or not isinstance(self.latent_draws, int) \
+                or self.latent_draws < 0:
+            raise ValueError(f"latent_draws must be an integer >= 0, got {self.latent_draws!r}")
         for field in ("inertia", "estimator"):
             if getattr(self, field) not in PARAMETER[field].choices:
                 raise ValueError(f"{field} must be one of {PARAMETER[field].choices}, "
@@ -355,6 +364,7 @@ class State(NamedTuple):
     contact_speed_A: jax.Array  # at the contact that ended the episode (0 if none): the attacker's ...
     contact_speed_D: jax.Array  # ... and that defender's velocity component toward the other [m/s]
     mism: object = None  # jaxherd.mismatch.Mismatch where Config switches a mismatch on, else None
+    latent: object = None  # [Config.latent_draws] float32 uniforms of the segment draws where > 0, else None
 
 
 class Summary(NamedTuple):

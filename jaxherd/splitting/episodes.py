@@ -43,6 +43,7 @@ from its root would have cost instead).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from functools import partial
 from pathlib import Path
@@ -148,9 +149,9 @@ def check_event(event: str, config: Config) -> None:
                           f"work with any controller)")
 
 
-@partial(jax.jit, static_argnames=("config", "event", "score"))
+@partial(jax.jit, static_argnames=("config", "event", "score", "whole"))
 def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Config, event: str,
-                 score: str = "distance"):
+                 score: str = "distance", whole: bool = False):
     """:meth:`jaxherd.splitting.ams.System.extend` of episodes on ``n`` lanes (``params`` shared).
 
     As :func:`jaxherd.batch.run_batch` steps an episode: the whole step while
@@ -164,6 +165,10 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
     from the key) or the episode has ended, and under sensing noise
     (``config.noise``, ``params.sense_sigma > 0``) every period (the next one
     measures new noise from the key).
+
+    ``whole`` (static) keeps the path as scored to the episode's end (subset
+    simulation's score, :class:`LatentEpisodes`); else its last segment is
+    masked (:func:`without_last_segment`).
 
     Returns:
       ``(branch, path [n, horizon], steps [n], final, fresh [n, horizon])``.
@@ -202,7 +207,9 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
         final, saved, path, fresh, steps = phase(carry, False, False)
     else:
         final, saved, path, fresh, steps = phase(phase(carry, False, True), True, False)
-    return saved, without_last_segment(path, fresh, states.step, final, event), steps, final, fresh
+    if not whole:
+        path = without_last_segment(path, fresh, states.step, final, event)
+    return saved, path, steps, final, fresh
 
 
 def without_last_segment(path, fresh, start, final: State, event: str):
@@ -294,6 +301,139 @@ def strata(params: Params, config: Config | None = None) -> list[Stratum]:
     return out
 
 
+LATENT_DRAWS = 540
+"""Heading-segment draws a :class:`LatentEpisodes` takes from z where the config sets
+none (20 segments; docs/rare.md, "Subset simulation": the longest episodes of the
+curve's cells draw fewer)."""
+
+RESET_DRAWS = ("escape_range", "speed_fraction", "heading_0", "heading_1")
+"""The reset's continuous attacker draws z holds after the segment draws, in this order."""
+
+HEADING_STRATEGIES = ("dash", "feint")
+"""The strategies that steer by the reset's headings."""
+
+
+def latent_moves(strategy: str, params: Params) -> tuple[str, ...]:
+    """What a latent vector moves in a stratum of ``strategy``: ``"segments"``
+    (:data:`SPLITTABLE`), ``"headings"`` (:data:`HEADING_STRATEGIES`), and
+    ``"escape_range"``, ``"speed_fraction"`` where that range has a width (``params``)."""
+    moves = ("segments",) * (strategy in SPLITTABLE) + ("headings",) * (strategy in HEADING_STRATEGIES)
+    for name, value in (("escape_range", params.R_e), ("speed_fraction", params.att_speed)):
+        value = np.asarray(value)
+        if value.ndim and value[1] > value[0]:
+            moves += (name,)
+    return moves
+
+
+def latent_strata(params: Params, config: Config | None = None) -> list[Stratum]:
+    """The strata of a cell for subset simulation: each strategy of positive weight,
+    ``"subset"`` where a latent vector moves its episodes (:func:`latent_moves`),
+    ``"monte_carlo"`` where it moves nothing (``config``: unused, as :func:`strata`'s
+    noiseless case; sensing noise is drawn from the key, fixed along a chain).
+
+    Raises:
+      ConfigError: z moves no stratum of the cell (one line).
+    """
+    w = np.asarray(params.weights, np.float64)
+    w = w / w.sum()
+    out = [Stratum(name, float(w[i]), "subset" if latent_moves(name, params) else "monte_carlo")
+           for i, name in enumerate(STRATEGIES) if w[i] > 0]
+    if not any(s.method == "subset" for s in out):
+        raise ConfigError(f"strategy: z moves no stratum (heading draws: {', '.join(SPLITTABLE)}; reset "
+                          f"headings: {', '.join(HEADING_STRATEGIES)}; every strategy: R_e or att_speed as "
+                          f"a range [lo, hi]); this cell draws {', '.join(s.strategy for s in out)} with "
+                          f"R_e and att_speed fixed")
+    return out
+
+
+class LatentEpisodes:
+    """One stratum's episodes as functions of a standard-normal latent vector z: a
+    :class:`jaxherd.splitting.subset.LatentSystem` (subset simulation).
+
+    Sample ``(key, z)`` is the episode of key ``key`` (root sample ``i``:
+    :func:`jaxherd.batch.episode_key` ``(seed, cell, i)``) with its uniform draws
+    ``Phi(z)`` (the normal CDF) in place of the key's: ``z[:draws]`` the first
+    ``draws`` heading-segment draws (``Config.latent_draws``: 3 a segment, hold
+    time, vertex choice, angle; past them the hash of the key), then the reset's
+    R_e, speed fraction and the two headings (:data:`RESET_DRAWS`). Whatever
+    else the key drives (the world's layout, the area radii, sensing noise, the
+    segment draws past ``draws``) is fixed along a chain. The score of a sample
+    is the running minimum of :func:`period_score` over the whole episode.
+
+    Raises:
+      ConfigError: an unknown event or score, or a stratum z moves nothing in (one line).
+    """
+
+    def __init__(self, scenario: str, config: Config, params: Params, event: str, seed: int = 0,
+                 cell: int = 0, lanes: int | None = None, score: str = "distance"):
+        if event not in EVENTS:
+            raise ConfigError(f"event: must be one of {', '.join(EVENTS)}, got {event!r}")
+        if score not in SCORES or (score != "distance" and event != "breach"):
+            raise ConfigError(f"score: must be one of {', '.join(SCORES)} (judgment: breach only), "
+                              f"got {score!r} for {event}")
+        check_event(event, config)
+        drawn = latent_strata(params)  # raises where z moves nothing
+        if len(drawn) != 1:
+            raise ConfigError(f"strategy: a latent system is one stratum; this cell draws "
+                              f"{', '.join(s.strategy for s in drawn)} (episodes.stratum_params)")
+        config = dataclasses.replace(config, latent_draws=config.latent_draws or LATENT_DRAWS)
+        config = batch.with_drawn_strategies(config, params.weights)
+        self.scenario, self.config, self.params, self.event = scenario, config, params, event
+        self.seed, self.cell, self.score = seed, cell, score
+        self.lanes = batch.resolve_lanes(lanes)
+        self.horizon = config.horizon
+        self.draws = config.latent_draws
+        self.dim = self.draws + len(RESET_DRAWS)
+
+    def keys(self, ids) -> np.ndarray:
+        return np.asarray(jax.random.key_data(batch.episode_keys(self.seed, self.cell, np.asarray(ids))),
+                          np.uint32)
+
+    def run(self, keys, z) -> ams.Extension:
+        """The samples' whole episodes (:func:`extend_lanes`'s, ``whole``), in chunks of ``lanes``
+        (the last padded by repeating its first sample)."""
+        keys, z = np.asarray(keys, np.uint32), np.asarray(z, np.float64)
+        if keys.shape != (len(keys), 2) or z.shape != (len(keys), self.dim):
+            raise ValueError(f"keys must be [n, 2] and z [n, {self.dim}], got {keys.shape} and {z.shape}")
+        parts = []
+        for lo in range(0, len(keys), self.lanes):
+            idx = np.arange(lo, lo + self.lanes)
+            idx = np.where(idx < len(keys), idx, lo)
+            out = _latent_run(jnp.asarray(keys[idx]), jnp.asarray(z[idx], self.params.V_A.dtype), self.params,
+                              self.config, self.scenario, self.event, self.score)
+            m = min(self.lanes, len(keys) - lo)
+            parts.append(jax.tree.map(lambda a, m=m: np.asarray(a)[:m], out))
+        return ams.Extension(*jax.tree.map(lambda *a: np.concatenate(a), *parts))
+
+    def evaluate(self, keys, z):
+        from jaxherd.splitting.subset import Evaluation
+
+        ext = self.run(keys, z)
+        return Evaluation(score=np.min(ext.path, axis=1).astype(np.float64),
+                          env_steps=ext.steps.astype(np.int64),
+                          outcome=np.asarray(ext.final.outcome, np.int32))
+
+
+def latent_state(state: State, z, config: Config, params: Params) -> State:
+    """``state`` (one episode at reset) with its draws from the latent vector ``z``
+    (:class:`LatentEpisodes`): ``State.latent`` and the attacker's traits from ``Phi(z)``."""
+    u = jax.scipy.special.ndtr(z)
+    draws = config.latent_draws
+    return state._replace(
+        latent=u[:draws].astype(jnp.float32),
+        escape_range=numerics.from_range(u[draws], params.R_e),
+        speed_fraction=numerics.from_range(u[draws + 1], params.att_speed),
+        headings=2 * jnp.pi * u[draws + 2:draws + 4])
+
+
+@partial(jax.jit, static_argnames=("config", "scenario", "event", "score"))
+def _latent_run(keys, z, params: Params, config: Config, scenario: str, event: str, score: str):
+    states = jax.vmap(lambda k, x: latent_state(scenarios.scenario_state(scenario, k, config, params), x,
+                                                config, params))(jax.random.wrap_key_data(keys), z)
+    return extend_lanes(states, keys, jnp.full(keys.shape[0], config.horizon, jnp.int32), keys, params,
+                        config, event, score, whole=True)
+
+
 def stratum_params(params: Params, strategy: str) -> Params:
     """``params`` with every episode drawing ``strategy`` (the stratum's conditional law:
     the strategy's uniform draw is independent of every other reset draw)."""
@@ -346,6 +486,17 @@ def replay_state(system: ams.System, root: int, branches) -> ams.Extension:
 @partial(jax.jit, static_argnames=("config", "scenario", "lanes"))
 def _record(key0, key_schedule, config: Config, params: Params, scenario: str, lanes: int):
     state = scenarios.scenario_state(scenario, jax.random.wrap_key_data(key0), config, params)
+    return _recording(state, key_schedule, config, params, lanes)
+
+
+@partial(jax.jit, static_argnames=("config", "scenario", "lanes"))
+def _record_latent(key0, z, config: Config, params: Params, scenario: str, lanes: int):
+    state = scenarios.scenario_state(scenario, jax.random.wrap_key_data(key0), config, params)
+    schedule = jnp.broadcast_to(key0, (config.horizon, 2))
+    return _recording(latent_state(state, z, config, params), schedule, config, params, lanes)
+
+
+def _recording(state: State, key_schedule, config: Config, params: Params, lanes: int):
     states = jax.tree.map(lambda x: jnp.broadcast_to(x, (lanes,) + x.shape), state)
     capture_step = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params), in_axes=(None, 0))
     escort_step = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params, escort_only=True),
@@ -364,6 +515,30 @@ def _record(key0, key_schedule, config: Config, params: Params, scenario: str, l
     return jax.tree.map(lambda x: x[0], final), frames
 
 
+def replay_sample(system: LatentEpisodes, key, z):
+    """Replay the sample ``(key, z)`` of a latent system: :func:`replay`'s result for it.
+
+    The final state and summary come from :meth:`LatentEpisodes.run` (the
+    sample's bits, ``summary["score"]`` its score); the frames from a recording
+    of the same episode, equal to it up to rounding in the last bits.
+
+    Returns:
+      ``(result, config)``, as :func:`replay`.
+    """
+    key, z = np.asarray(key, np.uint32).reshape(2), np.asarray(z, np.float64).reshape(system.dim)
+    ext = system.run(key[None], z[None])
+    config, params = system.config, system.params
+    final, frames = _record_latent(jnp.asarray(key), jnp.asarray(z, params.V_A.dtype), config, params,
+                                   system.scenario, system.lanes)
+    exact_final = jax.tree.map(lambda a: jnp.asarray(a[0]), ext.final)
+    summary = {k: v.item() for k, v in sim.summarize(exact_final, config)._asdict().items()}
+    summary["outcome_name"] = OUTCOMES[summary["outcome"]]
+    summary["recorded_outcome"] = OUTCOMES[int(final.outcome)]
+    summary["score"] = float(np.min(ext.path))
+    result = batch.EpisodeResult(summary, scenarios.episode_params(params, final), frames, final.obstacles)
+    return result, config
+
+
 def load_failures(path) -> dict:
     """A ``failures.json`` written by :func:`jaxherd.splitting.run.rare`.
 
@@ -379,7 +554,8 @@ def load_failures(path) -> dict:
 
 
 def replay(path, index: int = 0):
-    """Replay failing particle ``index`` of a ``failures.json``: its frames, for the figures.
+    """Replay failing particle ``index`` of a ``failures.json``: its frames, for the figures
+    (a subset simulation's, ``run["method"] == "subset"``: :func:`replay_sample`).
 
     The final state and summary come from the splitting program itself (the
     particle's bits); the frames from a recording of the same key schedule,
@@ -403,6 +579,10 @@ def replay(path, index: int = 0):
     config = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()})
     resolved = scenarios.Scenario.resolve(run["scenario"], run["overrides"], config.dt, config)
     params = stratum_params(resolved.params(), p["strategy"])
+    if run.get("method") == "subset":
+        system = LatentEpisodes(resolved.name, config, params, run["event"], run["seed"], run["cell"],
+                                run["lanes"], run.get("score", "distance"))
+        return replay_sample(system, p["key"], p["z"])
     system = Episodes(resolved.name, config, params, run["event"], run["seed"], run["cell"], run["lanes"],
                       run.get("score", "distance"))
     config = system.config
@@ -420,6 +600,8 @@ def replay(path, index: int = 0):
     return result, config
 
 
-__all__ = ["EVENTS", "SCORES", "SPLITTABLE", "Episodes", "Stratum", "check_event", "extend_lanes",
-           "load_failures", "monte_carlo", "noisy", "period_score", "replay", "replay_keys", "replay_state",
-           "set_inner_distance", "strata", "stratum_params", "without_last_segment"]
+__all__ = ["EVENTS", "HEADING_STRATEGIES", "LATENT_DRAWS", "RESET_DRAWS", "SCORES", "SPLITTABLE", "Episodes",
+           "LatentEpisodes", "Stratum", "check_event", "extend_lanes", "latent_moves", "latent_state",
+           "latent_strata", "load_failures", "monte_carlo", "noisy", "period_score", "replay", "replay_keys",
+           "replay_sample", "replay_state", "set_inner_distance", "strata", "stratum_params",
+           "without_last_segment"]
