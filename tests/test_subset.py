@@ -155,3 +155,60 @@ def test_certain_event_stops_at_once():
         particles=100, repeats=1))
     assert rep["levels"] == 0 and rep["stop"] == "event" and rep["env_steps"] == 100
     assert combined["p_hat"] == rep["final_share"] > 0.7
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["--method", "mcmc"], "method"), (["--method", "subset", "--particles", "15"], "integer >= 1"),
+    (["--method", "subset", "--quantile", "1.5"], "quantile"), (["--accept", "0.3"], "only with method"),
+    (["--method", "subset", "--accept", "0"], "accept"),
+    (["--method", "subset", "--max-levels", "3", "--floor", "1e-7"], "cannot reach"),
+])
+def test_cli_refuses(argv, word, tmp_path, capsys):
+    from jaxherd import cli
+
+    assert cli.main(["rare", "paper", "--out", str(tmp_path / "r"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert word in err and err.count("\n") == 1
+    assert not (tmp_path / "r").exists()
+
+
+def test_rare_settings_method():
+    """``[sweep] rare = {method = "subset", ...}``: its settings checked as subset simulation's; an ams
+    table's canonical form (the spec hash's part) is the one from before the method existed."""
+    from jaxherd.splitting.run import RareSettings
+
+    sub = RareSettings.from_table({"method": "subset", "particles": 1000, "accept": 0.3})
+    assert sub.estimator(4) == subset.SubsetSettings(particles=1000, accept=0.3, max_levels=2000, seed=4)
+    assert sub.canonical()["method"] == "subset"
+    assert set(RareSettings().canonical()) == {"event", "particles", "quantile", "repeats", "max_levels",
+                                               "floor", "stop_below", "mc_episodes", "score"}
+    with pytest.raises(ConfigError, match="quantile: particles"):
+        RareSettings.from_table({"method": "subset", "particles": 15})
+
+
+@pytest.mark.slow  # compiles the latent episodes (test_latent.py's config and lanes: shared in a worker)
+def test_rare_by_subset_on_latent_episodes(tmp_path):
+    """``jaxherd.rare(..., method="subset")``: a cell's stratum by subset simulation over
+    LatentEpisodes, one level, its progress per level, failing samples with their z, and a rerun
+    on the same directory reads every repeat back (the same summary)."""
+    import json
+
+    import jaxherd
+    from jaxherd.types import Config
+
+    config = Config(dt=0.2, horizon=400, latent_draws=30)
+    lines = []
+    kwargs = dict(config=config, method="subset", particles=20, quantile=0.5, repeats=2, max_levels=1,
+                  floor=0.6, lanes=8, seed=1, out=tmp_path, beacon_speed=1.0)
+    report = jaxherd.rare("paper", "breach", progress=lines.append, **kwargs)
+    (row,) = report.strata
+    assert row["method"] == "subset" and row["levels"] == 1.0 and set(row["stops"]) <= {"event", "max_levels"}
+    assert 0 < report.summary["p_hat"] <= 0.5 and report.summary["p_low"] <= report.summary["p_hat"]
+    assert any(line.startswith("paper: repeat 1 level 1: b = ") for line in lines)
+    assert report.run["method"] == "subset" and report.failures
+    assert all(len(f["z"]) == 34 and f["score"] <= 0 for f in report.failures)  # 30 segment draws + 4
+    first = json.loads((tmp_path / "summary.json").read_text())
+    lines.clear()
+    again = jaxherd.rare("paper", "breach", progress=lines.append, **kwargs)
+    assert not lines and again.summary == report.summary
+    assert json.loads((tmp_path / "summary.json").read_text()) == first

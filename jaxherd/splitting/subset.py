@@ -470,7 +470,7 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     reached. ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
     ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R``. ``below``:
     every repeat stopped by :attr:`SubsetSettings.stop_below`. ``accept_min``:
-    the least acceptance rate of any level (0: some level's chains never moved).
+    the least acceptance rate of any level (0: some level's chains never moved; None: no level).
     """
     from scipy import stats
 
@@ -492,7 +492,7 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
                 env_steps=int(sum(r["env_steps"] for r in results)),
                 resim_env_steps=int(sum(r["resim_env_steps"] for r in results)),
                 below=all(r["stop"] == "below" for r in results), stalled_reach=stalled,
-                accept_min=min((a for r in results for a in r["accept"]), default=math.nan),
+                accept_min=min((a for r in results for a in r["accept"]), default=None),
                 stops=sorted({r["stop"] for r in results}), p_hats=p.tolist())
 
 
