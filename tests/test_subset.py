@@ -118,6 +118,32 @@ def test_bits_alone_in_lockstep_and_resumed(tail, tmp_path):
     assert subset.run_repeats(tail, settings, range(3), paths) == alone
 
 
+def test_resume_after_sigkill_mid_checkpoint(tail, tmp_path):
+    """A process SIGKILLed half-way through writing repeat 1's first checkpoint (repeat 0's
+    written): the rerun resumes repeat 0, redoes repeat 1, and gives the uninterrupted bits."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from jaxherd import faults
+
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=2, seed=5)
+    paths = [tmp_path / f"r{r}.pkl" for r in range(2)]
+    script = (f"from pathlib import Path; from jaxherd.splitting import subset; "
+              f"subset.run_repeats(subset.GaussianTail({A!r}, {T!r}), subset.{settings!r}, range(2), "
+              f"[Path(p) for p in {[str(p) for p in paths]!r}])")
+    marker = tmp_path / "once"
+    env = dict(os.environ, **{faults.KILL_MID_WRITE_ENV: str(marker), faults.KILL_MATCH_ENV: "r1.pkl"})
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", script], env=env, cwd=root, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert marker.exists() and paths[0].exists() and not paths[1].exists()
+    assert subset.run_repeats(tail, settings, range(2), paths) == subset.run_repeats(tail, settings, range(2))
+
+
 def test_stop_below(tail):
     settings = subset.SubsetSettings(particles=200, quantile=0.1, repeats=2, stop_below=1e-3)
     combined, reps = subset.estimate(tail, settings)
