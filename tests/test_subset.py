@@ -74,7 +74,8 @@ def test_gaussian_tail_within_its_interval(tail_run):
         assert len(r["rho"]) == len(r["accept"]) == r["levels"]
         assert all(0 < a < 1 for a in r["accept"]) and all(0 < rho < 1 for rho in r["rho"])
         fails = r["failures"]
-        assert fails and all(f["score"] <= 0 for f in fails)
+        assert len(fails) == subset.FAILURES_KEPT and all(f["score"] <= 0 for f in fails)
+        assert [f["score"] for f in fails] == sorted(f["score"] for f in fails)
         assert len({(f["root"], tuple(f["z"])) for f in fails}) == len(fails)
         f = fails[0]  # replayable: its z gives its score
         assert subset.GaussianTail(A, T).evaluate(np.array([f["key"]], np.uint32),

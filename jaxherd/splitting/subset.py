@@ -78,6 +78,10 @@ GAIN = 1.0
 SIGMA_MIN = 1e-3
 """The least spread the adaptation goes to."""
 
+FAILURES_KEPT = 20
+"""The failing samples a repeat's result keeps (the lowest scores, each once): a sample
+carries its whole ``z``."""
+
 
 class Evaluation(NamedTuple):
     """What :meth:`LatentSystem.evaluate` returns for ``n`` samples."""
@@ -346,9 +350,9 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
     p_hat = math.exp(_log_reach(run)) * share
     delta2 = sum(run.delta2) + share_delta2(hit, run.lengths)
     seen, failures = set(), []
-    for i in np.flatnonzero(hit):  # a rejected move repeats its sample: each failure once
-        ident = (int(run.root[i]), run.z[i].tobytes())
-        if ident not in seen:
+    for i in np.flatnonzero(hit)[np.argsort(run.score[hit], kind="stable")]:  # the lowest scores first
+        ident = (int(run.root[i]), run.z[i].tobytes())  # a rejected move repeats its sample: once each
+        if ident not in seen and len(failures) < FAILURES_KEPT:
             seen.add(ident)
             failures.append(Sample(int(run.root[i]), [int(k) for k in run.keys[i]], run.z[i].tolist(),
                                    float(run.score[i]), int(run.outcome[i]))._asdict())
@@ -389,8 +393,8 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
       share's ``delta^2``),
       ``resim_env_steps`` equal to ``env_steps`` (every move re-simulates its whole
       episode), ``failures`` the distinct samples of the last level at the event
-      (:class:`Sample`); ``stop`` is ``event`` (the threshold reached the event),
-      ``max_levels``, ``below`` (:attr:`SubsetSettings.stop_below` held) or
+      (:class:`Sample`; the :data:`FAILURES_KEPT` lowest scores); ``stop`` is ``event``
+      (the threshold reached the event), ``max_levels``, ``below`` (:attr:`SubsetSettings.stop_below` held) or
       ``stalled`` (more than ``N p0`` samples tied at the last threshold).
     """
     return run_repeats(system, settings, [repeat], [checkpoint], progress)[0]
@@ -468,7 +472,7 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     the low end floored at 0), the high end at least ``stalled_reach``: the
     largest 95 % upper bound of the probability of the level a stalled repeat
     reached. ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
-    ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R``. ``below``:
+    ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R`` (0, 0 where the mean is 0). ``below``:
     every repeat stopped by :attr:`SubsetSettings.stop_below`. ``accept_min``:
     the least acceptance rate of any level (0: some level's chains never moved; None: no level).
     """
@@ -485,8 +489,8 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     high = max(high, stalled)
     rel = float(np.mean([r["rel_var"] for r in results])) / len(p)
     delta = math.sqrt(rel) if math.isfinite(rel) else math.inf
-    return dict(p_hat=mean, p_low=low, p_high=high,
-                asym_low=mean * math.exp(-1.96 * delta), asym_high=mean * math.exp(1.96 * delta),
+    asym = (mean * math.exp(-1.96 * delta), mean * math.exp(1.96 * delta)) if mean > 0 else (0.0, 0.0)
+    return dict(p_hat=mean, p_low=low, p_high=high, asym_low=asym[0], asym_high=asym[1],
                 repeats=len(p), particles=settings.particles, seeds=settings.seeds,
                 levels=float(np.mean([r["levels"] for r in results])),
                 env_steps=int(sum(r["env_steps"] for r in results)),
