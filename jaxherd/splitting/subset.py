@@ -474,7 +474,8 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     reached. ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
     ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R`` (0, 0 where the mean is 0). ``below``:
     every repeat stopped by :attr:`SubsetSettings.stop_below`. ``accept_min``:
-    the least acceptance rate of any level (0: some level's chains never moved; None: no level).
+    the least acceptance rate of any level (0: some level's chains never moved; None: no level);
+    ``accept``, ``rho``: each repeat's per level.
     """
     from scipy import stats
 
@@ -497,6 +498,7 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
                 resim_env_steps=int(sum(r["resim_env_steps"] for r in results)),
                 below=all(r["stop"] == "below" for r in results), stalled_reach=stalled,
                 accept_min=min((a for r in results for a in r["accept"]), default=None),
+                accept=[r["accept"] for r in results], rho=[r["rho"] for r in results],
                 stops=sorted({r["stop"] for r in results}), p_hats=p.tolist())
 
 
