@@ -10,22 +10,24 @@ and whether it covers the plain estimate.
 
 Reads the plain run of ``analysis/rare_plain_mc.py`` and the summary of a
 ``jaxherd rare --out DIR`` run of the same cell and event (one splitting
-stratum) and prints: the plain estimate with its Wilson 95 % interval, the
-splitting estimate with its interval, whether that interval covers the
-plain estimate, and the env-steps each spends for the same relative error:
-plain ``S (1 - p) / p`` per unit of 1 / e^2 (``S`` env-steps per episode),
-splitting ``C Var(p_hat) / p^2`` (``C`` env-steps per repeat, the variance
-that of its repeats), both at the plain ``p``; and splitting's with its mean
-squared error about the plain ``p`` instead of its variance (what counts
-where its mean is off); and the variance ratio again at splitting's own mean
+stratum), or of ``analysis/rare_subset.py --out DIR`` (one subset stratum;
+then also each repeat's acceptance rate per level), and prints: the plain
+estimate with its Wilson 95 % interval, the splitting estimate with its
+interval, whether that interval covers the plain estimate, and the env-steps
+each spends for the same relative error: plain ``S (1 - p) / p`` per unit of
+1 / e^2 (``S`` env-steps per episode), splitting ``C Var(p_hat) / p^2``
+(``C`` env-steps per repeat, the variance that of its repeats), both at the
+plain ``p``; and splitting's with its mean squared error about the plain
+``p`` instead of its variance (what counts where its mean is off); and the
+variance ratio again at splitting's own mean
 (``plain_over_splitting_at_split_p``: the ratio is proportional to the ``p``
-it is evaluated at, which matters where the plain count is small). From
-the checkpoints: the most particles one level killed in each repeat, and
-how many final particles of the extinct repeats were branched at the end of
-a parent that had ended by contact (their branch state has ended so).
-``z``: the splitting mean less the plain estimate over their combined
-standard error (the repeats' and the binomial's), whether the two disagree
-beyond their own noise where an interval misses the other's point.
+it is evaluated at, which matters where the plain count is small). From the
+checkpoints: the most particles one level killed in each repeat, and how
+many final particles of the extinct repeats were branched at the end of a
+parent that had ended by contact (their branch state has ended so). ``z``:
+the splitting mean less the plain estimate over their combined standard
+error (the repeats' and the binomial's), whether the two disagree beyond
+their own noise where an interval misses the other's point.
 """
 
 import argparse
@@ -83,7 +85,7 @@ def main():
     p = hits / n
     low, high = wilson_interval(hits, n)
     split = json.load(open(f"{args.split}/summary.json"))
-    (row,) = [r for r in split["strata"] if r["method"] == "splitting"]
+    (row,) = [r for r in split["strata"] if r["method"] in ("splitting", "subset")]
     p_hats = np.array(row["p_hats"])
     per_repeat = row["env_steps"] / len(p_hats)
     mc_work = mc["env_steps"] / n * (1 - p) / p
@@ -102,7 +104,9 @@ def main():
                plain_over_splitting_at_split_p=_ratio_at(float(p_hats.mean()), mc["env_steps"] / n,
                                                          per_repeat, p_hats))
     largest, dead_copies, extinct_particles = [], 0, 0
-    for path in sorted(glob.glob(f"{args.split}/checkpoints/*_repeat*.pkl")):
+    ams_runs = [] if row["method"] == "subset" else \
+        sorted(glob.glob(f"{args.split}/checkpoints/*_repeat*.pkl"))
+    for path in ams_runs:
         with open(path, "rb") as f:
             run = pickle.load(f)
         largest.append(max(run.killed, default=0))
@@ -110,6 +114,8 @@ def main():
             extinct_particles += len(run.root)
             dead_copies += int(np.sum(np.asarray(run.states.outcome) == OUTCOMES.index("contact")))
     out.update(largest_kill=largest, extinct_particles=extinct_particles, branched_at_a_contact=dead_copies)
+    if row["method"] == "subset":  # each level's acceptance rate, over the repeats
+        out["accept_per_level"] = [r["accept"] for r in split["repeats"]]
     if args.groups:
         out["groups"] = [_group(g, p) for g in np.array_split(p_hats, args.groups)]
     print(json.dumps(out, indent=1))
