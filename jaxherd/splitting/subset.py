@@ -31,10 +31,10 @@ One repeat, with ``N`` samples a level and ``p0`` (``quantile``), ``Ns = N p0`` 
    of a level (of every repeat running in lockstep) move in one
    :meth:`LatentSystem.evaluate` call per move.
 4. The spread ``sigma = sqrt(1 - rho^2)`` of level ``k + 1`` is level ``k``'s
-   times ``exp(2 (a_k - accept))``, ``a_k`` its acceptance rate, at most 1
-   (0.6 at the first level): toward the target acceptance ``accept`` (0.4:
-   Papaioannou et al. recommend 0.4-0.5), fixed within a level so each level's
-   kernel is one Metropolis kernel.
+   times ``exp(GAIN (a_k - accept))`` (GAIN = 1), ``a_k`` its acceptance
+   rate, at most 1 (0.6 at the first level): toward the target acceptance
+   ``accept`` (0.4), fixed within a level so each level's kernel is one
+   Metropolis kernel.
 
 **Its coefficient of variation** (Au & Beck, eqs. 19-25): each share ``c`` of
 a level has ``delta^2 = (1 - c) / (N c) (1 + gamma)``, ``gamma = 2 sum_l
@@ -70,7 +70,7 @@ from jaxherd.constants import BREACH, TIMEOUT
 from jaxherd.validate import ConfigError
 
 SIGMA0 = 0.6
-"""The proposal's spread ``sqrt(1 - rho^2)`` at the first level (Papaioannou et al. 2015)."""
+"""The proposal's spread ``sqrt(1 - rho^2)`` at the first level."""
 
 GAIN = 1.0
 """The adaptation's gain: ``sigma`` of a level is the last one's times ``exp(GAIN (a - accept))``."""
