@@ -156,6 +156,31 @@ def test_stop_below(tail):
         assert r["reach_upper95"] == pytest.approx(bound, rel=1e-12)
 
 
+class _Rough:
+    """A score that jumps with every move (the fraction of a fast sine of z): deeper levels accept
+    fewer and fewer moves, and the event (a score <= 0) never happens."""
+
+    dim = 3
+
+    def keys(self, ids):
+        return np.zeros((len(ids), 2), np.uint32)
+
+    def evaluate(self, keys, z):
+        n = len(z)
+        score = 1e-9 + 0.5 * (1 + np.sin(1e4 * (z[:, 0] + 2 * z[:, 1] + 3 * z[:, 2])))
+        return subset.Evaluation(score, np.ones(n, np.int64), np.zeros(n, np.int32))
+
+
+def test_stuck_chains_claim_no_below():
+    """Where a level's chains stop moving the repeat stops as stuck, not "below": the stop rule's
+    bound assumes chains that explore their level."""
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=3, stop_below=1e-7)
+    combined, reps = subset.estimate(_Rough(), settings)
+    for r in reps:
+        assert r["stop"] == "stuck" and (r["accept"][-1] == 0 or r["levels"] >= 2)
+    assert not combined["below"] and combined["p_high"] >= max(r["reach_upper95"] for r in reps) > 1e-7
+
+
 class _Tied:
     """Every sample scores 1: the first threshold keeps them all, the next cannot move."""
 

@@ -320,8 +320,15 @@ def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     run.level_env_steps.append(level.env_steps)
     run.env_steps += level.env_steps
     run.level += 1
-    if settings.stop_below > 0 and _upper95(run) < settings.stop_below:
+    if acc == 0 or _distinct(run) < settings.seeds:
+        run.stop = "stuck"  # its chains did not move: the level's shares and their delta mean nothing
+    elif settings.stop_below > 0 and _upper95(run) < settings.stop_below:
         run.stop = "below"
+
+
+def _distinct(run: _Run) -> int:
+    """The distinct samples of the repeat's level (a rejected move repeats its sample)."""
+    return len({(int(r), z.tobytes()) for r, z in zip(run.root, run.z, strict=True)})
 
 
 def _evaluate_together(system: LatentSystem, parts: list) -> list[Evaluation]:
@@ -395,7 +402,10 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
       episode), ``failures`` the distinct samples of the last level at the event
       (:class:`Sample`; the :data:`FAILURES_KEPT` lowest scores); ``stop`` is ``event``
       (the threshold reached the event), ``max_levels``, ``below`` (:attr:`SubsetSettings.stop_below` held) or
-      ``stalled`` (more than ``N p0`` samples tied at the last threshold).
+      ``stalled`` (more than ``N p0`` samples tied at the last threshold) or ``stuck``
+      (a level's chains accepted no move, or it holds fewer than ``N p0`` distinct
+      samples: its conditional shares and their c.o.v. are not to be trusted, so
+      no "below" is claimed past it).
     """
     return run_repeats(system, settings, [repeat], [checkpoint], progress)[0]
 
@@ -470,8 +480,9 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     ``p_low, p_high``: the mean of the repeats plus or minus Student's t at
     ``R - 1`` degrees of freedom times their standard error (needs ``R >= 2``;
     the low end floored at 0), the high end at least ``stalled_reach``: the
-    largest 95 % upper bound of the probability of the level a stalled repeat
-    reached. ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
+    largest 95 % upper bound of the probability of the level a stalled or stuck
+    repeat reached (its shares come from the levels before the stuck one).
+    ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
     ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R`` (0, 0 where the mean is 0). ``below``:
     every repeat stopped by :attr:`SubsetSettings.stop_below`. ``accept_min``:
     the least acceptance rate of any level (0: some level's chains never moved; None: no level);
@@ -486,7 +497,7 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
         low, high = max(0.0, mean - half), mean + half
     else:
         low, high = math.nan, math.nan
-    stalled = max((r["reach_upper95"] for r in results if r["stop"] == "stalled"), default=0.0)
+    stalled = max((r["reach_upper95"] for r in results if r["stop"] in ("stalled", "stuck")), default=0.0)
     high = max(high, stalled)
     rel = float(np.mean([r["rel_var"] for r in results])) / len(p)
     delta = math.sqrt(rel) if math.isfinite(rel) else math.inf
