@@ -1,0 +1,48 @@
+"""Each level of subset-simulation runs (docs/rare.md): acceptance, threshold, share, and how many
+distinct root keys and samples the last level holds (chains stuck at their seeds show as an
+acceptance of 0 and few distinct samples).
+
+    python analysis/rare_subset_levels.py runs/rare_wn_subset runs/rare_breach/rare/cell-*
+
+Reads the checkpoints (``DIR/checkpoints/*_repeat*.pkl``, written by ``jaxherd rare
+--method subset``, a sweep's rare cells, or ``analysis/rare_subset.py``) and prints one
+line per repeat and one per level over the repeats of each directory.
+"""
+
+import argparse
+import glob
+import math
+import pickle
+
+import numpy as np
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("dirs", nargs="+")
+    args = ap.parse_args()
+    for d in args.dirs:
+        runs = []
+        for path in sorted(glob.glob(f"{d}/checkpoints/*_repeat*.pkl")):
+            with open(path, "rb") as f:
+                runs.append((path.rsplit("/", 1)[-1], pickle.load(f)))
+        if not runs:
+            continue
+        print(d)
+        for name, r in runs:
+            hit = r.score <= 0
+            p = math.exp(sum(math.log(c) for c in r.shares)) * float(hit.mean())
+            distinct = len({(int(i), z.tobytes()) for i, z in zip(r.root, r.z, strict=True)})
+            print(f"  {name}: stop {r.stop or 'running'}, levels {r.level}, p_hat {p:.3g}, last level: "
+                  f"{len(set(r.root.tolist()))} root keys, {distinct} distinct samples of {len(r.root)}, "
+                  f"thresholds {' '.join(f'{t:.3g}' for t in r.thresholds)}, env-steps {r.env_steps:,}")
+        depth = max(len(r.accept) for _, r in runs)
+        for level in range(depth):
+            acc = [r.accept[level] for _, r in runs if len(r.accept) > level]
+            share = [r.shares[level] for _, r in runs if len(r.shares) > level]
+            print(f"  level {level + 1}: {len(acc)} repeats, acceptance min {min(acc):.2f} mean "
+                  f"{np.mean(acc):.2f} max {max(acc):.2f}, share mean {np.mean(share):.3f}")
+
+
+if __name__ == "__main__":
+    main()
