@@ -6,7 +6,8 @@ acceptance of 0 and few distinct samples).
 
 Reads the checkpoints (``DIR/checkpoints/*_repeat*.pkl``, written by ``jaxherd rare
 --method subset``, a sweep's rare cells, or ``analysis/rare_subset.py``) and prints one
-line per repeat and one per level over the repeats of each directory.
+line per repeat, the mean periods of a level-0 sample (z i.i.d.: the plain episodes' law) and one
+line per level over the repeats of each directory.
 """
 
 import argparse
@@ -36,6 +37,8 @@ def main():
             print(f"  {name}: stop {r.stop or 'running'}, levels {r.level}, p_hat {p:.3g}, last level: "
                   f"{len(set(r.root.tolist()))} root keys, {distinct} distinct samples of {len(r.root)}, "
                   f"thresholds {' '.join(f'{t:.3g}' for t in r.thresholds)}, env-steps {r.env_steps:,}")
+        level0 = sum(r.level_env_steps[0] for _, r in runs) / sum(len(r.root) for _, r in runs)
+        print(f"  level 0: {level0:.1f} periods a sample (the plain law's episode length, z i.i.d.)")
         depth = max(len(r.accept) for _, r in runs)
         for level in range(depth):
             acc = [r.accept[level] for _, r in runs if len(r.accept) > level]
