@@ -133,7 +133,8 @@ def state_from_jax(state) -> dict:
       ``"ctrl"`` one of the dual-stage controller's state (:data:`CTRL_FIELDS`; the
       estimator's ``x_hat`` and ``v_hat`` None without it), and ``"mism"`` None or a
       dict of the model mismatch's ``buffer`` (a pair: attacker ``[L, 2]``, defenders
-      ``[L, N, 2]``, newest first; or None) and ``v_D`` (the velocity flown; or None).
+      ``[L, N, 2]``, newest first; or None) and ``v_D`` (the velocity flown; or None), and
+      ``"latent"`` None or ``State.latent`` (the oracle steps without it: its state holds None).
     """
     out = {}
     for name, value in state._asdict().items():
@@ -146,6 +147,8 @@ def state_from_jax(state) -> dict:
                 buffer=None if value.buffer is None else (_convert_leaf("x_A", value.buffer.x_A),
                                                           _convert_leaf("x_D", value.buffer.x_D)),
                 v_D=_optional("v_D", value.v_D))
+        elif name == "latent":  # subset simulation's draws (Config.latent_draws; the oracle has none)
+            out[name] = _optional(name, value)
         else:
             out[name] = _convert_leaf(name, value)
     return out
@@ -885,7 +888,7 @@ def paper_initial_state(config, params, draws: dict) -> dict:
         alive=np.bool_(True), outcome=np.int32(RUNNING),
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=np.int32(0),
         event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
-        contact_speed_A=zero, contact_speed_D=zero, mism=mismatch_init(config, x_A, x_D),
+        contact_speed_A=zero, contact_speed_D=zero, mism=mismatch_init(config, x_A, x_D), latent=None,
     )
 
 
@@ -1089,7 +1092,7 @@ def _step(k0, k1, state: dict, config, p: _P, u_A=None, u_A_filter=None, noise=N
     if outcome == CONTACT:
         speeds_A, speeds_D = contact_speeds((x_A, x_D), (x_A1, x_D1), u_A, u_D, p.agent_radius)
     return dict(
-        step=_scalar(int(state["step"]) + 1, np.int32), x_A=x_A1, x_D=x_D1, ctrl=ctrl, mism=mism,
+        step=_scalar(int(state["step"]) + 1, np.int32), x_A=x_A1, x_D=x_D1, ctrl=ctrl, mism=mism, latent=None,
         stage=_scalar(ESCORT if escorting else CAPTURE, np.int32),
         pc_events=_scalar(int(state["pc_events"]) + report["event"], np.int32),
         slot=np.array(slot, np.int32),
