@@ -3,7 +3,8 @@
     python analysis/rare_compare.py --mc runs/rare_mc.json --split runs/rare_cell2
 
 ``--mc`` takes one or more plain runs of the same cell with different seeds
-(their counts and env-steps pooled). ``--groups G`` also splits the repeats
+(their counts and env-steps pooled); ``--plain HITS EPISODES ENV_STEPS`` a
+plain run's counts instead (as docs/rare.md quotes them). ``--groups G`` also splits the repeats
 into G consecutive groups, each an independent estimate: its mean, its
 Student's t 95 % interval (as ``jaxherd rare``'s, from the group's repeats)
 and whether it covers the plain estimate.
@@ -75,12 +76,20 @@ def _ratio_at(p, per_episode, per_repeat, p_hats):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--mc", required=True, nargs="+")
+    ap.add_argument("--mc", nargs="+", default=[])
+    ap.add_argument("--plain", nargs=3, type=float, metavar=("HITS", "EPISODES", "ENV_STEPS"),
+                    help="a plain run's counts instead of --mc files (as docs/rare.md quotes them)")
     ap.add_argument("--split", required=True)
     ap.add_argument("--event", default="breach")
     ap.add_argument("--groups", type=int, default=0, help="independent groups of the repeats to check")
     args = ap.parse_args()
-    mc = _pooled([json.load(open(path)) for path in args.mc])
+    if bool(args.mc) == bool(args.plain):
+        raise SystemExit("give --mc FILE ... or --plain HITS EPISODES ENV_STEPS")
+    if args.plain:
+        hits, n, steps = (int(v) for v in args.plain)
+        mc = dict(counts={args.event: hits}, episodes=n, env_steps=steps, wall_s=float("nan"))
+    else:
+        mc = _pooled([json.load(open(path)) for path in args.mc])
     hits, n = mc["counts"][args.event], mc["episodes"]
     p = hits / n
     low, high = wilson_interval(hits, n)
