@@ -3,8 +3,9 @@
 For each N (samples per level): E independent estimates of R repeats each, through
 jaxherd.splitting.subset as the episodes run; prints and writes (--out) the mean of all
 repeats over the exact value, how often the t interval (and the asymptotic Au-Beck one) of an
-estimate covers it, the repeats' spread against the mean Au-Beck c.o.v., the acceptance rates
-and the bias the order statistics of an i.i.d. level predict ((Ns / (Ns - 1)) per level).
+estimate covers it (an asym_high of None, no bound, covers above asym_low), the repeats' spread
+against the mean Au-Beck c.o.v., the acceptance rates and the bias the order statistics of an
+i.i.d. level predict ((Ns / (Ns - 1)) per level).
 
     PYTHONPATH=$PWD python analysis/subset_toy.py --samples 100 500 1000 2000 --estimates 100 \
         --repeats 10 --out runs/subset_toy.json
@@ -52,7 +53,8 @@ def main() -> None:
                    mean_over_exact=float(ph.mean() / p), se=float(ph.std(ddof=1) / math.sqrt(len(ph)) / p),
                    iid_bias_prediction=(ns / (ns - 1)) ** levels,
                    t_coverage=float(np.mean([e["p_low"] <= p <= e["p_high"] for e in est])),
-                   asym_coverage=float(np.mean([e["asym_low"] <= p <= e["asym_high"] for e in est])),
+                   asym_coverage=float(np.mean([e["asym_low"] <= p <= (e["asym_high"] or math.inf)
+                                                for e in est])),
                    cov_empirical=float(ph.std(ddof=1) / ph.mean()),
                    cov_au_beck=float(np.mean([r["cov"] for r in res])),
                    accept_mean=float(np.mean([a for r in res for a in r["accept"]])),

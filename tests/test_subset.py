@@ -52,6 +52,19 @@ def test_chain_gamma_by_hand():
     assert math.isinf(subset.share_delta2([0, 0], np.ones(2, int)))
 
 
+def test_root_gamma_by_hand():
+    """Three chains of three, the first two of one root: chain gamma 0.2 (lag 1: 2 (6/9) (-0.8),
+    lag 2: 2 (3/9) 1.9), root-grouped (4/3)^2 2 / (9 (4/9)(5/9)) - 1 = 0.6; delta^2 takes the
+    larger; i.i.d. samples of distinct roots have root gamma 0."""
+    ind, lengths, roots = [1, 0, 1, 1, 0, 1, 0, 0, 0], np.array([3, 3, 3]), [7, 7, 7, 7, 7, 7, 2, 2, 2]
+    assert subset.chain_gamma(ind, lengths) == pytest.approx(0.2)
+    assert subset.root_gamma(ind, roots) == pytest.approx(0.6)
+    assert subset.share_delta2(ind, lengths, roots) == pytest.approx((5 / 9) / 4 * 1.6)
+    assert subset.share_delta2(ind, lengths) == pytest.approx((5 / 9) / 4 * 1.2)
+    assert subset.root_gamma([1, 0, 1, 0, 0], [0, 1, 2, 3, 4]) == pytest.approx(0.0, abs=1e-12)
+    assert subset.root_gamma([1, 1, 1], [0, 0, 1]) == 0.0
+
+
 @pytest.fixture(scope="module")
 def tail_run(tail):
     settings = subset.SubsetSettings(particles=2000, quantile=0.1, repeats=10, seed=3)
@@ -66,7 +79,9 @@ def test_gaussian_tail_within_its_interval(tail_run):
     assert combined["stops"] == ["event"] and 0.1 < combined["accept_min"]
     n, ns = settings.particles, settings.seeds
     for r in reps:
-        assert all(c >= settings.quantile for c in r["shares"])  # no ties: exactly p0
+        # Level 0's scores are continuous and distinct: its share is exactly p0. A later level's can
+        # be more: a rejected move repeats its sample, so copies can tie at b (counted in c).
+        assert r["shares"][0] == settings.quantile and all(c >= settings.quantile for c in r["shares"])
         assert r["p_hat"] == pytest.approx(np.prod(r["shares"]) * r["final_share"], rel=1e-12)
         assert np.all(np.diff(r["thresholds"]) < 0) and r["final_share"] >= settings.quantile
         # Level 0 evaluates N samples, each level N - Ns proposals (one env-step each on the toy).
@@ -146,14 +161,19 @@ def test_resume_after_sigkill_mid_checkpoint(tail, tmp_path):
 
 
 def test_stop_below(tail):
-    settings = subset.SubsetSettings(particles=200, quantile=0.1, repeats=2, stop_below=1e-3)
+    """The stop rule is checked before a level is run: the level whose bound is below P is not
+    spent (its share is the extra entry), and the estimate is that of the last level run."""
+    settings = subset.SubsetSettings(particles=300, quantile=0.1, repeats=2, stop_below=1e-3)
     combined, reps = subset.estimate(tail, settings)
     assert combined["below"] and all(r["stop"] == "below" for r in reps)
     for r in reps:
         assert r["reach_upper95"] < 1e-3
-        assert r["delta2"][0] == pytest.approx(0.9 / (200 * 0.1))  # level 0 is i.i.d.: gamma = 0
+        assert r["delta2"][0] == pytest.approx(0.9 / (300 * 0.1))  # level 0 is i.i.d.: gamma = 0
         bound = math.exp(sum(math.log(c) for c in r["shares"]) + 1.645 * math.sqrt(sum(r["delta2"])))
         assert r["reach_upper95"] == pytest.approx(bound, rel=1e-12)
+        assert len(r["shares"]) == len(r["thresholds"]) == r["levels"] + 1 == 4
+        assert r["env_steps"] == 300 + r["levels"] * (300 - 30)  # no episodes for the level not run
+        assert r["p_hat"] == pytest.approx(np.prod(r["shares"][:-1]) * r["final_share"], rel=1e-12)
 
 
 class _Rough:
@@ -181,6 +201,58 @@ def test_stuck_chains_claim_no_below():
     assert not combined["below"] and combined["p_high"] >= max(r["reach_upper95"] for r in reps) > 1e-7
 
 
+def test_few_roots_stuck(tail):
+    """At N = 100 (Ns = 10) the toy's level samples descend from fewer and fewer roots (about half
+    a level): a level from fewer than min(Ns, MIN_ROOTS) = 5 root samples ends its repeat as stuck,
+    with no "below" (whose bound, 1e-12, would otherwise be reached), while its chains still move."""
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=6, stop_below=1e-12, seed=2)
+    assert settings.min_roots == subset.MIN_ROOTS == 5
+    assert subset.SubsetSettings(particles=30, quantile=0.1).min_roots == 3
+    combined, reps = subset.estimate(tail, settings)
+    for r in reps:
+        assert r["stop"] == "stuck" and r["roots"][-1] < 5 <= min(r["roots"][:-1])
+        assert r["roots"][:2] == [100, 10]
+        assert len(r["roots"]) == r["levels"] + 1 and min(r["accept"]) > 0
+    assert not combined["below"] and combined["p_high"] >= combined["stalled_reach"] > 0
+
+
+def _level0(scores, thresholds=()):
+    """A repeat's level-0 state with the given scores (N = len(scores), roots 0 .. N - 1)."""
+    n = len(scores)
+    settings = subset.SubsetSettings(particles=n, quantile=0.1, seed=1)
+    ev = subset.Evaluation(np.asarray(scores, np.float64), np.ones(n, np.int64), np.zeros(n, np.int32))
+    run = subset._start(settings, np.arange(n), np.zeros((n, 2), np.uint32), np.zeros((n, 1)), ev)
+    run.thresholds = list(thresholds)
+    return settings, run
+
+
+def test_seeds_at_ties_drawn_uniformly():
+    """5 samples below b and 45 tied at b = 1 (the 10th smallest): the 10 seeds are drawn uniformly
+    from the 50 with score <= b, so each low sample is a seed with probability 10/50 (not always, as
+    the 10 lowest would make it); distinct, at most b, reproducible. Without ties: the 10 lowest."""
+    settings, run = _level0([0.5] * 5 + [1.0] * 45 + [2.0] * 50)
+    low = []
+    for repeat in range(400):
+        lv = subset._Level(settings, repeat, run, 1.0)
+        roots = lv.root
+        assert len(set(roots.tolist())) == 10 and np.all(run.score[roots] <= 1.0)
+        low.append(np.sum(roots < 5))
+    assert 0.17 < np.mean(low) / 5 < 0.23  # 2000 draws of p = 0.2: s.e. 0.009
+    np.testing.assert_array_equal(subset._Level(settings, 3, run, 1.0).root,
+                                  subset._Level(settings, 3, run, 1.0).root)
+    settings, run = _level0(np.arange(100.0)[::-1])
+    np.testing.assert_array_equal(subset._Level(settings, 0, run, 9.0).root, np.arange(99, 89, -1))
+
+
+@pytest.mark.parametrize("tied, stalled", [(91, True), (90, False)])
+def test_stall_needs_n_minus_ns_plus_one_tied(tied, stalled):
+    """N = 100, Ns = 10, every sample at most the last threshold 1: the repeat stalls exactly when
+    at least N - Ns + 1 = 91 samples tie at it (the 10th smallest is then 1)."""
+    settings, run = _level0([0.5] * (100 - tied) + [1.0] * tied, thresholds=[1.0])
+    level = subset._plan(settings, 0, run)
+    assert (level is None) == stalled and run.stop == ("stalled" if stalled else "")
+
+
 class _Tied:
     """Every sample scores 1: the first threshold keeps them all, the next cannot move."""
 
@@ -200,6 +272,19 @@ def test_ties_share_and_stall():
     for r in reps:
         assert r["stop"] == "stalled" and r["shares"] == [1.0] and r["p_hat"] == 0.0
     assert combined["p_hat"] == 0.0 and combined["p_high"] == combined["stalled_reach"] == 1.0
+
+
+def test_asym_high_none_where_a_repeat_has_no_bound():
+    """A repeat whose last share is 0 has an infinite c.o.v.: with the mean above 0 the asymptotic
+    interval has no high end (None: null in JSON, not Infinity)."""
+    import json
+
+    settings = subset.SubsetSettings(particles=100, repeats=2)
+    reps = [dict(p_hat=p, rel_var=v, levels=1, env_steps=1, resim_env_steps=1, stop="event", accept=[0.3],
+                 rho=[0.9], reach_upper95=1.0) for p, v in ((2e-3, 0.1), (0.0, math.inf))]
+    combined = subset.combine(reps, settings)
+    assert combined["asym_low"] == 0.0 and combined["asym_high"] is None
+    assert "Infinity" not in json.dumps(combined)
 
 
 def test_certain_event_stops_at_once():

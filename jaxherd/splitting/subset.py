@@ -18,8 +18,11 @@ One repeat, with ``N`` samples a level and ``p0`` (``quantile``), ``Ns = N p0`` 
    ``b <= 0`` the repeat ends: ``P = prod_k c_k * (share of the level's samples
    with score <= 0)``. Otherwise the level's conditional probability is
    ``c = share of its samples with score <= b``: ``p0``, or more where scores tie
-   at ``b`` (the estimator uses the share). The seeds are exactly the ``Ns``
-   lowest scores (ties at ``b`` broken uniformly at random).
+   at ``b`` (the estimator uses the share). The ``Ns`` seeds are drawn uniformly
+   from the samples with score ``<= b`` (the ``Ns`` lowest where no score ties at
+   ``b``), so the samples at ``b`` are not under-represented. The repeat ends as
+   ``stalled`` where the threshold is not below the last one: at least
+   ``N - Ns + 1`` samples tie at the last threshold.
 3. Each seed starts a chain; the chains' lengths (the seed counted) add up to
    ``N`` (``N / Ns`` each where that divides, else the first ``N mod Ns`` chains
    one longer). A move keeps the chain's key and proposes
@@ -37,19 +40,35 @@ One repeat, with ``N`` samples a level and ``p0`` (``quantile``), ``Ns = N p0`` 
    Metropolis kernel.
 
 **Its coefficient of variation** (Au & Beck, eqs. 19-25): each share ``c`` of
-a level has ``delta^2 = (1 - c) / (N c) (1 + gamma)``, ``gamma = 2 sum_l
-(pairs(l) / N) rho_I(l)`` with ``rho_I(l)`` the lag-``l`` autocorrelation of the
-indicator ``score <= b`` along the level's chains and ``pairs(l)`` the lag-``l``
-pairs within chains (``N (1 - l Ns / N)`` for equal chains): the chain
-correlation is included; the correlation between levels is not (the
+a level has ``delta^2 = (1 - c) / (N c) (1 + gamma)``. Au & Beck's ``gamma =
+2 sum_l (pairs(l) / N) rho_I(l)``, ``rho_I(l)`` the lag-``l`` autocorrelation of
+the indicator ``score <= b`` along the level's chains and ``pairs(l)`` the lag-``l``
+pairs within chains (``N (1 - l Ns / N)`` for equal chains), counts the
+correlation within a chain only; but chains whose seeds descend from one root
+sample share its key (everything the key drives) and an ancestry in ``z``, and
+a level's samples come from fewer and fewer roots (about half as many a level
+on the toy). So ``gamma`` here is the larger of Au & Beck's and the
+root-grouped one, ``sum_g (S_g - n_g c)^2 / (N c (1 - c)) - 1`` over the groups
+``g`` of samples with one root (``n_g`` samples, ``S_g`` of them ``<= b``: the
+cluster-robust variance of the share, 0 for level 0's i.i.d. samples)
+(:func:`share_delta2`). The correlation between levels is not included (the
 estimate's ``delta^2`` is the sum over levels, which Au & Beck note understates
 it where levels are correlated). The interval a report leads with is the
 Student-t interval across independent repeats (:func:`combine`).
 
-**Below P at 95 %.** After level ``k`` the probability of reaching it,
-``P_k = prod c``, has the one-sided 95 % upper bound ``P_k exp(1.645 delta_k)``,
-``delta_k^2`` the sum of its levels' ``delta^2`` (a log-normal approximation of
-``P_k``'s law); a repeat with ``stop_below > 0`` stops once that is below it.
+**Stuck.** A level whose chains accepted no move, that holds fewer than ``Ns``
+distinct samples, or whose samples come from fewer than
+:attr:`SubsetSettings.min_roots` root samples (``min(Ns, MIN_ROOTS)``, 5) ends its repeat as
+``stuck``: its shares and their ``delta`` would rest on copies of a few seeds,
+or on a few keys (a root-grouped variance of fewer than 5 groups is no estimate).
+
+**Below P at 95 %.** Before level ``k`` is run, the probability of reaching
+it, ``P_k = prod c`` (its last share from the samples of level ``k - 1``,
+which passed the stuck check), has the one-sided 95 % upper bound
+``P_k exp(1.645 delta_k)``, ``delta_k^2`` the sum of its shares' ``delta^2`` (a
+log-normal approximation of ``P_k``'s law); a repeat with ``stop_below > 0``
+stops there (``below``, level ``k``'s episodes not spent) once that is below
+it. A stuck repeat never claims "below".
 
 The driver is NumPy on the host: a toy with an exact answer
 (:class:`GaussianTail`) and the episodes run through the same code.
@@ -77,6 +96,10 @@ GAIN = 1.0
 
 SIGMA_MIN = 1e-3
 """The least spread the adaptation goes to."""
+
+MIN_ROOTS = 5
+"""The fewest distinct root samples a level's samples may come from (``Ns`` where that is
+fewer) before its repeat stops as ``stuck``."""
 
 FAILURES_KEPT = 20
 """The failing samples a repeat's result keeps (the lowest scores, each once): a sample
@@ -171,6 +194,11 @@ class SubsetSettings:
         n, ns = self.particles, self.seeds
         return n // ns + (np.arange(ns) < n % ns).astype(np.int64)
 
+    @property
+    def min_roots(self) -> int:
+        """The fewest distinct root samples a level's samples may come from: ``min(Ns, MIN_ROOTS)``."""
+        return min(self.seeds, MIN_ROOTS)
+
 
 def chain_gamma(indicator: np.ndarray, lengths: np.ndarray) -> float:
     """Au & Beck's ``gamma``: ``2 sum_l (pairs(l) / N) rho(l)``, ``rho(l)`` the lag-``l``
@@ -196,13 +224,32 @@ def chain_gamma(indicator: np.ndarray, lengths: np.ndarray) -> float:
     return gamma
 
 
-def share_delta2(indicator: np.ndarray, lengths: np.ndarray) -> float:
-    """``delta^2 = (1 - c) / (N c) (1 + gamma)`` of the share ``c`` of ``indicator [N]``
-    (:func:`chain_gamma`); inf where ``c = 0``."""
+def root_gamma(indicator: np.ndarray, roots: np.ndarray) -> float:
+    """``gamma`` of ``indicator [N]`` (0/1) with the samples grouped by ``roots [N]`` (their root
+    ids): ``sum_g (S_g - n_g c)^2 / (N c (1 - c)) - 1``, ``n_g`` the samples of root ``g`` and
+    ``S_g`` their sum (the cluster-robust variance of the share ``c`` over its binomial one);
+    0 for an indicator without variance."""
+    ind = np.asarray(indicator, np.float64)
+    c = float(ind.mean())
+    var = c * (1 - c)
+    if var <= 0:
+        return 0.0
+    _, group = np.unique(np.asarray(roots), return_inverse=True)
+    resid = np.bincount(group, weights=ind - c)
+    return float(np.sum(resid**2)) / (len(ind) * var) - 1.0
+
+
+def share_delta2(indicator: np.ndarray, lengths: np.ndarray, roots: np.ndarray | None = None) -> float:
+    """``delta^2 = (1 - c) / (N c) (1 + gamma)`` of the share ``c`` of ``indicator [N]``,
+    ``gamma`` the larger of :func:`chain_gamma` and (given ``roots [N]``, each sample's root id)
+    :func:`root_gamma`; inf where ``c = 0``."""
     c = float(np.mean(indicator))
     if c <= 0:
         return math.inf
-    return (1 - c) / (len(indicator) * c) * (1 + chain_gamma(indicator, lengths))
+    gamma = chain_gamma(indicator, lengths)
+    if roots is not None:
+        gamma = max(gamma, root_gamma(indicator, roots))
+    return (1 - c) / (len(indicator) * c) * (1 + gamma)
 
 
 @dataclasses.dataclass
@@ -222,6 +269,7 @@ class _Run:
     delta2: list  # each share's Au-Beck delta^2
     rho: list  # each level's rho
     accept: list  # each level's acceptance rate
+    roots: list  # level 0's distinct root samples (N), then each level's
     level_env_steps: list  # level 0's, then each level's
     env_steps: int
     stop: str = ""
@@ -242,8 +290,9 @@ class _Level:
 
     def __init__(self, settings: SubsetSettings, repeat: int, run: _Run, threshold: float):
         rng = np.random.default_rng([settings.seed, repeat, run.level + 1])
-        order = np.lexsort((rng.random(len(run.score)), run.score))  # by score, ties at random
-        seeds = order[:settings.seeds]
+        u = rng.random(len(run.score))
+        pick = np.lexsort((u, run.score > threshold))[:settings.seeds]  # uniform among score <= b
+        seeds = pick[np.lexsort((u[pick], run.score[pick]))]  # laid out by score
         self.threshold = threshold
         self.lengths = settings.lengths()
         self.sigma = run.sigma
@@ -299,13 +348,16 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run) -> _Level | None:
     elif run.level >= settings.max_levels:
         run.stop = "max_levels"
     elif run.thresholds and threshold >= run.thresholds[-1]:
-        run.stop = "stalled"  # more than N p0 samples tie at the last threshold: no progress
+        run.stop = "stalled"  # at least N - Ns + 1 samples tie at the last threshold: no progress
     if run.stop:
         return None
     indicator = run.score <= threshold
     run.shares.append(float(indicator.mean()))
-    run.delta2.append(share_delta2(indicator, run.lengths))
+    run.delta2.append(share_delta2(indicator, run.lengths, run.root))
     run.thresholds.append(threshold)
+    if settings.stop_below > 0 and _upper95(run) < settings.stop_below:
+        run.stop = "below"  # the share rests on samples that passed the stuck check: no level spent
+        return None
     return _Level(settings, repeat, run, threshold)
 
 
@@ -320,10 +372,9 @@ def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     run.level_env_steps.append(level.env_steps)
     run.env_steps += level.env_steps
     run.level += 1
-    if acc == 0 or _distinct(run) < settings.seeds:
-        run.stop = "stuck"  # its chains did not move: the level's shares and their delta mean nothing
-    elif settings.stop_below > 0 and _upper95(run) < settings.stop_below:
-        run.stop = "below"
+    run.roots.append(len(np.unique(run.root)))
+    if acc == 0 or _distinct(run) < settings.seeds or run.roots[-1] < settings.min_roots:
+        run.stop = "stuck"  # copies of a few seeds or keys: the level's shares and their delta mean nothing
 
 
 def _distinct(run: _Run) -> int:
@@ -354,8 +405,9 @@ class Sample(NamedTuple):
 def _result(run: _Run, settings: SubsetSettings) -> dict:
     hit = run.score <= 0
     share = float(hit.mean())
-    p_hat = math.exp(_log_reach(run)) * share
-    delta2 = sum(run.delta2) + share_delta2(hit, run.lengths)
+    done = run.level  # "below": the share of a level not run follows (its bound, not the estimate's)
+    p_hat = math.exp(sum(math.log(c) for c in run.shares[:done])) * share
+    delta2 = sum(run.delta2[:done]) + share_delta2(hit, run.lengths, run.root)
     seen, failures = set(), []
     for i in np.flatnonzero(hit)[np.argsort(run.score[hit], kind="stable")]:  # the lowest scores first
         ident = (int(run.root[i]), run.z[i].tobytes())  # a rejected move repeats its sample: once each
@@ -366,7 +418,7 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
     return dict(p_hat=p_hat, levels=run.level, stop=run.stop, final_share=share,
                 reach_upper95=_upper95(run), cov=math.sqrt(delta2), rel_var=delta2,
                 env_steps=run.env_steps, resim_env_steps=run.env_steps, thresholds=run.thresholds,
-                shares=run.shares, delta2=run.delta2, rho=run.rho, accept=run.accept,
+                shares=run.shares, delta2=run.delta2, rho=run.rho, accept=run.accept, roots=run.roots,
                 level_env_steps=run.level_env_steps, failures=failures)
 
 
@@ -376,7 +428,7 @@ def _start(settings: SubsetSettings, ids, keys, z, ev: Evaluation) -> _Run:
     return _Run(level=0, root=np.array(ids, np.int64), keys=np.array(keys, np.uint32), z=z,
                 score=np.asarray(ev.score, np.float64), outcome=np.asarray(ev.outcome, np.int32),
                 lengths=np.ones(n, np.int64), sigma=SIGMA0, thresholds=[], shares=[], delta2=[], rho=[],
-                accept=[], level_env_steps=[steps], env_steps=steps)
+                accept=[], roots=[n], level_env_steps=[steps], env_steps=steps)
 
 
 def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, checkpoint: Path | None = None,
@@ -395,17 +447,20 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
 
     Returns:
       ``{p_hat, levels, stop, final_share, reach_upper95, cov, rel_var, env_steps,
-      resim_env_steps, thresholds, shares, delta2, rho, accept, level_env_steps, failures}``:
+      resim_env_steps, thresholds, shares, delta2, rho, accept, roots, level_env_steps, failures}``:
       ``cov`` the Au-Beck coefficient of variation (``rel_var`` its square; ``delta2`` each
-      share's ``delta^2``),
+      share's ``delta^2``), ``roots`` the distinct root samples of level 0 (``N``) and of each level,
       ``resim_env_steps`` equal to ``env_steps`` (every move re-simulates its whole
       episode), ``failures`` the distinct samples of the last level at the event
       (:class:`Sample`; the :data:`FAILURES_KEPT` lowest scores); ``stop`` is ``event``
-      (the threshold reached the event), ``max_levels``, ``below`` (:attr:`SubsetSettings.stop_below` held) or
-      ``stalled`` (more than ``N p0`` samples tied at the last threshold) or ``stuck``
-      (a level's chains accepted no move, or it holds fewer than ``N p0`` distinct
-      samples: its conditional shares and their c.o.v. are not to be trusted, so
-      no "below" is claimed past it).
+      (the threshold reached the event), ``max_levels``, ``below`` (:attr:`SubsetSettings.stop_below` held
+      for the next level before it was run: ``thresholds``, ``shares`` and ``delta2`` then have one
+      entry more than ``levels``, the level whose bound ``reach_upper95`` is, while ``p_hat`` and
+      ``cov`` are those of the last level run), ``stalled`` (at least ``N - Ns + 1``
+      samples tied at the last threshold) or ``stuck`` (a level's chains accepted no
+      move, it holds fewer than ``Ns`` distinct samples, or they come from fewer than
+      :attr:`SubsetSettings.min_roots` root samples: its conditional shares and their
+      c.o.v. are not to be trusted, so no "below" is claimed past it).
     """
     return run_repeats(system, settings, [repeat], [checkpoint], progress)[0]
 
@@ -483,7 +538,9 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     largest 95 % upper bound of the probability of the level a stalled or stuck
     repeat reached (its shares come from the levels before the stuck one).
     ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
-    ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R`` (0, 0 where the mean is 0). ``below``:
+    ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R`` (0, 0 where the mean is 0; 0, None
+    where the mean is above 0 and some repeat's ``cov`` is infinite, its last share 0: no upper
+    bound, written null in JSON). ``below``:
     every repeat stopped by :attr:`SubsetSettings.stop_below`. ``accept_min``:
     the least acceptance rate of any level (0: some level's chains never moved; None: no level);
     ``accept``, ``rho``: each repeat's per level.
@@ -500,8 +557,12 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     stalled = max((r["reach_upper95"] for r in results if r["stop"] in ("stalled", "stuck")), default=0.0)
     high = max(high, stalled)
     rel = float(np.mean([r["rel_var"] for r in results])) / len(p)
-    delta = math.sqrt(rel) if math.isfinite(rel) else math.inf
-    asym = (mean * math.exp(-1.96 * delta), mean * math.exp(1.96 * delta)) if mean > 0 else (0.0, 0.0)
+    if mean <= 0:
+        asym = (0.0, 0.0)
+    elif math.isfinite(rel):
+        asym = (mean * math.exp(-1.96 * math.sqrt(rel)), mean * math.exp(1.96 * math.sqrt(rel)))
+    else:
+        asym = (0.0, None)
     return dict(p_hat=mean, p_low=low, p_high=high, asym_low=asym[0], asym_high=asym[1],
                 repeats=len(p), particles=settings.particles, seeds=settings.seeds,
                 levels=float(np.mean([r["levels"] for r in results])),
