@@ -4,8 +4,9 @@ For each N (samples per level): E independent estimates of R repeats each, throu
 jaxherd.splitting.subset as the episodes run; prints and writes (--out) the mean of all
 repeats over the exact value, how often the t interval (and the asymptotic Au-Beck one) of an
 estimate covers it (an asym_high of None, no bound, covers above asym_low), the repeats' spread
-against the mean Au-Beck c.o.v., the acceptance rates and the bias the order statistics of an
-i.i.d. level predict ((Ns / (Ns - 1)) per level).
+against the mean Au-Beck c.o.v., the acceptance rates, the bias the order statistics of an
+i.i.d. level predict ((Ns / (Ns - 1)) per level), how the repeats stopped, and each level's
+distinct root samples (least, median, repeats that reached it).
 
     PYTHONPATH=$PWD python analysis/subset_toy.py --samples 100 500 1000 2000 --estimates 100 \
         --repeats 10 --out runs/subset_toy.json
@@ -24,6 +25,16 @@ from jaxherd.splitting import subset
 
 A = (0.6, 0.8, 0.0, 0.0)  # |a| = 1: two directions do not matter
 T = 4.753424  # Phi(-T) = 1.0000e-6
+
+
+def roots_per_level(res: list[dict]) -> list[list]:
+    """Per level (0, 1, ...): the least and the median count of distinct root samples over the
+    repeats that reached it, and how many repeats reached it."""
+    out = []
+    for k in range(max(len(r["roots"]) for r in res)):
+        at = np.array([r["roots"][k] for r in res if len(r["roots"]) > k])
+        out.append([int(at.min()), float(np.median(at)), len(at)])
+    return out
 
 
 def main() -> None:
@@ -60,7 +71,9 @@ def main() -> None:
                    accept_mean=float(np.mean([a for r in res for a in r["accept"]])),
                    accept_min=float(min(a for r in res for a in r["accept"])),
                    levels=levels, env_steps_per_repeat=float(np.mean([r["env_steps"] for r in res])),
-                   stops=sorted({r["stop"] for r in res}), wall_s=wall)
+                   stops={k: sum(r["stop"] == k for r in res) for k in sorted({r["stop"] for r in res})},
+                   roots=roots_per_level(res),
+                   wall_s=wall)
         rows.append(row)
         print(json.dumps(row), flush=True)
     if args.out:

@@ -16,7 +16,8 @@ Gaussian tail ``P(a . z >= t) = Phi(-t)`` (``|a| = 1``, ``dim 4``), one ``t`` pe
 decade 1e-1 .. 1e-9, ``--particles`` samples a level keeping ``--quantile``; a
 sample is one evaluation (one env-step on the toy; an episode's periods on
 episodes), so plain Monte-Carlo's is ``(1 - p) / (p e^2)``. The rows also give
-the mean over the exact value (the estimator's O(1/N) bias).
+the mean over the exact value (the estimator's O(1/N) bias), how the repeats stopped and the
+fewest distinct root samples any level of a repeat came from.
 """
 
 import argparse
@@ -79,10 +80,13 @@ def subset_rows(args):
         est = np.array([r["p_hat"] for r in reps])
         rel_err = float(est.std(ddof=1) / math.sqrt(len(est)) / p)
         steps = combined["env_steps"]
+        stops = sorted({r["stop"] for r in reps})
         rows.append(dict(t=t, exact=p, p_hat=combined["p_hat"], mean_over_exact=combined["p_hat"] / p,
                          rel_err=rel_err, levels=combined["levels"],
                          env_steps_per_repeat=steps / args.repeats, wall_s_per_repeat=wall / args.repeats,
-                         mc_env_steps_same_error=(1 - p) / (p * rel_err**2), subset_env_steps=steps))
+                         mc_env_steps_same_error=(1 - p) / (p * rel_err**2), subset_env_steps=steps,
+                         stops={k: sum(r["stop"] == k for r in reps) for k in stops},
+                         least_roots=min(min(r["roots"]) for r in reps)))
         print(json.dumps(rows[-1]), flush=True)
     with open(args.out, "w") as f:
         json.dump(dict(settings=vars(args), a=a, rows=rows), f, indent=1)

@@ -100,7 +100,7 @@ def test_gaussian_tail_within_its_interval(tail_run):
 def test_coverage(tail):
     """Over 50 independent estimates of 4 repeats (N = 1000, p0 = 0.1), the t interval covers the exact
     1e-6 about as often as its nominal 95 % (at least 85 %), and the mean of all 200 repeats is within
-    3 standard errors of it, give or take the estimator's O(1 / N) bias (+11 % at this N over 1000
+    3 standard errors of it, give or take the estimator's O(1 / N) bias (+8.7 % at this N over 1000
     repeats: analysis/subset_toy.py, docs/rare.md)."""
     settings = subset.SubsetSettings(particles=1000, quantile=0.1, repeats=4, seed=11)
     res = subset.run_repeats(tail, settings, range(200))
