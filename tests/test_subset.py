@@ -1,0 +1,351 @@
+"""Subset simulation (jaxherd.splitting.subset): the estimator on a Gaussian tail with an exact
+answer, its settings, ties, the Au-Beck c.o.v., checkpoints and bits."""
+
+import math
+
+import numpy as np
+import pytest
+
+from jaxherd.splitting import subset
+from jaxherd.validate import ConfigError
+
+A, T = (0.6, 0.8, 0.0, 0.0), 4.753424  # P(a . z >= t) = Phi(-t / |a|) = 1.0000e-6
+
+
+@pytest.fixture(scope="module")
+def tail():
+    return subset.GaussianTail(A, T)
+
+
+def test_exact_tail():
+    assert subset.exact_tail(A, T) == pytest.approx(1e-6, rel=1e-5)
+    assert subset.exact_tail([3.0, 4.0], 5.0) == pytest.approx(0.15865525393145707, rel=1e-12)
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    (dict(particles=1, quantile=0.5), "particles"), (dict(quantile=0.0), "quantile"),
+    (dict(quantile=1.0), "quantile"), (dict(particles=15, quantile=0.1), "integer >= 1"),
+    (dict(particles=5, quantile=0.1), "integer >= 1"), (dict(repeats=0), "repeats"),
+    (dict(max_levels=0), "max_levels"), (dict(accept=1.0), "accept"), (dict(stop_below=1.0), "stop_below"),
+    (dict(max_levels=3, floor=1e-7), "cannot reach"),
+])
+def test_settings_refused(kwargs, word):
+    with pytest.raises(ConfigError, match=word) as err:
+        subset.SubsetSettings(**kwargs)
+    assert "\n" not in str(err.value)
+
+
+def test_chain_lengths_add_up():
+    np.testing.assert_array_equal(subset.SubsetSettings(particles=100, quantile=0.1).lengths(), [10] * 10)
+    np.testing.assert_array_equal(subset.SubsetSettings(particles=10, quantile=0.3).lengths(), [4, 3, 3])
+
+
+def test_chain_gamma_by_hand():
+    """Two chains of three: lag 1 uncorrelated, lag 2 anti-correlated: gamma = 2 (2/6) (-1);
+    chains that never change give 1 + gamma = their length; chains of one sample 0."""
+    two = np.array([3, 3])
+    assert subset.chain_gamma([1, 1, 0, 0, 0, 1], two) == pytest.approx(-2 / 3)
+    assert subset.chain_gamma([1, 1, 1, 0, 0, 0], two) == pytest.approx(2.0)
+    assert subset.chain_gamma([1, 0, 1, 1], np.ones(4, int)) == 0.0
+    assert subset.chain_gamma([1, 1, 1, 1, 1, 1], two) == 0.0
+    assert subset.share_delta2([1, 1, 1, 0, 0, 0], two) == pytest.approx(0.5 / 3 * 3)
+    assert math.isinf(subset.share_delta2([0, 0], np.ones(2, int)))
+
+
+def test_root_gamma_by_hand():
+    """Three chains of three, the first two of one root: chain gamma 0.2 (lag 1: 2 (6/9) (-0.8),
+    lag 2: 2 (3/9) 1.9), root-grouped (4/3)^2 2 / (9 (4/9)(5/9)) - 1 = 0.6; delta^2 takes the
+    larger; i.i.d. samples of distinct roots have root gamma 0."""
+    ind, lengths, roots = [1, 0, 1, 1, 0, 1, 0, 0, 0], np.array([3, 3, 3]), [7, 7, 7, 7, 7, 7, 2, 2, 2]
+    assert subset.chain_gamma(ind, lengths) == pytest.approx(0.2)
+    assert subset.root_gamma(ind, roots) == pytest.approx(0.6)
+    assert subset.share_delta2(ind, lengths, roots) == pytest.approx((5 / 9) / 4 * 1.6)
+    assert subset.share_delta2(ind, lengths) == pytest.approx((5 / 9) / 4 * 1.2)
+    assert subset.root_gamma([1, 0, 1, 0, 0], [0, 1, 2, 3, 4]) == pytest.approx(0.0, abs=1e-12)
+    assert subset.root_gamma([1, 1, 1], [0, 0, 1]) == 0.0
+
+
+@pytest.fixture(scope="module")
+def tail_run(tail):
+    settings = subset.SubsetSettings(particles=2000, quantile=0.1, repeats=10, seed=3)
+    return settings, subset.estimate(tail, settings)
+
+
+def test_gaussian_tail_within_its_interval(tail_run):
+    settings, (combined, reps) = tail_run
+    p = subset.exact_tail(A, T)
+    assert combined["p_low"] <= p <= combined["p_high"]
+    assert combined["asym_low"] <= p <= combined["asym_high"]
+    assert combined["stops"] == ["event"] and 0.1 < combined["accept_min"]
+    n, ns = settings.particles, settings.seeds
+    for r in reps:
+        # Level 0's scores are continuous and distinct: its share is exactly p0. A later level's can
+        # be more: a rejected move repeats its sample, so copies can tie at b (counted in c).
+        assert r["shares"][0] == settings.quantile and all(c >= settings.quantile for c in r["shares"])
+        assert r["p_hat"] == pytest.approx(np.prod(r["shares"]) * r["final_share"], rel=1e-12)
+        assert np.all(np.diff(r["thresholds"]) < 0) and r["final_share"] >= settings.quantile
+        # Level 0 evaluates N samples, each level N - Ns proposals (one env-step each on the toy).
+        assert r["env_steps"] == sum(r["level_env_steps"]) == n + r["levels"] * (n - ns)
+        assert len(r["rho"]) == len(r["accept"]) == r["levels"]
+        assert all(0 < a < 1 for a in r["accept"]) and all(0 < rho < 1 for rho in r["rho"])
+        fails = r["failures"]
+        assert len(fails) == subset.FAILURES_KEPT and all(f["score"] <= 0 for f in fails)
+        assert [f["score"] for f in fails] == sorted(f["score"] for f in fails)
+        assert len({(f["root"], tuple(f["z"])) for f in fails}) == len(fails)
+        f = fails[0]  # replayable: its z gives its score
+        assert subset.GaussianTail(A, T).evaluate(np.array([f["key"]], np.uint32),
+                                                  np.array([f["z"]])).score[0] == f["score"]
+
+
+def test_coverage(tail):
+    """Over 50 independent estimates of 4 repeats (N = 1000, p0 = 0.1), the t interval covers the exact
+    1e-6 about as often as its nominal 95 % (at least 85 %), and the mean of all 200 repeats is within
+    3 standard errors of it, give or take the estimator's O(1 / N) bias (+8.7 % at this N over 1000
+    repeats: analysis/subset_toy.py, docs/rare.md)."""
+    settings = subset.SubsetSettings(particles=1000, quantile=0.1, repeats=4, seed=11)
+    res = subset.run_repeats(tail, settings, range(200))
+    p = subset.exact_tail(A, T)
+    covered = sum(c["p_low"] <= p <= c["p_high"]
+                  for c in (subset.combine(res[4 * e:4 * e + 4], settings) for e in range(50)))
+    assert covered >= 43
+    ph = np.array([r["p_hat"] for r in res])
+    assert abs(ph.mean() / p - 1) < 0.15 + 3 * ph.std(ddof=1) / math.sqrt(len(ph)) / p
+
+
+def test_bits_alone_in_lockstep_and_resumed(tail, tmp_path):
+    """A repeat's bits are its index's: the same alone, beside others in any order, rerun, and
+    resumed from its checkpoint after a kill mid-run."""
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=3, seed=5)
+    alone = [subset.run_repeat(tail, settings, r) for r in range(3)]
+    assert subset.run_repeats(tail, settings, range(3)) == alone
+    assert subset.run_repeats(tail, settings, [2, 0]) == [alone[2], alone[0]]
+    assert alone[0] != alone[1]
+
+    class Kill(Exception):
+        pass
+
+    def stop(line):
+        if line.startswith("repeat 1 level 3:"):
+            raise Kill
+
+    paths = [tmp_path / f"r{r}.pkl" for r in range(3)]
+    with pytest.raises(Kill):
+        subset.run_repeats(tail, settings, range(3), paths, progress=stop)
+    assert subset.run_repeats(tail, settings, range(3), paths) == alone
+
+
+def test_resume_after_sigkill_mid_checkpoint(tail, tmp_path):
+    """A process SIGKILLed half-way through writing repeat 1's first checkpoint (repeat 0's
+    written): the rerun resumes repeat 0, redoes repeat 1, and gives the uninterrupted bits."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from jaxherd import faults
+
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=2, seed=5)
+    paths = [tmp_path / f"r{r}.pkl" for r in range(2)]
+    script = (f"from pathlib import Path; from jaxherd.splitting import subset; "
+              f"subset.run_repeats(subset.GaussianTail({A!r}, {T!r}), subset.{settings!r}, range(2), "
+              f"[Path(p) for p in {[str(p) for p in paths]!r}])")
+    marker = tmp_path / "once"
+    env = dict(os.environ, **{faults.KILL_MID_WRITE_ENV: str(marker), faults.KILL_MATCH_ENV: "r1.pkl"})
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", script], env=env, cwd=root, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert marker.exists() and paths[0].exists() and not paths[1].exists()
+    assert subset.run_repeats(tail, settings, range(2), paths) == subset.run_repeats(tail, settings, range(2))
+
+
+def test_stop_below(tail):
+    """The stop rule is checked before a level is run: the level whose bound is below P is not
+    spent (its share is the extra entry), and the estimate is that of the last level run."""
+    settings = subset.SubsetSettings(particles=300, quantile=0.1, repeats=2, stop_below=1e-3)
+    combined, reps = subset.estimate(tail, settings)
+    assert combined["below"] and all(r["stop"] == "below" for r in reps)
+    for r in reps:
+        assert r["reach_upper95"] < 1e-3
+        assert r["delta2"][0] == pytest.approx(0.9 / (300 * 0.1))  # level 0 is i.i.d.: gamma = 0
+        bound = math.exp(sum(math.log(c) for c in r["shares"]) + 1.645 * math.sqrt(sum(r["delta2"])))
+        assert r["reach_upper95"] == pytest.approx(bound, rel=1e-12)
+        assert len(r["shares"]) == len(r["thresholds"]) == r["levels"] + 1 == 4
+        assert r["env_steps"] == 300 + r["levels"] * (300 - 30)  # no episodes for the level not run
+        assert r["p_hat"] == pytest.approx(np.prod(r["shares"][:-1]) * r["final_share"], rel=1e-12)
+
+
+class _Rough:
+    """A score that jumps with every move (the fraction of a fast sine of z): deeper levels accept
+    fewer and fewer moves, and the event (a score <= 0) never happens."""
+
+    dim = 3
+
+    def keys(self, ids):
+        return np.zeros((len(ids), 2), np.uint32)
+
+    def evaluate(self, keys, z):
+        n = len(z)
+        score = 1e-9 + 0.5 * (1 + np.sin(1e4 * (z[:, 0] + 2 * z[:, 1] + 3 * z[:, 2])))
+        return subset.Evaluation(score, np.ones(n, np.int64), np.zeros(n, np.int32))
+
+
+def test_stuck_chains_claim_no_below():
+    """Where a level's chains stop moving the repeat stops as stuck, not "below": the stop rule's
+    bound assumes chains that explore their level."""
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=3, stop_below=1e-7)
+    combined, reps = subset.estimate(_Rough(), settings)
+    for r in reps:
+        assert r["stop"] == "stuck" and (r["accept"][-1] == 0 or r["levels"] >= 2)
+    assert not combined["below"] and combined["p_high"] >= max(r["reach_upper95"] for r in reps) > 1e-7
+
+
+def test_few_roots_stuck(tail):
+    """At N = 100 (Ns = 10) the toy's level samples descend from fewer and fewer roots (about half
+    a level): a level from fewer than min(Ns, MIN_ROOTS) = 5 root samples ends its repeat as stuck,
+    with no "below" (whose bound, 1e-12, would otherwise be reached), while its chains still move."""
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=6, stop_below=1e-12, seed=2)
+    assert settings.min_roots == subset.MIN_ROOTS == 5
+    assert subset.SubsetSettings(particles=30, quantile=0.1).min_roots == 3
+    combined, reps = subset.estimate(tail, settings)
+    for r in reps:
+        assert r["stop"] == "stuck" and r["roots"][-1] < 5 <= min(r["roots"][:-1])
+        assert r["roots"][:2] == [100, 10]
+        assert len(r["roots"]) == r["levels"] + 1 and min(r["accept"]) > 0
+    assert not combined["below"] and combined["p_high"] >= combined["stalled_reach"] > 0
+
+
+def _level0(scores, thresholds=()):
+    """A repeat's level-0 state with the given scores (N = len(scores), roots 0 .. N - 1)."""
+    n = len(scores)
+    settings = subset.SubsetSettings(particles=n, quantile=0.1, seed=1)
+    ev = subset.Evaluation(np.asarray(scores, np.float64), np.ones(n, np.int64), np.zeros(n, np.int32))
+    run = subset._start(settings, np.arange(n), np.zeros((n, 2), np.uint32), np.zeros((n, 1)), ev)
+    run.thresholds = list(thresholds)
+    return settings, run
+
+
+def test_seeds_at_ties_drawn_uniformly():
+    """5 samples below b and 45 tied at b = 1 (the 10th smallest): the 10 seeds are drawn uniformly
+    from the 50 with score <= b, so each low sample is a seed with probability 10/50 (not always, as
+    the 10 lowest would make it); distinct, at most b, reproducible. Without ties: the 10 lowest."""
+    settings, run = _level0([0.5] * 5 + [1.0] * 45 + [2.0] * 50)
+    low = []
+    for repeat in range(400):
+        lv = subset._Level(settings, repeat, run, 1.0)
+        roots = lv.root
+        assert len(set(roots.tolist())) == 10 and np.all(run.score[roots] <= 1.0)
+        low.append(np.sum(roots < 5))
+    assert 0.17 < np.mean(low) / 5 < 0.23  # 2000 draws of p = 0.2: s.e. 0.009
+    np.testing.assert_array_equal(subset._Level(settings, 3, run, 1.0).root,
+                                  subset._Level(settings, 3, run, 1.0).root)
+    settings, run = _level0(np.arange(100.0)[::-1])
+    np.testing.assert_array_equal(subset._Level(settings, 0, run, 9.0).root, np.arange(99, 89, -1))
+
+
+@pytest.mark.parametrize("tied, stalled", [(91, True), (90, False)])
+def test_stall_needs_n_minus_ns_plus_one_tied(tied, stalled):
+    """N = 100, Ns = 10, every sample at most the last threshold 1: the repeat stalls exactly when
+    at least N - Ns + 1 = 91 samples tie at it (the 10th smallest is then 1)."""
+    settings, run = _level0([0.5] * (100 - tied) + [1.0] * tied, thresholds=[1.0])
+    level = subset._plan(settings, 0, run)
+    assert (level is None) == stalled and run.stop == ("stalled" if stalled else "")
+
+
+class _Tied:
+    """Every sample scores 1: the first threshold keeps them all, the next cannot move."""
+
+    dim = 2
+
+    def keys(self, ids):
+        return np.zeros((len(ids), 2), np.uint32)
+
+    def evaluate(self, keys, z):
+        n = len(z)
+        return subset.Evaluation(np.ones(n), np.ones(n, np.int64), np.zeros(n, np.int32))
+
+
+def test_ties_share_and_stall():
+    settings = subset.SubsetSettings(particles=20, quantile=0.1, repeats=2)
+    combined, reps = subset.estimate(_Tied(), settings)
+    for r in reps:
+        assert r["stop"] == "stalled" and r["shares"] == [1.0] and r["p_hat"] == 0.0
+    assert combined["p_hat"] == 0.0 and combined["p_high"] == combined["stalled_reach"] == 1.0
+
+
+def test_asym_high_none_where_a_repeat_has_no_bound():
+    """A repeat whose last share is 0 has an infinite c.o.v.: with the mean above 0 the asymptotic
+    interval has no high end (None: null in JSON, not Infinity)."""
+    import json
+
+    settings = subset.SubsetSettings(particles=100, repeats=2)
+    reps = [dict(p_hat=p, rel_var=v, levels=1, env_steps=1, resim_env_steps=1, stop="event", accept=[0.3],
+                 rho=[0.9], reach_upper95=1.0) for p, v in ((2e-3, 0.1), (0.0, math.inf))]
+    combined = subset.combine(reps, settings)
+    assert combined["asym_low"] == 0.0 and combined["asym_high"] is None
+    assert "Infinity" not in json.dumps(combined)
+
+
+def test_certain_event_stops_at_once():
+    combined, (rep,) = subset.estimate(subset.GaussianTail([1.0], -1.0), subset.SubsetSettings(
+        particles=100, repeats=1))
+    assert rep["levels"] == 0 and rep["stop"] == "event" and rep["env_steps"] == 100
+    assert combined["p_hat"] == rep["final_share"] > 0.7
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["--method", "mcmc"], "method"), (["--method", "subset", "--particles", "15"], "integer >= 1"),
+    (["--method", "subset", "--quantile", "1.5"], "quantile"), (["--accept", "0.3"], "only with method"),
+    (["--method", "subset", "--accept", "0"], "accept"),
+    (["--method", "subset", "--max-levels", "3", "--floor", "1e-7"], "cannot reach"),
+])
+def test_cli_refuses(argv, word, tmp_path, capsys):
+    from jaxherd import cli
+
+    assert cli.main(["rare", "paper", "--out", str(tmp_path / "r"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert word in err and err.count("\n") == 1
+    assert not (tmp_path / "r").exists()
+
+
+def test_rare_settings_method():
+    """``[sweep] rare = {method = "subset", ...}``: its settings checked as subset simulation's; an ams
+    table's canonical form (the spec hash's part) is the one from before the method existed."""
+    from jaxherd.splitting.run import RareSettings
+
+    sub = RareSettings.from_table({"method": "subset", "particles": 1000, "accept": 0.3})
+    assert sub.estimator(4) == subset.SubsetSettings(particles=1000, accept=0.3, max_levels=2000, seed=4)
+    assert sub.canonical()["method"] == "subset"
+    assert set(RareSettings().canonical()) == {"event", "particles", "quantile", "repeats", "max_levels",
+                                               "floor", "stop_below", "mc_episodes", "score"}
+    with pytest.raises(ConfigError, match="quantile: particles"):
+        RareSettings.from_table({"method": "subset", "particles": 15})
+
+
+@pytest.mark.slow  # compiles the latent episodes (test_latent.py's config and lanes: shared in a worker)
+def test_rare_by_subset_on_latent_episodes(tmp_path):
+    """``jaxherd.rare(..., method="subset")``: a cell's stratum by subset simulation over
+    LatentEpisodes, one level, its progress per level, failing samples with their z, and a rerun
+    on the same directory reads every repeat back (the same summary)."""
+    import json
+
+    import jaxherd
+    from jaxherd.types import Config
+
+    config = Config(dt=0.2, horizon=400, latent_draws=30)
+    lines = []
+    kwargs = dict(config=config, method="subset", particles=20, quantile=0.5, repeats=2, max_levels=1,
+                  floor=0.6, lanes=8, seed=1, out=tmp_path, beacon_speed=1.0)
+    report = jaxherd.rare("paper", "breach", progress=lines.append, **kwargs)
+    (row,) = report.strata
+    assert row["method"] == "subset" and row["levels"] == 1.0 and set(row["stops"]) <= {"event", "max_levels"}
+    assert 0 < report.summary["p_hat"] <= 0.5 and report.summary["p_low"] <= report.summary["p_hat"]
+    assert any(line.startswith("paper: repeat 1 level 1: b = ") for line in lines)
+    assert report.run["method"] == "subset" and report.failures
+    assert all(len(f["z"]) == 34 and f["score"] <= 0 for f in report.failures)  # 30 segment draws + 4
+    first = json.loads((tmp_path / "summary.json").read_text())
+    lines.clear()
+    again = jaxherd.rare("paper", "breach", progress=lines.append, **kwargs)
+    assert not lines and again.summary == report.summary
+    assert json.loads((tmp_path / "summary.json").read_text()) == first
