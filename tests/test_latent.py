@@ -147,3 +147,24 @@ def test_replay_of_a_sample_is_its_episode(system, samples, tmp_path):
     assert result.summary["score"] == particle["score"]
     assert result.summary["recorded_outcome"] == result.summary["outcome_name"]
     assert len(jax.tree.leaves(result.frames)) > 0
+
+
+@pytest.mark.slow
+def test_latent_draws_from_the_hash_step_as_without():
+    """latent_draws > 0 with State.latent started from the hash steps a few episodes to the
+    bits of latent_draws = 0 (the splitting program, segments drawn)."""
+    params = scenarios.Scenario.resolve("paper", OVERRIDES, 0.2).params()
+    keys = batch.episode_keys(1, 0, np.arange(4))
+    raw = jnp.asarray(jax.random.key_data(keys))
+    out = []
+    for config in (Config(dt=0.2, horizon=120), Config(dt=0.2, horizon=120, latent_draws=30)):
+        states = episodes._reset(keys, config, params, "paper")
+        cut = jnp.full(4, config.horizon, jnp.int32)
+        out.append(jax.tree.map(np.asarray, episodes.extend_lanes(states, raw, cut, raw, params, config,
+                                                                  "breach")))
+    (_, path0, steps0, final0, _), (_, path1, steps1, final1, _) = out
+    assert np.any(final0.att_count > 0)
+    np.testing.assert_array_equal(path0, path1)
+    np.testing.assert_array_equal(steps0, steps1)
+    for name in ("x_A", "x_D", "outcome", "att_count", "att_angle", "min_J"):
+        np.testing.assert_array_equal(getattr(final0, name), getattr(final1, name))

@@ -303,8 +303,8 @@ def strata(params: Params, config: Config | None = None) -> list[Stratum]:
 
 LATENT_DRAWS = 540
 """Heading-segment draws a :class:`LatentEpisodes` takes from z where the config sets
-none (20 segments; docs/rare.md, "Subset simulation": the longest episodes of the
-curve's cells draw fewer)."""
+none: 180 segments, a 200 s escort at the mean hold and more (docs/rare.md, "Episodes as
+functions of z": the longest of the curve's episodes measured drew 157)."""
 
 RESET_DRAWS = ("escape_range", "speed_fraction", "heading_0", "heading_1")
 """The reset's continuous attacker draws z holds after the segment draws, in this order."""
