@@ -58,7 +58,7 @@ def main():
     system = episodes.Episodes(resolved.name, config, resolved.params(), "breach", lanes=args.lanes)
     settings = ams.AMSSettings(particles=args.particles, quantile=args.quantile, repeats=args.repeats,
                                max_levels=args.levels, floor=0.999)
-    extend, save = system.extend, ams._save
+    extend, save = system.extend, ams.save_run
     log = {}
 
     def timed_extend(states, keys, cut, new_keys):
@@ -76,7 +76,7 @@ def main():
         save(path, run)
         log["saves"].append(time.perf_counter() - t)
 
-    system.extend, ams._save = timed_extend, timed_save
+    system.extend, ams.save_run = timed_extend, timed_save
 
     def once(mode):
         log.update(calls=[], saves=[])

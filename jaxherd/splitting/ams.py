@@ -405,7 +405,7 @@ def run_repeats(system: System, settings: AMSSettings, repeats, checkpoints=None
         exts = _extend_together(system, [(st, k, np.zeros(n, np.int32), k) for st, k in roots])
         for i, x, (_, k), ext in zip(fresh, ids, roots, exts, strict=True):
             runs[i] = _start(settings, x, k, ext)
-            _save(checkpoints[i], runs[i])
+            save_run(checkpoints[i], runs[i])
     while True:
         reqs = [(i, _plan(settings, repeats[i], run)) for i, run in enumerate(runs) if not run.stop]
         reqs = [(i, req) for i, req in reqs if req is not None]
@@ -419,17 +419,18 @@ def run_repeats(system: System, settings: AMSSettings, repeats, checkpoints=None
             run = runs[i]
             _apply(settings, run, req, ext, system.horizon)
             if not run.stop:
-                _save(checkpoints[i], run)
+                save_run(checkpoints[i], run)
                 if progress is not None:
                     progress(f"repeat {repeats[i]} level {run.level}: L = {run.thresholds[-1]:.4g}, "
                              f"killed {run.killed[-1]}, P(reach) = {math.exp(run.log_weight):.3g}, "
                              f"env-steps {run.env_steps}")
     for run, checkpoint in zip(runs, checkpoints, strict=True):
-        _save(checkpoint, run)
+        save_run(checkpoint, run)
     return [_result(run, settings) for run in runs]
 
 
-def _save(path: Path | None, run: _Run) -> None:
+def save_run(path: Path | None, run) -> None:
+    """Write a repeat's state (any picklable run) to its checkpoint ``path``, atomically; None: nothing."""
     if path is None:
         return
     from jaxherd import io

@@ -149,7 +149,22 @@ def check_event(event: str, config: Config) -> None:
                           f"work with any controller)")
 
 
+def check_event_and_score(event: str, score: str, config: Config) -> None:
+    """Refuse an unknown event, a score it cannot take, or a breach without a declared set (one line).
+
+    Raises:
+      ConfigError: naming the setting.
+    """
+    if event not in EVENTS:
+        raise ConfigError(f"event: must be one of {', '.join(EVENTS)}, got {event!r}")
+    if score not in SCORES or (score != "distance" and event != "breach"):
+        raise ConfigError(f"score: must be one of {', '.join(SCORES)} (judgment: breach only), "
+                          f"got {score!r} for {event}")
+    check_event(event, config)
+
+
 @partial(jax.jit, static_argnames=("config", "event", "score", "whole"))
+
 def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Config, event: str,
                  score: str = "distance", whole: bool = False):
     """:meth:`jaxherd.splitting.ams.System.extend` of episodes on ``n`` lanes (``params`` shared).
@@ -240,12 +255,7 @@ class Episodes:
 
     def __init__(self, scenario: str, config: Config, params: Params, event: str, seed: int = 0,
                  cell: int = 0, lanes: int | None = None, score: str = "distance"):
-        if event not in EVENTS:
-            raise ConfigError(f"event: must be one of {', '.join(EVENTS)}, got {event!r}")
-        if score not in SCORES or (score != "distance" and event != "breach"):
-            raise ConfigError(f"score: must be one of {', '.join(SCORES)} (judgment: breach only), "
-                              f"got {score!r} for {event}")
-        check_event(event, config)
+        check_event_and_score(event, score, config)
         config = batch.with_drawn_strategies(config, params.weights)  # wander, where drawn
         self.scenario, self.config, self.params, self.event = scenario, config, params, event
         self.seed, self.cell, self.score = seed, cell, score
@@ -366,12 +376,7 @@ class LatentEpisodes:
 
     def __init__(self, scenario: str, config: Config, params: Params, event: str, seed: int = 0,
                  cell: int = 0, lanes: int | None = None, score: str = "distance"):
-        if event not in EVENTS:
-            raise ConfigError(f"event: must be one of {', '.join(EVENTS)}, got {event!r}")
-        if score not in SCORES or (score != "distance" and event != "breach"):
-            raise ConfigError(f"score: must be one of {', '.join(SCORES)} (judgment: breach only), "
-                              f"got {score!r} for {event}")
-        check_event(event, config)
+        check_event_and_score(event, score, config)
         drawn = latent_strata(params)  # raises where z moves nothing
         if len(drawn) != 1:
             raise ConfigError(f"strategy: a latent system is one stratum; this cell draws "

@@ -86,6 +86,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from jaxherd.constants import BREACH, TIMEOUT
+from jaxherd.splitting.ams import save_run
 from jaxherd.validate import ConfigError
 
 SIGMA0 = 0.6
@@ -495,7 +496,7 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
                  for i, x in zip(fresh, ids, strict=True)]
         for i, x, (k, z), ev in zip(fresh, ids, parts, _evaluate_together(system, parts), strict=True):
             runs[i] = _start(settings, x, k, z, ev)
-            _save(checkpoints[i], runs[i])
+            save_run(checkpoints[i], runs[i])
     while True:
         levels = [(i, _plan(settings, repeats[i], run)) for i, run in enumerate(runs) if not run.stop]
         levels = [(i, lv) for i, lv in levels if lv is not None]
@@ -510,22 +511,14 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
             run = runs[i]
             _apply(settings, run, lv)
             if not run.stop:
-                _save(checkpoints[i], run)
+                save_run(checkpoints[i], run)
             if progress is not None:
                 progress(f"repeat {repeats[i]} level {run.level}: b = {run.thresholds[-1]:.4g}, "
                          f"share {run.shares[-1]:.3g}, rho {run.rho[-1]:.3f}, accepted {run.accept[-1]:.2f}, "
                          f"P(reach) = {math.exp(_log_reach(run)):.3g}, env-steps {run.env_steps}")
     for run, checkpoint in zip(runs, checkpoints, strict=True):
-        _save(checkpoint, run)
+        save_run(checkpoint, run)
     return [_result(run, settings) for run in runs]
-
-
-def _save(path: Path | None, run: _Run) -> None:
-    if path is None:
-        return
-    from jaxherd import io
-
-    io.write_bytes(path, pickle.dumps(run))  # atomic: a process killed mid-write leaves the last level
 
 
 def combine(results: list[dict], settings: SubsetSettings) -> dict:
