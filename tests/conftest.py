@@ -1,5 +1,7 @@
 """Shared fixtures: compiled functions are built once per session and shape."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -11,11 +13,18 @@ PAPER = Config()
 
 @pytest.fixture(scope="session", autouse=True)
 def compilation_cache(tmp_path_factory):
-    """The CLI subprocesses' persistent compilation cache (the console script's
-    :func:`jaxherd.executors.use_compilation_cache`) in a temporary directory of
-    this run, so no test reads or fills the user's cache."""
+    """One persistent compilation cache for this run: the tests' own process, the other
+    pytest-xdist workers and the CLI subprocesses (the console script's
+    :func:`jaxherd.executors.use_compilation_cache`) load a program another of them has
+    compiled instead of compiling it again. A temporary directory of this run (the
+    workers' common base), so no test reads or fills the user's cache; an executable
+    loaded from it is the one the compiler would build, so no bits change."""
+    base = tmp_path_factory.getbasetemp()
+    cache = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "jax-cache"
+    cache.mkdir(exist_ok=True)
     with pytest.MonkeyPatch.context() as patch:
-        patch.setenv(executors.CACHE_ENV, str(tmp_path_factory.mktemp("jax-cache")))
+        patch.setenv(executors.CACHE_ENV, str(cache))
+        executors.use_compilation_cache(str(cache))
         yield
 
 
