@@ -392,11 +392,7 @@ def run_repeats(system: System, settings: AMSSettings, repeats, checkpoints=None
     """
     repeats = list(repeats)
     checkpoints = [None] * len(repeats) if checkpoints is None else list(checkpoints)
-    runs = [None] * len(repeats)
-    for i, checkpoint in enumerate(checkpoints):
-        if checkpoint is not None and checkpoint.exists():
-            with open(checkpoint, "rb") as f:
-                runs[i] = pickle.load(f)
+    runs = load_runs(checkpoints)
     fresh = [i for i, run in enumerate(runs) if run is None]
     if fresh:
         n = settings.particles
@@ -427,6 +423,18 @@ def run_repeats(system: System, settings: AMSSettings, repeats, checkpoints=None
     for run, checkpoint in zip(runs, checkpoints, strict=True):
         save_run(checkpoint, run)
     return [_result(run, settings) for run in runs]
+
+
+def load_runs(checkpoints) -> list:
+    """Each repeat's state from its checkpoint, None where there is none (no file, or no path)."""
+    runs = []
+    for checkpoint in checkpoints:
+        run = None
+        if checkpoint is not None and checkpoint.exists():
+            with open(checkpoint, "rb") as f:
+                run = pickle.load(f)
+        runs.append(run)
+    return runs
 
 
 def save_run(path: Path | None, run) -> None:

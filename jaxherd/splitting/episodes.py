@@ -535,13 +535,18 @@ def replay_sample(system: LatentEpisodes, key, z):
     config, params = system.config, system.params
     final, frames = _record_latent(jnp.asarray(key), jnp.asarray(z, params.V_A.dtype), config, params,
                                    system.scenario, system.lanes)
+    return _replayed(ext, final, frames, config, params), config
+
+
+def _replayed(ext, final, frames, config: Config, params: Params) -> batch.EpisodeResult:
+    """A replay's result: the estimator's own program's summary (``ext``, exact) with its score,
+    and the recording's frames and outcome (``final``, ``frames``)."""
     exact_final = jax.tree.map(lambda a: jnp.asarray(a[0]), ext.final)
     summary = {k: v.item() for k, v in sim.summarize(exact_final, config)._asdict().items()}
     summary["outcome_name"] = OUTCOMES[summary["outcome"]]
     summary["recorded_outcome"] = OUTCOMES[int(final.outcome)]
     summary["score"] = float(np.min(ext.path))
-    result = batch.EpisodeResult(summary, scenarios.episode_params(params, final), frames, final.obstacles)
-    return result, config
+    return batch.EpisodeResult(summary, scenarios.episode_params(params, final), frames, final.obstacles)
 
 
 def load_failures(path) -> dict:
@@ -596,13 +601,7 @@ def replay(path, index: int = 0):
     schedule = replay_keys(root_key, p["branches"], config.horizon)
     final, frames = _record(jnp.asarray(root_key), jnp.asarray(schedule), config, params, resolved.name,
                             system.lanes)
-    exact_final = jax.tree.map(lambda a: jnp.asarray(a[0]), ext.final)
-    summary = {k: v.item() for k, v in sim.summarize(exact_final, config)._asdict().items()}
-    summary["outcome_name"] = OUTCOMES[summary["outcome"]]
-    summary["recorded_outcome"] = OUTCOMES[int(final.outcome)]
-    summary["score"] = float(np.min(ext.path))
-    result = batch.EpisodeResult(summary, scenarios.episode_params(params, final), frames, final.obstacles)
-    return result, config
+    return _replayed(ext, final, frames, config, params), config
 
 
 __all__ = ["EVENTS", "HEADING_STRATEGIES", "LATENT_DRAWS", "RESET_DRAWS", "SCORES", "SPLITTABLE", "Episodes",

@@ -78,7 +78,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import pickle
 from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple, Protocol
@@ -86,7 +85,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from jaxherd.constants import BREACH, TIMEOUT
-from jaxherd.splitting.ams import save_run
+from jaxherd.splitting.ams import load_runs, save_run
 from jaxherd.validate import ConfigError
 
 SIGMA0 = 0.6
@@ -482,11 +481,7 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
     """
     repeats = list(repeats)
     checkpoints = [None] * len(repeats) if checkpoints is None else list(checkpoints)
-    runs = [None] * len(repeats)
-    for i, checkpoint in enumerate(checkpoints):
-        if checkpoint is not None and checkpoint.exists():
-            with open(checkpoint, "rb") as f:
-                runs[i] = pickle.load(f)
+    runs = load_runs(checkpoints)
     fresh = [i for i, run in enumerate(runs) if run is None]
     if fresh:
         n = settings.particles
