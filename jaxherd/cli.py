@@ -297,8 +297,8 @@ def cmd_rare(args) -> int:
     report = rare(scenario, args.event, config=config, particles=args.particles, quantile=args.quantile,
                   repeats=args.repeats, max_levels=args.max_levels, floor=args.floor,
                   stop_below=args.stop_below, mc_episodes=args.mc_episodes, seed=args.seed, cell=args.cell,
-                  lanes=args.lanes, score=args.score, method=args.method, accept=args.accept, out=args.out,
-                  progress=None if args.quiet else stderr_progress)
+                  lanes=args.lanes, score=args.score, method=args.method, accept=args.accept,
+                  moves=args.moves, out=args.out, progress=None if args.quiet else stderr_progress)
     if args.json:
         print(json.dumps(dict(summary=report.summary, strata=report.strata)))
     else:
@@ -316,6 +316,9 @@ def _add_rare_parser(sub) -> None:
                    "seeds the next)")
     p.add_argument("--accept", type=float, default=0.4,
                    help="with --method subset: the acceptance rate its moves adapt toward (default 0.4)")
+    p.add_argument("--moves", default="global",
+                   help="with --method subset: global (default: pCN on all of z) or local (in time: pCN "
+                   "on the draws first read at or after a cut period drawn per move)")
     p.add_argument("--score", default="distance",
                    help="breach score: distance (default, the inward distance) or judgment (min J above 0 "
                    "plus the distance)")

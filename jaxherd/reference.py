@@ -134,7 +134,8 @@ def state_from_jax(state) -> dict:
       estimator's ``x_hat`` and ``v_hat`` None without it), and ``"mism"`` None or a
       dict of the model mismatch's ``buffer`` (a pair: attacker ``[L, 2]``, defenders
       ``[L, N, 2]``, newest first; or None) and ``v_D`` (the velocity flown; or None), and
-      ``"latent"`` None or ``State.latent`` (the oracle steps without it: its state holds None).
+      ``"latent"``, ``"latent_at"`` None or ``State.latent``, ``State.latent_at`` (the oracle steps
+      without them: its state holds None).
     """
     out = {}
     for name, value in state._asdict().items():
@@ -147,7 +148,7 @@ def state_from_jax(state) -> dict:
                 buffer=None if value.buffer is None else (_convert_leaf("x_A", value.buffer.x_A),
                                                           _convert_leaf("x_D", value.buffer.x_D)),
                 v_D=_optional("v_D", value.v_D))
-        elif name == "latent":  # subset simulation's draws (Config.latent_draws; the oracle has none)
+        elif name in ("latent", "latent_at"):  # subset simulation's (Config.latent_draws; the oracle: None)
             out[name] = _optional(name, value)
         else:
             out[name] = _convert_leaf(name, value)
@@ -889,6 +890,7 @@ def paper_initial_state(config, params, draws: dict) -> dict:
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=np.int32(0),
         event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
         contact_speed_A=zero, contact_speed_D=zero, mism=mismatch_init(config, x_A, x_D), latent=None,
+        latent_at=None,
     )
 
 
@@ -1093,6 +1095,7 @@ def _step(k0, k1, state: dict, config, p: _P, u_A=None, u_A_filter=None, noise=N
         speeds_A, speeds_D = contact_speeds((x_A, x_D), (x_A1, x_D1), u_A, u_D, p.agent_radius)
     return dict(
         step=_scalar(int(state["step"]) + 1, np.int32), x_A=x_A1, x_D=x_D1, ctrl=ctrl, mism=mism, latent=None,
+        latent_at=None,
         stage=_scalar(ESCORT if escorting else CAPTURE, np.int32),
         pc_events=_scalar(int(state["pc_events"]) + report["event"], np.int32),
         slot=np.array(slot, np.int32),

@@ -114,7 +114,7 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=jnp.zeros((), jnp.int32),
         event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
         contact_speed_A=zero, contact_speed_D=zero, mism=mismatch.initial(config, x_A, x_D),
-        latent=_hash_latent(key, config),
+        latent=_hash_latent(key, config), latent_at=_no_draws(config),
     )
     controller = controllers.get(config.controller)
     ctrl = controller.init(controllers.controller_key(key, controller), observe(state, config),
@@ -129,6 +129,23 @@ def _hash_latent(key, config: Config):
         return None
     k0, k1 = _key_words(key)
     return numerics.hash_uniform(k0, k1, jnp.arange(config.latent_draws, dtype=jnp.uint32))
+
+
+def _no_draws(config: Config):
+    """``State.latent_at`` at reset: ``-1`` for each latent segment (none drawn yet), None where
+    ``config.latent_draws`` is 0."""
+    if not config.latent_draws:
+        return None
+    return jnp.full(-(-config.latent_draws // 3), -1, jnp.int32)
+
+
+def _record_draw(latent_at, count, new_count, step):
+    """``State.latent_at`` with segment ``count`` recorded as drawn at period ``step`` where the
+    period drew it (``new_count > count``); None stays None."""
+    if latent_at is None:
+        return None
+    drawn = (jnp.arange(latent_at.shape[0], dtype=jnp.uint32) == count) & (new_count > count)
+    return jnp.where(drawn, step, latent_at)
 
 
 def controller_params(controller, params: Params, dtype) -> Params:
@@ -429,6 +446,7 @@ def step_frame(key, state: State, config: Config, params: Params, u_A=None, esco
         contact_speed_A=jnp.where(outcome == CONTACT, judged.contact_speeds[0], state.contact_speed_A),
         contact_speed_D=jnp.where(outcome == CONTACT, judged.contact_speeds[1], state.contact_speed_D),
         mism=mism, latent=state.latent,
+        latent_at=_record_draw(state.latent_at, state.att_count, att_count, state.step),
     )
     # A finished episode is frozen: every leaf keeps its final value.
     new = jax.tree.map(lambda a, b: jnp.where(state.alive, a, b), new, state)

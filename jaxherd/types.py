@@ -365,6 +365,7 @@ class State(NamedTuple):
     contact_speed_D: jax.Array  # ... and that defender's velocity component toward the other [m/s]
     mism: object = None  # jaxherd.mismatch.Mismatch where Config switches a mismatch on, else None
     latent: object = None  # [Config.latent_draws] float32 uniforms of the segment draws where > 0, else None
+    latent_at: object = None  # [ceil(latent_draws / 3)] int32: the period segment k was drawn (-1: not yet)
 
 
 class Summary(NamedTuple):

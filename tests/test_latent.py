@@ -91,6 +91,33 @@ def test_evaluate_is_pure_and_marks_the_event(system, samples):
 
 
 @pytest.mark.slow
+def test_first_use_and_the_shared_prefix(system, samples):
+    """first_use: a segment's three draws at the period that drew it (State.latent_at), inf where none
+    did, the reset's 0. Two samples that differ only in draws first read at or after a cut tau have
+    the same path before tau, the same first_use below it and both >= tau on the rest (what makes
+    subset simulation's local moves reversible)."""
+    keys, z, ext = samples
+    ev = system.evaluate(keys, z)
+    drawn = np.asarray(ext.final.latent_at)  # [lanes, 10]
+    assert drawn.shape == (LANES, 10)
+    np.testing.assert_array_equal(np.sum(drawn >= 0, axis=1), np.minimum(ext.final.att_count, 10))
+    np.testing.assert_array_equal(ev.first_use[:, 30:], 0.0)
+    np.testing.assert_array_equal(ev.first_use[:, :30:3], np.where(drawn >= 0, drawn, np.inf))
+    assert np.all(ev.first_use[:, 1:30] >= ev.first_use[:, :29])  # segments are drawn in order
+    tau = np.where(drawn[:, 1] >= 0, drawn[:, 1], drawn[:, 0])  # cut at the second segment, or the first
+    assert np.all(tau > 0)
+    late = ev.first_use >= tau[:, None]
+    other = np.where(late, np.random.default_rng(1).standard_normal(z.shape), z)
+    moved = system.run(keys, other)
+    before = np.arange(CONFIG.horizon)[None] < tau[:, None]
+    np.testing.assert_array_equal(np.where(before, moved.path, 0.0), np.where(before, ext.path, 0.0))
+    again = system.evaluate(keys, other).first_use
+    np.testing.assert_array_equal(again[~late], ev.first_use[~late])
+    assert np.all(again[late] >= np.broadcast_to(tau[:, None], late.shape)[late])
+    assert np.any(moved.path != ext.path)
+
+
+@pytest.mark.slow
 def test_latent_state_sets_draws_and_traits(system, samples):
     keys, z, ext = samples
     np.testing.assert_allclose(ext.final.latent, np.asarray(ndtr(z[:, :30])), rtol=1e-6)

@@ -27,7 +27,7 @@ def test_exact_tail():
     (dict(quantile=1.0), "quantile"), (dict(particles=15, quantile=0.1), "integer >= 1"),
     (dict(particles=5, quantile=0.1), "integer >= 1"), (dict(repeats=0), "repeats"),
     (dict(max_levels=0), "max_levels"), (dict(accept=1.0), "accept"), (dict(stop_below=1.0), "stop_below"),
-    (dict(max_levels=3, floor=1e-7), "cannot reach"),
+    (dict(max_levels=3, floor=1e-7), "cannot reach"), (dict(moves="gibbs"), "moves"),
 ])
 def test_settings_refused(kwargs, word):
     with pytest.raises(ConfigError, match=word) as err:
@@ -95,6 +95,73 @@ def test_gaussian_tail_within_its_interval(tail_run):
         f = fails[0]  # replayable: its z gives its score
         assert subset.GaussianTail(A, T).evaluate(np.array([f["key"]], np.uint32),
                                                   np.array([f["z"]])).score[0] == f["score"]
+
+
+class _Timed(subset.GaussianTail):
+    """The tail of ``a = (0, A)`` with a synthetic first_use: z[i] first read at period i, but the
+    last coordinate (a 0 there) only where z[0] > 0 (never where not: inf). It has the prefix property
+    (z[0], read first, decides it), and a move cut after period 2 of a sample with z[0] <= 0 changes
+    nothing it reads."""
+
+    def __init__(self):
+        super().__init__((0.0, *A[:2], 0.0), T)
+
+    def evaluate(self, keys, z):
+        first_use = np.tile(np.arange(self.dim, dtype=np.float64), (len(z), 1))
+        first_use[np.asarray(z)[:, 0] <= 0, -1] = np.inf
+        return super().evaluate(keys, z)._replace(first_use=first_use)
+
+
+def test_local_moves_keep_what_is_read_before_the_cut():
+    """A local move changes every coordinate first read at or after its cut tau and none before
+    (so the episode up to tau is the same, and the set it changes is the same seen from the
+    proposal: reversible); one that changes no coordinate read is accepted without simulating, its
+    env-steps counted as saved. Without first_use the moves are global."""
+    timed = _Timed()
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, moves="local", seed=2)
+    ids = np.arange(100)
+    keys, z = timed.keys(ids), np.random.default_rng(0).standard_normal((100, timed.dim))
+    run = subset._start(settings, ids, keys, z, timed.evaluate(keys, z))
+    level = subset._plan(settings, 0, run)
+    assert level.local and level.span == timed.dim
+    for m in range(level.moves):
+        on = level.active(m)
+        before, first_use = level.z[-1][on], level.first_use[-1][on]
+        k, proposed = level.proposal(m)
+        full, simulate = level._pending
+        cut = first_use >= level.tau[m, on][:, None]
+        np.testing.assert_array_equal(full[~cut], before[~cut])
+        assert np.all(full[cut] != before[cut])
+        np.testing.assert_array_equal(simulate, np.any(cut & np.isfinite(first_use), axis=1))
+        np.testing.assert_array_equal(proposed, full[simulate])
+        level.take(m, timed.evaluate(k, proposed))
+    assert level.free > 0 and level.saved_env_steps == level.free  # one env-step a sample on the toy
+    assert level.proposed + level.free == settings.particles - settings.seeds
+    assert not subset._plan(subset.SubsetSettings(particles=100, quantile=0.1, moves="local"), 0,
+                            subset._start(settings, ids, keys, z, subset.GaussianTail(A, T).evaluate(keys, z))
+                            ).local
+
+
+@pytest.fixture(scope="module")
+def timed_run():
+    settings = subset.SubsetSettings(particles=1000, quantile=0.1, repeats=10, moves="local", seed=3)
+    return settings, subset.estimate(_Timed(), settings)
+
+
+def test_local_moves_within_the_interval(timed_run):
+    """Local moves on the timed tail: the estimate covers the exact 1e-6 in both intervals, the
+    chains keep moving, the moves that change nothing read are free (and not in the env-steps)."""
+    settings, (combined, reps) = timed_run
+    p = subset.exact_tail(A, T)
+    assert combined["p_low"] <= p <= combined["p_high"]
+    assert combined["asym_low"] <= p <= combined["asym_high"]
+    assert combined["stops"] == ["event"] and 0.1 < combined["accept_min"]
+    n, ns = settings.particles, settings.seeds
+    for r in reps:
+        assert r["moves"] == "local" and all(0 < f < 0.5 for f in r["free"])
+        free = round(sum(r["free"]) * (n - ns))
+        assert r["env_steps"] == n + r["levels"] * (n - ns) - free and r["saved_env_steps"] == free
+        assert all(d >= ns for d in r["distinct"])
 
 
 def test_coverage(tail):
@@ -281,7 +348,8 @@ def test_asym_high_none_where_a_repeat_has_no_bound():
 
     settings = subset.SubsetSettings(particles=100, repeats=2)
     reps = [dict(p_hat=p, rel_var=v, levels=1, env_steps=1, resim_env_steps=1, stop="event", accept=[0.3],
-                 rho=[0.9], reach_upper95=1.0) for p, v in ((2e-3, 0.1), (0.0, math.inf))]
+                 rho=[0.9], reach_upper95=1.0, free=[0.0], distinct=[100], roots=[100, 10], saved_env_steps=0)
+            for p, v in ((2e-3, 0.1), (0.0, math.inf))]
     combined = subset.combine(reps, settings)
     assert combined["asym_low"] == 0.0 and combined["asym_high"] is None
     assert "Infinity" not in json.dumps(combined)
@@ -297,7 +365,8 @@ def test_certain_event_stops_at_once():
 @pytest.mark.parametrize("argv, word", [
     (["--method", "mcmc"], "method"), (["--method", "subset", "--particles", "15"], "integer >= 1"),
     (["--method", "subset", "--quantile", "1.5"], "quantile"), (["--accept", "0.3"], "only with method"),
-    (["--method", "subset", "--accept", "0"], "accept"),
+    (["--method", "subset", "--accept", "0"], "accept"), (["--moves", "local"], "only with method"),
+    (["--method", "subset", "--moves", "later"], "moves"),
     (["--method", "subset", "--max-levels", "3", "--floor", "1e-7"], "cannot reach"),
 ])
 def test_cli_refuses(argv, word, tmp_path, capsys):
@@ -321,6 +390,9 @@ def test_rare_settings_method():
                                                "floor", "stop_below", "mc_episodes", "score"}
     with pytest.raises(ConfigError, match="quantile: particles"):
         RareSettings.from_table({"method": "subset", "particles": 15})
+    local = RareSettings.from_table({"method": "subset", "particles": 1000, "moves": "local"})
+    assert local.estimator().moves == "local" and local.canonical()["moves"] == "local"
+    assert "moves" not in sub.canonical()  # global: the hash from before local moves
 
 
 @pytest.mark.slow  # compiles the latent episodes (test_latent.py's config and lanes: shared in a worker)

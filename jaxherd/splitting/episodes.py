@@ -368,7 +368,10 @@ class LatentEpisodes:
     R_e, speed fraction and the two headings (:data:`RESET_DRAWS`). Whatever
     else the key drives (the world's layout, the area radii, sensing noise, the
     segment draws past ``draws``) is fixed along a chain. The score of a sample
-    is the running minimum of :func:`period_score` over the whole episode.
+    is the running minimum of :func:`period_score` over the whole episode, and
+    its ``first_use`` the period each coordinate of z is first read at (a
+    segment's three: the period that drew it, ``State.latent_at``, inf where none
+    did; the reset's: 0), which subset simulation's local moves cut at.
 
     Raises:
       ConfigError: an unknown event or score, or a stratum z moves nothing in (one line).
@@ -414,9 +417,13 @@ class LatentEpisodes:
         from jaxherd.splitting.subset import Evaluation
 
         ext = self.run(keys, z)
+        drawn = np.asarray(ext.final.latent_at)
+        parts = [np.repeat(np.where(drawn >= 0, drawn, np.inf), 3, axis=1)[:, :self.draws],
+                 np.zeros((len(drawn), len(RESET_DRAWS)))]
         return Evaluation(score=np.min(ext.path, axis=1).astype(np.float64),
                           env_steps=ext.steps.astype(np.int64),
-                          outcome=np.asarray(ext.final.outcome, np.int32))
+                          outcome=np.asarray(ext.final.outcome, np.int32),
+                          first_use=np.concatenate(parts, axis=1))
 
 
 def latent_state(state: State, z, config: Config, params: Params) -> State:

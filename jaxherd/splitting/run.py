@@ -54,6 +54,8 @@ def _identity(scenario: str, overrides, config: Config, event, score, settings, 
         run["score"] = score
     if isinstance(settings, subset.SubsetSettings):  # so do the splitting runs before subset simulation
         run["method"] = "subset"
+        if settings.moves == "global":  # and those before local moves
+            del run["settings"]["moves"]
     # The runs before a last segment ending otherwise scored +inf are not resumed under it.
     run["last_segment"] = "inf"
     return run
@@ -73,7 +75,8 @@ def _claim(out: Path, run: dict) -> None:
 
 def _split_row(combined: dict, settings) -> dict:
     keys = ("p_hat", "p_low", "p_high", "asym_low", "asym_high", "env_steps", "resim_env_steps", "levels",
-            "below", "stops", "repeats", "p_hats", "accept_min", "accept", "rho")
+            "below", "stops", "repeats", "p_hats", "accept_min", "accept", "rho", "free", "distinct", "roots",
+            "saved_env_steps")
     row = {k: combined[k] for k in keys if k in combined}
     if combined["below"]:
         row["p_high"] = max(row["p_high"], settings.stop_below)
@@ -89,13 +92,14 @@ class RareSettings:
     over the episodes' latent vector, :class:`jaxherd.splitting.subset.SubsetSettings`:
     ``particles`` is then the samples per level N, ``quantile`` the share p0 of a
     level that seeds the next, ``accept`` the acceptance rate its proposal is
-    adapted toward).
+    adapted toward, ``moves`` its moves: ``"global"`` or ``"local"`` in time,
+    :data:`jaxherd.splitting.subset.MOVES`).
 
     Raises:
       ConfigError: an unknown event, score or method, particles < 2, a quantile
         outside (0, 1), repeats < 1, a budget that cannot reach the event, subset's
-        N p0 not an integer >= 1, accept outside (0, 1) or given for ams (one line,
-        naming the key).
+        N p0 not an integer >= 1, accept outside (0, 1), accept or moves given for ams,
+        unknown moves (one line, naming the key).
     """
 
     event: str = "breach"
@@ -109,6 +113,7 @@ class RareSettings:
     score: str = "distance"
     method: str = "ams"
     accept: float = 0.4
+    moves: str = "global"
 
     def __post_init__(self):
         if self.event not in episodes.EVENTS:
@@ -123,6 +128,9 @@ class RareSettings:
         if self.method == "ams" and self.accept != RareSettings.accept:
             raise ConfigError(f"accept: only with method = 'subset' (the target acceptance of its moves), "
                               f"got {self.accept!r} with ams")
+        if self.method == "ams" and self.moves != RareSettings.moves:
+            raise ConfigError(f"moves: only with method = 'subset' (its MCMC moves), "
+                              f"got {self.moves!r} with ams")
         self.estimator()
 
     def estimator(self, seed: int = 0):
@@ -134,7 +142,7 @@ class RareSettings:
         :class:`jaxherd.splitting.subset.SubsetSettings`)."""
         return subset.SubsetSettings(particles=self.particles, quantile=self.quantile, repeats=self.repeats,
                                      max_levels=self.max_levels, floor=self.floor, stop_below=self.stop_below,
-                                     accept=self.accept, seed=seed)
+                                     accept=self.accept, moves=self.moves, seed=seed)
 
     def ams(self, seed: int = 0) -> ams.AMSSettings:
         """The splitting settings of each repeat (checked: :class:`jaxherd.splitting.ams.AMSSettings`)."""
@@ -159,10 +167,13 @@ class RareSettings:
 
     def canonical(self) -> dict:
         """Everything that decides the results (the spec hash's part; without ``method`` and
-        ``accept`` for ams, so the specs from before subset simulation keep their hashes)."""
+        ``accept`` for ams, so the specs from before subset simulation keep their hashes, and
+        without ``moves`` where global, so do those from before local moves)."""
         out = dataclasses.asdict(self)
         if self.method == "ams":
             del out["method"], out["accept"]
+        if self.moves == "global":
+            del out["moves"]
         return out
 
 
@@ -305,7 +316,7 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
               quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
               stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
               lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-              out=None, overrides=None) -> RareCell:
+              moves: str = "global", out=None, overrides=None) -> RareCell:
     """The :class:`RareCell` of a cell given by its scenario name, config and params.
 
     Raises:
@@ -316,7 +327,7 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
     settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
                             max_levels=max_levels, floor=floor, stop_below=stop_below,
                             mc_episodes=mc_episodes, score=score, method=method,
-                            accept=accept).estimator(seed)
+                            accept=accept, moves=moves).estimator(seed)
     episodes.check_event(event, config)
     (episodes.latent_strata if method == "subset" else episodes.strata)(params, config)
     lanes = batch.resolve_lanes(lanes)
@@ -329,7 +340,8 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
          quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
          stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
          lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-         out=None, progress: Callable[[str], None] | None = None, **overrides) -> RareReport:
+         moves: str = "global", out=None, progress: Callable[[str], None] | None = None,
+         **overrides) -> RareReport:
     """The probability that an episode of a cell ends by ``event``, by splitting or subset simulation.
 
     The cell is stratified by its drawn strategy (weights known): ``paper``,
@@ -346,7 +358,8 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     simulation (:mod:`jaxherd.splitting.subset`) over their episodes as functions
     of ``(key, z)`` (:class:`jaxherd.splitting.episodes.LatentEpisodes`):
     ``repeats`` repeats of ``particles`` samples a level, ``quantile`` the share
-    p0 of a level that seeds the next, ``accept`` the target acceptance rate.
+    p0 of a level that seeds the next, ``accept`` the target acceptance rate,
+    ``moves`` ``"global"`` or ``"local"`` (in time: :mod:`jaxherd.splitting.subset`).
 
     Args:
       scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`.
@@ -356,7 +369,7 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
         containment set it declares).
       particles, quantile, repeats, max_levels, floor, stop_below, seed:
         :class:`jaxherd.splitting.ams.AMSSettings` (method ams) or
-        :class:`jaxherd.splitting.subset.SubsetSettings` (method subset, with ``accept``).
+        :class:`jaxherd.splitting.subset.SubsetSettings` (method subset, with ``accept`` and ``moves``).
       method: ``"ams"`` (default) or ``"subset"``.
       mc_episodes: episodes of each plain Monte-Carlo stratum.
       seed, cell: root particle ``i`` is episode ``(seed, cell, i)``
@@ -381,7 +394,7 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     job = rare_cell(resolved.name, config, resolved.params(), event, particles=particles, quantile=quantile,
                     repeats=repeats, max_levels=max_levels, floor=floor, stop_below=stop_below,
                     mc_episodes=mc_episodes, seed=seed, cell=cell, lanes=lanes, score=score, method=method,
-                    accept=accept, out=out, overrides=resolved.overrides)
+                    accept=accept, moves=moves, out=out, overrides=resolved.overrides)
     job.claim()
     return job.report(job.run_units(job.units(), progress))
 

@@ -101,17 +101,28 @@ MIN_ROOTS = 5
 """The fewest distinct root samples a level's samples may come from (``Ns`` where that is
 fewer) before its repeat stops as ``stuck``."""
 
+MOVES = ("global", "local")
+"""The moves of a chain: pCN on all of z, or on the coordinates first read at or after a cut
+period (:class:`Evaluation` ``first_use``)."""
+
 FAILURES_KEPT = 20
 """The failing samples a repeat's result keeps (the lowest scores, each once): a sample
 carries its whole ``z``."""
 
 
 class Evaluation(NamedTuple):
-    """What :meth:`LatentSystem.evaluate` returns for ``n`` samples."""
+    """What :meth:`LatentSystem.evaluate` returns for ``n`` samples.
+
+    ``first_use`` (optional: None gives global moves) is what local moves cut at; it must have
+    the prefix property: coordinates first read at a period ``< tau`` decide the episode up to
+    ``tau`` (every coordinate read before ``tau`` is one of them), so two samples equal there
+    have the same ``first_use`` below ``tau`` and both ``>= tau`` on the rest.
+    """
 
     score: np.ndarray  # float64 [n]: the episode's final score; <= 0 exactly when the event happened
     env_steps: np.ndarray  # int64 [n]: periods simulated for that sample
     outcome: np.ndarray  # int32 [n]: the episode's outcome code (jaxherd.types), for the report
+    first_use: np.ndarray | None = None  # float64 [n, dim]: the period z[j] is first read at (inf: never)
 
 
 class LatentSystem(Protocol):
@@ -147,6 +158,8 @@ class SubsetSettings:
       stop_below: stop a repeat once the 95 % upper bound of the probability of
         reaching its current level is below this (0: never).
       accept: the acceptance rate the proposal's spread is adapted toward, in (0, 1).
+      moves: ``"global"`` (pCN on all of z) or ``"local"`` (pCN on the coordinates first read
+        at or after a cut period drawn per move; global where the system gives no ``first_use``).
       seed: root of every draw (level 0's ``z``, the moves, the ties).
     """
 
@@ -157,6 +170,7 @@ class SubsetSettings:
     floor: float = 1e-9
     stop_below: float = 0.0
     accept: float = 0.4
+    moves: str = "global"
     seed: int = 0
 
     def __post_init__(self):
@@ -179,6 +193,8 @@ class SubsetSettings:
             raise ConfigError(f"stop_below: must be in [0, 1), got {self.stop_below!r}")
         if not 0.0 < self.accept < 1.0:
             raise ConfigError(f"accept: must be in (0, 1), got {self.accept!r}")
+        if self.moves not in MOVES:
+            raise ConfigError(f"moves: must be one of {', '.join(MOVES)}, got {self.moves!r}")
         reach = self.quantile ** self.max_levels
         if reach > self.floor:
             raise ConfigError(f"max_levels: {self.max_levels} levels of p0 = {self.quantile:g} reach at most "
@@ -272,6 +288,12 @@ class _Run:
     roots: list  # level 0's distinct root samples (N), then each level's
     level_env_steps: list  # level 0's, then each level's
     env_steps: int
+    steps: np.ndarray  # [N] each sample's env-steps (what re-simulating it costs)
+    first_use: np.ndarray | None  # [N, dim] (Evaluation.first_use) or None
+    free: list  # each level's share of moves accepted without simulating (they changed no read coordinate)
+    moved: list  # each level's share of moves accepted with a new score
+    distinct: list  # level 0's distinct episodes (N), then each level's (:func:`_distinct`)
+    saved_env_steps: int  # what the moves accepted without simulating would have cost
     stop: str = ""
 
 
@@ -301,8 +323,16 @@ class _Level:
         self._active = [np.flatnonzero(self.lengths - 1 > m) for m in range(len(self.xi))]
         self.root, self.keys = run.root[seeds], run.keys[seeds]
         z, score, outcome = run.z[seeds], run.score[seeds], run.outcome[seeds]
-        self.z, self.score, self.outcome = [z], [score], [outcome]
+        self.z, self.score, self.outcome, self.steps = [z], [score], [outcome], [run.steps[seeds]]
+        self.first_use = [None if run.first_use is None else run.first_use[seeds]]
+        self.local = settings.moves == "local" and run.first_use is not None
+        if self.local:  # the cut's law: uniform on the periods up to the seeds' last read
+            read = self.first_use[0][np.isfinite(self.first_use[0])]
+            self.span = int(read.max()) + 1 if read.size else 1
+            self.tau = rng.integers(0, self.span, (len(self.xi), settings.seeds))
         self.accepted = self.proposed = self.env_steps = 0
+        self.free = self.moved = self.saved_env_steps = 0
+        self._pending = None
 
     @property
     def moves(self) -> int:
@@ -313,22 +343,53 @@ class _Level:
         return self._active[m]
 
     def proposal(self, m: int) -> tuple[np.ndarray, np.ndarray]:
-        """Move ``m``'s ``(keys, z')`` of the chains still moving."""
+        """Move ``m``'s ``(keys, z')`` of the chains still moving that need simulating (local
+        moves: those that change a coordinate their episode reads; the others are taken as they are)."""
         on = self.active(m)
-        return self.keys[on], self.rho * self.z[-1][on] + self.sigma * self.xi[m, on]
+        z = self.z[-1][on]
+        prop = self.rho * z + self.sigma * self.xi[m, on]
+        simulate = np.ones(len(on), bool)
+        if self.local:
+            first_use = self.first_use[-1][on]
+            cut = first_use >= self.tau[m, on][:, None]
+            prop = np.where(cut, prop, z)
+            simulate = np.any(cut & np.isfinite(first_use), axis=1)
+        self._pending = (prop, simulate)
+        return self.keys[on][simulate], prop[simulate]
 
-    def take(self, m: int, z: np.ndarray, ev: Evaluation) -> None:
-        """Accept or reject move ``m``'s proposals ``z`` with their evaluation ``ev``."""
+    def take(self, m: int, ev: Evaluation) -> None:
+        """Accept or reject move ``m``'s proposals with the evaluation ``ev`` of those simulated
+        (a proposal not simulated has its sample's episode, so its score: accepted)."""
         on = self.active(m)
-        ok = np.asarray(ev.score) <= self.threshold
-        nz, ns, no = self.z[-1].copy(), self.score[-1].copy(), self.outcome[-1].copy()
-        nz[on[ok]], ns[on[ok]], no[on[ok]] = z[ok], np.asarray(ev.score)[ok], np.asarray(ev.outcome)[ok]
+        prop, simulate = self._pending
+        score, outcome, steps = (a[on].copy() for a in (self.score[-1], self.outcome[-1], self.steps[-1]))
+        first_use = None if self.first_use[-1] is None else self.first_use[-1][on].copy()
+        old = score.copy()
+        self.saved_env_steps += int(np.sum(steps[~simulate]))
+        score[simulate], outcome[simulate] = np.asarray(ev.score), np.asarray(ev.outcome)
+        steps[simulate] = np.asarray(ev.env_steps)
+        if first_use is not None and ev.first_use is not None:
+            first_use[simulate] = np.asarray(ev.first_use)
+        ok = score <= self.threshold
+        taken = on[ok]
+        nz, ns, no, nt = (a.copy() for a in (self.z[-1], self.score[-1], self.outcome[-1], self.steps[-1]))
+        nz[taken], ns[taken], no[taken], nt[taken] = prop[ok], score[ok], outcome[ok], steps[ok]
         self.z.append(nz)
         self.score.append(ns)
         self.outcome.append(no)
-        self.accepted += int(ok.sum())
-        self.proposed += len(on)
+        self.steps.append(nt)
+        if first_use is not None:
+            nf = self.first_use[-1].copy()
+            nf[taken] = first_use[ok]
+            self.first_use.append(nf)
+        else:
+            self.first_use.append(None)
+        self.accepted += int(np.sum(ok & simulate))
+        self.proposed += int(simulate.sum())
+        self.free += int(np.sum(~simulate))
+        self.moved += int(np.sum(ok & (score != old)))
         self.env_steps += int(np.sum(ev.env_steps))
+        self._pending = None
 
     def samples(self):
         """The level's samples, chain after chain (each from its seed on)."""
@@ -337,7 +398,9 @@ class _Level:
         def flat(rows):
             return np.swapaxes(np.stack(rows), 0, 1)[mask]
         idx = np.broadcast_to(np.arange(len(self.lengths))[:, None], mask.shape)[mask]
-        return self.root[idx], self.keys[idx], flat(self.z), flat(self.score), flat(self.outcome)
+        first_use = None if self.first_use[0] is None else flat(self.first_use)
+        return (self.root[idx], self.keys[idx], flat(self.z), flat(self.score), flat(self.outcome),
+                flat(self.steps), first_use)
 
 
 def _plan(settings: SubsetSettings, repeat: int, run: _Run) -> _Level | None:
@@ -363,33 +426,42 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run) -> _Level | None:
 
 def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     """Level ``level``'s samples become the repeat's; ``run.stop`` is set where it stops there."""
-    run.root, run.keys, run.z, run.score, run.outcome = level.samples()
+    run.root, run.keys, run.z, run.score, run.outcome, run.steps, run.first_use = level.samples()
     run.lengths = level.lengths
-    acc = level.accepted / max(level.proposed, 1)
+    acc = level.accepted / max(level.proposed, 1)  # of the moves simulated
     run.rho.append(level.rho)
     run.accept.append(acc)
+    moves = level.proposed + level.free
+    run.free.append(level.free / max(moves, 1))
+    run.moved.append(level.moved / max(moves, 1))
+    run.saved_env_steps += level.saved_env_steps
     run.sigma = float(np.clip(level.sigma * math.exp(GAIN * (acc - settings.accept)), SIGMA_MIN, 1.0))
     run.level_env_steps.append(level.env_steps)
     run.env_steps += level.env_steps
     run.level += 1
     run.roots.append(len(np.unique(run.root)))
-    if acc == 0 or _distinct(run) < settings.seeds or run.roots[-1] < settings.min_roots:
+    run.distinct.append(_distinct(run))
+    if acc == 0 or run.distinct[-1] < settings.seeds or run.roots[-1] < settings.min_roots:
         run.stop = "stuck"  # copies of a few seeds or keys: the level's shares and their delta mean nothing
 
 
 def _distinct(run: _Run) -> int:
-    """The distinct samples of the repeat's level (a rejected move repeats its sample)."""
-    return len({(int(r), z.tobytes()) for r, z in zip(run.root, run.z, strict=True)})
+    """The distinct episodes of the repeat's level: samples of distinct roots or ``z`` where read
+    (a rejected move repeats its sample; a local move may change only coordinates never read)."""
+    z = run.z if run.first_use is None else np.where(np.isfinite(run.first_use), run.z, 0.0)
+    return len({(int(r), x.tobytes()) for r, x in zip(run.root, z, strict=True)})
 
 
 def _evaluate_together(system: LatentSystem, parts: list) -> list[Evaluation]:
-    """:meth:`LatentSystem.evaluate` of several ``(keys, z)`` parts in one call, split back."""
-    keys = np.concatenate([k for k, _ in parts])
-    z = np.concatenate([x for _, x in parts])
-    ev = system.evaluate(keys, z)
+    """:meth:`LatentSystem.evaluate` of several ``(keys, z)`` parts in one call (none where every
+    part is empty), split back."""
     bounds = np.cumsum([0] + [len(k) for k, _ in parts])
-    return [Evaluation(*(np.asarray(a)[lo:hi] for a in ev)) for lo, hi in zip(bounds[:-1], bounds[1:],
-                                                                              strict=True)]
+    if bounds[-1] == 0:
+        empty = Evaluation(np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int32))
+        return [empty] * len(parts)
+    ev = system.evaluate(np.concatenate([k for k, _ in parts]), np.concatenate([x for _, x in parts]))
+    return [Evaluation(*(None if a is None else np.asarray(a)[lo:hi] for a in ev))
+            for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
 
 
 class Sample(NamedTuple):
@@ -419,16 +491,21 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
                 reach_upper95=_upper95(run), cov=math.sqrt(delta2), rel_var=delta2,
                 env_steps=run.env_steps, resim_env_steps=run.env_steps, thresholds=run.thresholds,
                 shares=run.shares, delta2=run.delta2, rho=run.rho, accept=run.accept, roots=run.roots,
-                level_env_steps=run.level_env_steps, failures=failures)
+                level_env_steps=run.level_env_steps, failures=failures,
+                moves=settings.moves if run.first_use is not None else "global", free=run.free,
+                moved=run.moved, distinct=run.distinct, saved_env_steps=run.saved_env_steps)
 
 
 def _start(settings: SubsetSettings, ids, keys, z, ev: Evaluation) -> _Run:
     n = settings.particles
     steps = int(np.sum(ev.env_steps))
+    first_use = None if ev.first_use is None else np.asarray(ev.first_use, np.float64)
     return _Run(level=0, root=np.array(ids, np.int64), keys=np.array(keys, np.uint32), z=z,
                 score=np.asarray(ev.score, np.float64), outcome=np.asarray(ev.outcome, np.int32),
                 lengths=np.ones(n, np.int64), sigma=SIGMA0, thresholds=[], shares=[], delta2=[], rho=[],
-                accept=[], roots=[n], level_env_steps=[steps], env_steps=steps)
+                accept=[], roots=[n], level_env_steps=[steps], env_steps=steps,
+                steps=np.asarray(ev.env_steps, np.int64), first_use=first_use, free=[], moved=[],
+                distinct=[n], saved_env_steps=0)
 
 
 def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, checkpoint: Path | None = None,
@@ -500,17 +577,18 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
         for m in range(max(lv.moves for _, lv in levels)):
             moving = [(i, lv) for i, lv in levels if m < lv.moves and len(lv.active(m))]
             parts = [lv.proposal(m) for _, lv in moving]
-            for (_, lv), (_, z), ev in zip(moving, parts, _evaluate_together(system, parts), strict=True):
-                lv.take(m, z, ev)
+            for (_, lv), ev in zip(moving, _evaluate_together(system, parts), strict=True):
+                lv.take(m, ev)
         for i, lv in levels:
             run = runs[i]
             _apply(settings, run, lv)
             if not run.stop:
                 save_run(checkpoints[i], run)
             if progress is not None:
+                free = f" (+{run.free[-1]:.2f} free)" if run.free[-1] else ""
                 progress(f"repeat {repeats[i]} level {run.level}: b = {run.thresholds[-1]:.4g}, "
-                         f"share {run.shares[-1]:.3g}, rho {run.rho[-1]:.3f}, accepted {run.accept[-1]:.2f}, "
-                         f"P(reach) = {math.exp(_log_reach(run)):.3g}, env-steps {run.env_steps}")
+                         f"share {run.shares[-1]:.3g}, rho {run.rho[-1]:.3f}, accepted {run.accept[-1]:.2f}"
+                         f"{free}, P(reach) = {math.exp(_log_reach(run)):.3g}, env-steps {run.env_steps}")
     for run, checkpoint in zip(runs, checkpoints, strict=True):
         save_run(checkpoint, run)
     return [_result(run, settings) for run in runs]
@@ -531,7 +609,8 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     bound, written null in JSON). ``below``:
     every repeat stopped by :attr:`SubsetSettings.stop_below`. ``accept_min``:
     the least acceptance rate of any level (0: some level's chains never moved; None: no level);
-    ``accept``, ``rho``: each repeat's per level.
+    ``accept``, ``rho``, ``free``, ``distinct``, ``roots``: each repeat's per level (:func:`run_repeat`);
+    ``saved_env_steps``: the repeats' sum.
     """
     from scipy import stats
 
@@ -559,6 +638,9 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
                 below=all(r["stop"] == "below" for r in results), stalled_reach=stalled,
                 accept_min=min((a for r in results for a in r["accept"]), default=None),
                 accept=[r["accept"] for r in results], rho=[r["rho"] for r in results],
+                free=[r["free"] for r in results], distinct=[r["distinct"] for r in results],
+                roots=[r["roots"] for r in results],
+                saved_env_steps=int(sum(r["saved_env_steps"] for r in results)),
                 stops=sorted({r["stop"] for r in results}), p_hats=p.tolist())
 
 
