@@ -35,9 +35,39 @@ One repeat, with ``N`` samples a level and ``p0`` (``quantile``), ``Ns = N p0`` 
    :meth:`LatentSystem.evaluate` call per move.
 4. The spread ``sigma = sqrt(1 - rho^2)`` of level ``k + 1`` is level ``k``'s
    times ``exp(GAIN (a_k - accept))`` (GAIN = 1), ``a_k`` its acceptance
-   rate, at most 1 (0.6 at the first level): toward the target acceptance
-   ``accept`` (0.4), fixed within a level so each level's kernel is one
-   Metropolis kernel.
+   rate (of the moves simulated: below), at most 1 (0.6 at the first level):
+   toward the target acceptance ``accept`` (0.4), fixed within a level so
+   each level's kernel is one Metropolis kernel.
+
+**Local moves** (``moves = "local"``, where the system's :class:`Evaluation`
+gives ``first_use``, the period each coordinate of ``z`` is first read at):
+move ``m`` of a chain draws a cut period ``tau`` uniform on ``{0, ..., T - 1}``,
+``T`` one more than the latest period at which any of the level's seeds first
+reads a coordinate, and proposes the pCN move above on ``A = {j : first_use_j
+>= tau}`` only, every other coordinate kept. So the proposal's episode is the
+sample's up to ``tau``, and from ``tau`` on it is a fresh path (``sigma = 1``)
+or a perturbed one (``sigma < 1``), the way a branching in splitting redraws a
+future, where a global move redraws every heading of a chaotic path at once.
+*Why it is reversible* for the standard normal restricted to ``score <= b``:
+(i) the law of ``tau`` is fixed within the level (``T`` is a function of the
+level's seeds, the same for every sample of it), so the kernel is a mixture
+over ``tau`` of fixed kernels, reversible where each is; (ii) for one ``tau``,
+the proposal keeps every coordinate read before ``tau``, so by
+:class:`Evaluation`'s prefix property its episode reads the same coordinates
+before ``tau`` and none of ``A`` there: ``A`` seen from ``z'`` is ``A`` seen from
+``z``; (iii) with ``A`` the same both ways, the move is pCN on the
+coordinates ``A`` times the identity on the rest, reversible for ``N(0, I)``,
+and the acceptance ``score(z') <= b`` keeps it reversible for the conditional
+law (the symmetric-proposal Metropolis rule). A proposal whose ``A`` holds no
+coordinate its sample reads (``first_use`` finite) has the sample's episode,
+so its score: it is accepted without simulating (``free``; what simulating it
+would have cost is ``saved_env_steps``), and it still moves the coordinates
+never read, whose law stays the prior's. The acceptance rate that adapts
+``sigma`` and stops a repeat as stuck counts only the moves simulated. (A
+``tau`` law that favours the period ``t*`` of the sample's closest approach,
+where a cut can move the score, would need the Hastings ratio ``q(tau | z')
+/ q(tau | z)``, ``t*(z')`` from the proposal's episode, in the acceptance: not
+built.)
 
 **Its coefficient of variation** (Au & Beck, eqs. 19-25): each share ``c`` of
 a level has ``delta^2 = (1 - c) / (N c) (1 + gamma)``. Au & Beck's ``gamma =
@@ -56,8 +86,8 @@ estimate's ``delta^2`` is the sum over levels, which Au & Beck note understates
 it where levels are correlated). The interval a report leads with is the
 Student-t interval across independent repeats (:func:`combine`).
 
-**Stuck.** A level whose chains accepted no move, that holds fewer than ``Ns``
-distinct samples, or whose samples come from fewer than
+**Stuck.** A level whose chains accepted no move (simulated), that holds fewer than ``Ns``
+distinct samples (episodes: samples equal wherever ``z`` is read), or whose samples come from fewer than
 :attr:`SubsetSettings.min_roots` root samples (``min(Ns, MIN_ROOTS)``, 5) ends its repeat as
 ``stuck``: its shares and their ``delta`` would rest on copies of a few seeds,
 or on a few keys (a root-grouped variance of fewer than 5 groups is no estimate).
@@ -524,7 +554,11 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
 
     Returns:
       ``{p_hat, levels, stop, final_share, reach_upper95, cov, rel_var, env_steps,
-      resim_env_steps, thresholds, shares, delta2, rho, accept, roots, level_env_steps, failures}``:
+      resim_env_steps, thresholds, shares, delta2, rho, accept, roots, level_env_steps, failures,
+      moves, free, moved, distinct, saved_env_steps}``: ``moves`` those run (``"global"`` where the
+      system gives no ``first_use``), per level ``accept`` the acceptance rate of the moves simulated,
+      ``free`` the share of moves accepted without simulating, ``moved`` the share accepted with
+      a new score, ``distinct`` the distinct episodes (level 0's ``N`` first);
       ``cov`` the Au-Beck coefficient of variation (``rel_var`` its square; ``delta2`` each
       share's ``delta^2``), ``roots`` the distinct root samples of level 0 (``N``) and of each level,
       ``resim_env_steps`` equal to ``env_steps`` (every move re-simulates its whole
