@@ -1,6 +1,7 @@
 """Each level of subset-simulation runs (docs/rare.md): acceptance, threshold, share, and how many
 distinct root keys and samples the last level holds (chains stuck at their seeds show as an
-acceptance of 0 and few distinct samples).
+acceptance of 0 and few distinct samples); for runs with local moves also each level's share of
+free moves (accepted without simulating), distinct episodes and root keys.
 
     python analysis/rare_subset_levels.py runs/rare_wn_subset runs/rare_breach/rare/cell-*
 
@@ -33,7 +34,9 @@ def main():
         for name, r in runs:
             hit = r.score <= 0
             p = math.exp(sum(math.log(c) for c in r.shares)) * float(hit.mean())
-            distinct = len({(int(i), z.tobytes()) for i, z in zip(r.root, r.z, strict=True)})
+            first_use = getattr(r, "first_use", None)  # distinct episodes: z compared where read
+            z_read = r.z if first_use is None else np.where(np.isfinite(first_use), r.z, 0.0)
+            distinct = len({(int(i), z.tobytes()) for i, z in zip(r.root, z_read, strict=True)})
             print(f"  {name}: stop {r.stop or 'running'}, levels {r.level}, p_hat {p:.3g}, last level: "
                   f"{len(set(r.root.tolist()))} root keys, {distinct} distinct samples of {len(r.root)}, "
                   f"thresholds {' '.join(f'{t:.3g}' for t in r.thresholds)}, env-steps {r.env_steps:,}")
@@ -43,8 +46,14 @@ def main():
         for level in range(depth):
             acc = [r.accept[level] for _, r in runs if len(r.accept) > level]
             share = [r.shares[level] for _, r in runs if len(r.shares) > level]
-            print(f"  level {level + 1}: {len(acc)} repeats, acceptance min {min(acc):.2f} mean "
-                  f"{np.mean(acc):.2f} max {max(acc):.2f}, share mean {np.mean(share):.3f}")
+            line = (f"  level {level + 1}: {len(acc)} repeats, acceptance min {min(acc):.2f} mean "
+                    f"{np.mean(acc):.2f} max {max(acc):.2f}, share mean {np.mean(share):.3f}")
+            local = [r for _, r in runs if len(getattr(r, "free", [])) > level]
+            if local:
+                line += (f", free {' '.join(f'{r.free[level]:.2f}' for r in local)}, distinct episodes "
+                         f"{' '.join(str(r.distinct[level + 1]) for r in local)}, root keys "
+                         f"{' '.join(str(r.roots[level + 1]) for r in local)}")
+            print(line)
 
 
 if __name__ == "__main__":

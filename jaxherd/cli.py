@@ -317,8 +317,9 @@ def _add_rare_parser(sub) -> None:
     p.add_argument("--accept", type=float, default=0.4,
                    help="with --method subset: the acceptance rate its moves adapt toward (default 0.4)")
     p.add_argument("--moves", default="global",
-                   help="with --method subset: global (default: pCN on all of z) or local (in time: pCN "
-                   "on the draws first read at or after a cut period drawn per move)")
+                   help="with --method subset: global (default: pCN on all of z), local (in time: pCN "
+                   "on the draws first read at or after a cut period drawn per move) or local_own (the cut "
+                   "drawn up to the sample's own last draw)")
     p.add_argument("--score", default="distance",
                    help="breach score: distance (default, the inward distance) or judgment (min J above 0 "
                    "plus the distance)")

@@ -112,53 +112,56 @@ class _Timed(subset.GaussianTail):
         return super().evaluate(keys, z)._replace(first_use=first_use)
 
 
-def test_local_moves_keep_what_is_read_before_the_cut():
+@pytest.mark.parametrize("moves", ["local", "local_own"])
+def test_local_moves_keep_what_is_read_before_the_cut(moves):
     """A local move changes every coordinate first read at or after its cut tau and none before
     (so the episode up to tau is the same, and the set it changes is the same seen from the
     proposal: reversible); one that changes no coordinate read is accepted without simulating, its
-    env-steps counted as saved. Without first_use the moves are global."""
+    env-steps counted as saved (local: cuts up to the seeds' last read; local_own: up to the
+    sample's own, so none is free here). Without first_use the moves are global."""
     timed = _Timed()
-    settings = subset.SubsetSettings(particles=100, quantile=0.1, moves="local", seed=2)
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, moves=moves, seed=2)
     ids = np.arange(100)
     keys, z = timed.keys(ids), np.random.default_rng(0).standard_normal((100, timed.dim))
     run = subset._start(settings, ids, keys, z, timed.evaluate(keys, z))
     level = subset._plan(settings, 0, run)
-    assert level.local and level.span == timed.dim
+    assert level.law == moves
+    taus = []
     for m in range(level.moves):
         on = level.active(m)
         before, first_use = level.z[-1][on], level.first_use[-1][on]
         k, proposed = level.proposal(m)
-        full, simulate = level._pending
-        cut = first_use >= level.tau[m, on][:, None]
+        full, simulate, tau = level._pending
+        assert np.all(tau <= (timed.dim - 1 if moves == "local" else subset._last_read(first_use)))
+        cut = first_use >= tau[:, None]
         np.testing.assert_array_equal(full[~cut], before[~cut])
         assert np.all(full[cut] != before[cut])
         np.testing.assert_array_equal(simulate, np.any(cut & np.isfinite(first_use), axis=1))
         np.testing.assert_array_equal(proposed, full[simulate])
         level.take(m, timed.evaluate(k, proposed))
-    assert level.free > 0 and level.saved_env_steps == level.free  # one env-step a sample on the toy
+        taus.extend(tau)
+    assert set(taus) == set(range(timed.dim))
+    assert level.saved_env_steps == level.free  # one env-step a sample on the toy
+    assert (level.free > 0) == (moves == "local")
     assert level.proposed + level.free == settings.particles - settings.seeds
-    assert not subset._plan(subset.SubsetSettings(particles=100, quantile=0.1, moves="local"), 0,
-                            subset._start(settings, ids, keys, z, subset.GaussianTail(A, T).evaluate(keys, z))
-                            ).local
+    assert subset._plan(subset.SubsetSettings(particles=100, quantile=0.1, moves="local"), 0,
+                        subset._start(settings, ids, keys, z, subset.GaussianTail(A, T).evaluate(keys, z))
+                        ).law == "global"
 
 
-@pytest.fixture(scope="module")
-def timed_run():
-    settings = subset.SubsetSettings(particles=1000, quantile=0.1, repeats=10, moves="local", seed=3)
-    return settings, subset.estimate(_Timed(), settings)
-
-
-def test_local_moves_within_the_interval(timed_run):
+@pytest.mark.parametrize("moves", ["local", "local_own"])
+def test_local_moves_within_the_interval(moves):
     """Local moves on the timed tail: the estimate covers the exact 1e-6 in both intervals, the
     chains keep moving, the moves that change nothing read are free (and not in the env-steps)."""
-    settings, (combined, reps) = timed_run
+    settings = subset.SubsetSettings(particles=1000, quantile=0.1, repeats=10, moves=moves, seed=3)
+    combined, reps = subset.estimate(_Timed(), settings)
     p = subset.exact_tail(A, T)
     assert combined["p_low"] <= p <= combined["p_high"]
     assert combined["asym_low"] <= p <= combined["asym_high"]
     assert combined["stops"] == ["event"] and 0.1 < combined["accept_min"]
     n, ns = settings.particles, settings.seeds
     for r in reps:
-        assert r["moves"] == "local" and all(0 < f < 0.5 for f in r["free"])
+        assert r["moves"] == moves and all((0 < f < 0.5) if moves == "local" else f == 0 for f in r["free"])
         free = round(sum(r["free"]) * (n - ns))
         assert r["env_steps"] == n + r["levels"] * (n - ns) - free and r["saved_env_steps"] == free
         assert all(d >= ns for d in r["distinct"])

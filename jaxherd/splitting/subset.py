@@ -63,11 +63,19 @@ coordinate its sample reads (``first_use`` finite) has the sample's episode,
 so its score: it is accepted without simulating (``free``; what simulating it
 would have cost is ``saved_env_steps``), and it still moves the coordinates
 never read, whose law stays the prior's. The acceptance rate that adapts
-``sigma`` and stops a repeat as stuck counts only the moves simulated. (A
-``tau`` law that favours the period ``t*`` of the sample's closest approach,
-where a cut can move the score, would need the Hastings ratio ``q(tau | z')
-/ q(tau | z)``, ``t*(z')`` from the proposal's episode, in the acceptance: not
-built.)
+``sigma`` and stops a repeat as stuck counts only the moves simulated.
+
+``moves = "local_own"`` draws the cut from a law that depends on the sample:
+uniform on ``{0, ..., L(z)}``, ``L(z)`` the last period at which the sample
+first reads a coordinate, so no move is spent on a cut past the sample's own
+draws (a short episode beside a long seed's wastes most of ``"local"``'s). The
+cut's law then enters the acceptance: the move is Metropolis-Hastings on
+``(z, tau)``, accepted iff ``score(z') <= b`` and a uniform is below
+``q(tau | z') / q(tau | z) = (L(z) + 1) / (L(z') + 1)`` (0 where ``tau > L(z')``:
+the reverse move could not draw this cut); (ii) and (iii) hold for each
+``tau`` as above. (A law that favours the period ``t*`` of the sample's
+closest approach, where a cut can move the score, is the same construction
+with ``t*(z')`` from the proposal's episode: not built.)
 
 **Its coefficient of variation** (Au & Beck, eqs. 19-25): each share ``c`` of
 a level has ``delta^2 = (1 - c) / (N c) (1 + gamma)``. Au & Beck's ``gamma =
@@ -131,9 +139,10 @@ MIN_ROOTS = 5
 """The fewest distinct root samples a level's samples may come from (``Ns`` where that is
 fewer) before its repeat stops as ``stuck``."""
 
-MOVES = ("global", "local")
+MOVES = ("global", "local", "local_own")
 """The moves of a chain: pCN on all of z, or on the coordinates first read at or after a cut
-period (:class:`Evaluation` ``first_use``)."""
+period (:class:`Evaluation` ``first_use``) uniform up to the level's seeds' last read, or up to
+the sample's own (with its Hastings ratio)."""
 
 FAILURES_KEPT = 20
 """The failing samples a repeat's result keeps (the lowest scores, each once): a sample
@@ -188,8 +197,10 @@ class SubsetSettings:
       stop_below: stop a repeat once the 95 % upper bound of the probability of
         reaching its current level is below this (0: never).
       accept: the acceptance rate the proposal's spread is adapted toward, in (0, 1).
-      moves: ``"global"`` (pCN on all of z) or ``"local"`` (pCN on the coordinates first read
-        at or after a cut period drawn per move; global where the system gives no ``first_use``).
+      moves: ``"global"`` (pCN on all of z), ``"local"`` (pCN on the coordinates first read
+        at or after a cut period drawn per move, uniform up to the level's seeds' last read) or
+        ``"local_own"`` (the cut uniform up to the sample's own last read, with its Hastings ratio);
+        global where the system gives no ``first_use``.
       seed: root of every draw (level 0's ``z``, the moves, the ties).
     """
 
@@ -355,11 +366,13 @@ class _Level:
         z, score, outcome = run.z[seeds], run.score[seeds], run.outcome[seeds]
         self.z, self.score, self.outcome, self.steps = [z], [score], [outcome], [run.steps[seeds]]
         self.first_use = [None if run.first_use is None else run.first_use[seeds]]
-        self.local = settings.moves == "local" and run.first_use is not None
-        if self.local:  # the cut's law: uniform on the periods up to the seeds' last read
+        self.law = "global" if run.first_use is None else settings.moves
+        if self.law == "local":  # the cut's law: uniform on the periods up to the seeds' last read
             read = self.first_use[0][np.isfinite(self.first_use[0])]
             self.span = int(read.max()) + 1 if read.size else 1
             self.tau = rng.integers(0, self.span, (len(self.xi), settings.seeds))
+        elif self.law == "local_own":  # uniform up to the sample's own last read: its quantile, and the
+            self.cut_u, self.accept_u = rng.random((2, len(self.xi), settings.seeds))  # Hastings test's
         self.accepted = self.proposed = self.env_steps = 0
         self.free = self.moved = self.saved_env_steps = 0
         self._pending = None
@@ -378,20 +391,24 @@ class _Level:
         on = self.active(m)
         z = self.z[-1][on]
         prop = self.rho * z + self.sigma * self.xi[m, on]
-        simulate = np.ones(len(on), bool)
-        if self.local:
+        simulate, tau = np.ones(len(on), bool), None
+        if self.law != "global":
             first_use = self.first_use[-1][on]
-            cut = first_use >= self.tau[m, on][:, None]
+            if self.law == "local":
+                tau = self.tau[m, on]
+            else:
+                tau = np.floor(self.cut_u[m, on] * (_last_read(first_use) + 1)).astype(np.int64)
+            cut = first_use >= tau[:, None]
             prop = np.where(cut, prop, z)
             simulate = np.any(cut & np.isfinite(first_use), axis=1)
-        self._pending = (prop, simulate)
+        self._pending = (prop, simulate, tau)
         return self.keys[on][simulate], prop[simulate]
 
     def take(self, m: int, ev: Evaluation) -> None:
         """Accept or reject move ``m``'s proposals with the evaluation ``ev`` of those simulated
         (a proposal not simulated has its sample's episode, so its score: accepted)."""
         on = self.active(m)
-        prop, simulate = self._pending
+        prop, simulate, tau = self._pending
         score, outcome, steps = (a[on].copy() for a in (self.score[-1], self.outcome[-1], self.steps[-1]))
         first_use = None if self.first_use[-1] is None else self.first_use[-1][on].copy()
         old = score.copy()
@@ -401,6 +418,10 @@ class _Level:
         if first_use is not None and ev.first_use is not None:
             first_use[simulate] = np.asarray(ev.first_use)
         ok = score <= self.threshold
+        if self.law == "local_own":  # Hastings: q(tau | z') / q(tau | z), 0 where z' reads nothing from tau
+            last, new_last = _last_read(self.first_use[-1][on]), _last_read(first_use)
+            ratio = np.where(tau <= new_last, (last + 1) / (new_last + 1), 0.0)
+            ok &= self.accept_u[m, on] < ratio
         taken = on[ok]
         nz, ns, no, nt = (a.copy() for a in (self.z[-1], self.score[-1], self.outcome[-1], self.steps[-1]))
         nz[taken], ns[taken], no[taken], nt[taken] = prop[ok], score[ok], outcome[ok], steps[ok]
@@ -431,6 +452,11 @@ class _Level:
         first_use = None if self.first_use[0] is None else flat(self.first_use)
         return (self.root[idx], self.keys[idx], flat(self.z), flat(self.score), flat(self.outcome),
                 flat(self.steps), first_use)
+
+
+def _last_read(first_use: np.ndarray) -> np.ndarray:
+    """``[n]``: the latest period each row of ``first_use [n, dim]`` reads a coordinate first (0: none)."""
+    return np.max(np.where(np.isfinite(first_use), first_use, 0.0), axis=1).astype(np.int64)
 
 
 def _plan(settings: SubsetSettings, repeat: int, run: _Run) -> _Level | None:
