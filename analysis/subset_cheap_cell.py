@@ -7,7 +7,8 @@ on episodes"): the paper scenario at dt = 0.2 s, 400 periods, beacons at the bou
 Arguments: V_A, plain episodes (keys (2, 0, i)), N (samples per level), repeats (p0 = 0.1;
 LatentEpisodes of seed 3, 64 lanes), the moves (default global). Prints one JSON line for plain
 Monte-Carlo (its hits and env-steps) and one for subset simulation (the estimate, its intervals,
-each repeat's acceptance rate, share of free moves, distinct episodes and root keys per level,
+each repeat's acceptance rate, share of free moves, share of moves accepted with a new score,
+spread rho, distinct episodes and root keys per level,
 env-steps and the env-steps its free moves saved).
 """
 
@@ -46,6 +47,7 @@ def main() -> None:
     print(json.dumps(dict(V_A=va, N=n, R=repeats, dim=system.dim, **{k: comb[k] for k in keys},
                           t_low=max(0.0, ph.mean() - half), t_high=ph.mean() + half,
                           moves=moves, accept=[r["accept"] for r in reps], free=[r["free"] for r in reps],
+                          moved=[r["moved"] for r in reps], rho=[r["rho"] for r in reps],
                           distinct=[r["distinct"] for r in reps], roots=[r["roots"] for r in reps],
                           stop=[r["stop"] for r in reps], wall=time.time() - t0)), flush=True)
 
