@@ -52,7 +52,7 @@ def main():
     config = Config(dt=args.dt, horizon=args.horizon or int(round(200 / args.dt)), noise=args.noise)
     resolved = scenarios.Scenario.resolve(args.scenario, overrides, args.dt, config)
     params = resolved.params()
-    drawn = [s.strategy for s in episodes.latent_strata(params)]
+    drawn = [s.strategy for s in episodes.latent_strata(params, config)]
     strategy = args.strategy or (drawn[0] if len(drawn) == 1 else None)
     if strategy not in drawn:
         raise SystemExit(f"--strategy: one of {', '.join(drawn)}")

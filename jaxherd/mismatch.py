@@ -9,7 +9,9 @@ as pure functions of one episode:
   position with zero-mean Gaussian error of ``sense_sigma`` metres per axis,
   drawn per period from a stream of the episode key of its own (counter-based
   on the period number, so an episode is reproducible and a state continued
-  with another key draws other noise);
+  with another key draws other noise; in subset simulation's latent mode,
+  ``Config.latent_noise_blocks > 0``, a block of periods draws it from a key
+  made of the episode key and one latent coordinate, :func:`noise_key`);
 - *delay* (:func:`delay_push`, :func:`delay_read`): the controller acts on the
   observation ``delay`` periods old, from a ring buffer of the last
   ``Config.delay_max + 1`` observations; before ``delay`` periods have passed
@@ -43,6 +45,10 @@ NOISE_STREAM = 0x6E6F6973
 """Folded into the episode key for the sensing noise: a stream apart from the
 attacker's counter-based draws (the key's words) and the reset's splits."""
 
+NOISE_LATENT_STREAM = 0x6E6F697A
+"""Folded into the episode key for the noise blocks' latent coordinates at reset
+(:func:`latent_noise_init`), a stream apart from the noise's own."""
+
 
 class Seen(NamedTuple):
     """Positions as the controller sees them (one period, or a buffer of them on a leading axis)."""
@@ -60,18 +66,50 @@ class Mismatch(NamedTuple):
 
     buffer: Seen | None  # [delay_max + 1, ...] the last observations, newest first
     v_D: jax.Array | None  # [N, 2] the velocity flown last period
+    latent: jax.Array | None = None  # [Config.latent_noise_blocks] float32: the noise blocks' coordinates
 
 
-def sensing_noise(key, step, sigma, seen: Seen) -> Seen:
+def noise_key(key, step, latent=None, period: int = 1):
+    """The key the sensing noise of period ``step`` is drawn from.
+
+    Without ``latent``: ``fold_in(fold_in(key, NOISE_STREAM), step)``. With
+    ``latent`` (``[L]`` float32, ``Mismatch.latent``) and ``b = step // period``
+    (``period`` static) below ``L``, the key's noise stream is first folded with
+    the bits of ``latent[b]`` (``bitcast`` to uint32), so that a new value of
+    that coordinate draws new noise for the periods of block ``b`` and no other;
+    the periods past the last block draw as without ``latent``.
+    """
+    stream = jax.random.fold_in(key, NOISE_STREAM)
+    if latent is not None:
+        block = step // period
+        u = latent[jnp.minimum(block, latent.shape[0] - 1)]
+        moved = jax.random.fold_in(stream, jax.lax.bitcast_convert_type(u, jnp.uint32))
+        stream = jnp.where(block < latent.shape[0], moved, stream)
+    return jax.random.fold_in(stream, step)
+
+
+def latent_noise_init(key, blocks: int):
+    """``Mismatch.latent`` at reset: ``blocks`` standard normals (float32) from their own
+    stream of ``key`` (:data:`NOISE_LATENT_STREAM`), the law a latent vector's noise
+    coordinates have (:class:`jaxherd.splitting.episodes.LatentEpisodes`); None for 0 blocks."""
+    if not blocks:
+        return None
+    return jax.random.normal(jax.random.fold_in(key, NOISE_LATENT_STREAM), (blocks,), jnp.float32)
+
+
+def sensing_noise(key, step, sigma, seen: Seen, latent=None, period: int = 1) -> Seen:
     """``seen`` with zero-mean Gaussian error of standard deviation ``sigma`` on every coordinate.
 
     Args:
       key: the episode's key (new-style or raw ``uint32[2]``).
-      step: the period number (int32): the draw is a function of (key, step) alone.
+      step: the period number (int32): the draw is a function of (key, step) alone,
+        or of (key, step, the coordinate of its block) with ``latent`` (:func:`noise_key`).
       sigma: standard deviation [m] (traced).
       seen: the true positions.
+      latent, period: the noise blocks' coordinates ``[L]`` (None: none) and their length
+        in periods (static).
     """
-    k = jax.random.fold_in(jax.random.fold_in(key, NOISE_STREAM), step)
+    k = noise_key(key, step, latent, period)
     n = seen.x_D.shape[0]
     e = jax.random.normal(k, (n + 1, 2), seen.x_A.dtype) * sigma
     return Seen(seen.x_A + e[0], seen.x_D + e[1:])
@@ -150,18 +188,20 @@ def alpha_beta(x_hat, v_hat, z, dt, a, b):
 
 
 
-def initial(config, x_A, x_D) -> Mismatch | None:
+def initial(config, x_A, x_D, key=None) -> Mismatch | None:
     """The world's :class:`Mismatch` at reset (None when ``config`` switches none of noise,
     delay and inertia on).
 
     The buffer holds the true start until the first period measures (:func:`measure`
-    fills it then); the defenders stand still.
+    fills it then); the defenders stand still; the noise blocks' coordinates
+    (``config.latent_noise_blocks > 0``) are :func:`latent_noise_init`'s of ``key``.
     """
     if not (config.observes or config.inertia != "none"):
         return None
     return Mismatch(
         buffer=delay_init(Seen(x_A, x_D), config.delay_max) if config.delay_max > 0 else None,
         v_D=jnp.zeros_like(x_D) if config.inertia != "none" else None,
+        latent=latent_noise_init(key, config.latent_noise_blocks),
     )
 
 
@@ -171,13 +211,17 @@ def measure(key, step, mism: Mismatch, true: Seen, config, params):
     Args:
       key: the episode's key; step: the period number (int32).
       mism: the carried :class:`Mismatch`; true: the true positions.
-      config: static (``noise``, ``delay_max``); params: traced (``sense_sigma``, ``delay``).
+      config: static (``noise``, ``delay_max``, ``latent_noise_period``); params: traced
+        (``sense_sigma``, ``delay``).
 
     Returns:
       ``(measured, seen, mism)``: the positions measured this period (before the
       delay), those the controller acts on, and the new :class:`Mismatch`.
     """
-    measured = sensing_noise(key, step, params.sense_sigma, true) if config.noise else true
+    if config.noise:
+        measured = sensing_noise(key, step, params.sense_sigma, true, mism.latent, config.latent_noise_period)
+    else:
+        measured = true
     seen, buffer = measured, mism.buffer
     if config.delay_max > 0:
         buffer = delay_push(buffer, measured, step == 0)

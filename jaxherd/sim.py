@@ -113,7 +113,7 @@ def initial_state(x_A, x_D, obstacles: Obstacles, config: Config, params: Params
         alive=jnp.asarray(True), outcome=jnp.asarray(RUNNING, jnp.int32),
         capture_time=inf, min_J=inf, min_J_hat=inf, breaches=jnp.zeros((), jnp.int32),
         event_time=inf, min_clearance=inf, min_gap=inf, peak_speed=zero,
-        contact_speed_A=zero, contact_speed_D=zero, mism=mismatch.initial(config, x_A, x_D),
+        contact_speed_A=zero, contact_speed_D=zero, mism=mismatch.initial(config, x_A, x_D, key),
         latent=_hash_latent(key, config),
     )
     controller = controllers.get(config.controller)

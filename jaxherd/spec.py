@@ -79,9 +79,10 @@ from jaxherd.splitting.run import RareSettings
 from jaxherd.types import PARAM_NAMES, Config
 
 # ``M`` is set by the scenario; the specialisation is derived (jaxherd.batch.specialised_config);
-# ``latent_draws`` is subset simulation's (jaxherd.splitting.episodes.LatentEpisodes).
+# ``latent_*`` are subset simulation's (jaxherd.splitting.episodes.LatentEpisodes).
 STATIC_KEYS = tuple(f.name for f in dataclasses.fields(Config)
-                    if f.name not in ("M", "strategies", "obstacle_kinds", "latent_draws"))
+                    if f.name not in ("M", "strategies", "obstacle_kinds")
+                    and not f.name.startswith("latent_"))
 """Config fields a spec may set (each distinct value compiles its own function)."""
 
 STRATEGIES = types.STRATEGIES

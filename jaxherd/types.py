@@ -94,6 +94,13 @@ class Config:
         the hash (subset simulation: :class:`jaxherd.splitting.episodes.LatentEpisodes`);
         0 (the default) compiles the step without it. ``State.latent`` starts as the
         hash's own draws, so only a state given other values there steps differently.
+      latent_noise_blocks: how many blocks of ``latent_noise_period`` periods draw their
+        sensing noise from a key made of the episode key and one latent coordinate
+        each (``Mismatch.latent``, :func:`jaxherd.mismatch.noise_key`), the periods past
+        them from the key alone; needs ``noise``. 0 (the default) compiles the step
+        without it. ``Mismatch.latent`` starts as standard normals from the key, so a
+        state given no other values draws i.i.d. Gaussian noise, as without it.
+      latent_noise_period: the length of a noise block [periods], >= 1.
 
     Each mismatch switch off (the defaults) compiles the step without it.
 
@@ -118,6 +125,8 @@ class Config:
     inertia: str = STATIC_DEFAULTS["inertia"]
     estimator: str = STATIC_DEFAULTS["estimator"]
     latent_draws: int = 0
+    latent_noise_blocks: int = 0
+    latent_noise_period: int = 20
 
     def __post_init__(self):
         if self.N < 3:
@@ -151,6 +160,12 @@ class Config:
         if isinstance(self.latent_draws, bool) or not isinstance(self.latent_draws, int) \
                 or self.latent_draws < 0:
             raise ValueError(f"latent_draws must be an integer >= 0, got {self.latent_draws!r}")
+        for field, least in (("latent_noise_blocks", 0), ("latent_noise_period", 1)):
+            value = getattr(self, field)
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise ValueError(f"{field} must be an integer >= {least}, got {value!r}")
+        if self.latent_noise_blocks and not self.noise:
+            raise ValueError(f"latent_noise_blocks needs noise, got {self.latent_noise_blocks} without it")
         for field in ("inertia", "estimator"):
             if getattr(self, field) not in PARAMETER[field].choices:
                 raise ValueError(f"{field} must be one of {PARAMETER[field].choices}, "

@@ -1,6 +1,7 @@
 """Episodes as functions of a latent vector (subset simulation's system,
-jaxherd.splitting.episodes.LatentEpisodes): the draws z replaces, purity, the
-step's bits without it, continuity in z, replay of a sample."""
+jaxherd.splitting.episodes.LatentEpisodes): the draws z replaces (the segments', the
+reset's, the sensing noise's blocks), purity, the step's bits without it, continuity in
+z, replay of a sample."""
 
 import dataclasses
 import json
@@ -12,14 +13,15 @@ import numpy as np
 import pytest
 from jax.scipy.special import ndtr
 
-from jaxherd import attackers, batch, numerics, scenarios, sim
+from jaxherd import attackers, batch, mismatch, numerics, scenarios, sim
 from jaxherd.splitting import episodes
 from jaxherd.types import Config, make_params
 from jaxherd.validate import ConfigError
 
-CONFIG = Config(dt=0.2, horizon=400, latent_draws=30)  # the fast cell of tests/test_splitting.py
-OVERRIDES = dict(beacon_speed=3.0)
+CONFIG = Config(dt=0.2, horizon=400, latent_draws=30, noise=True)  # the fast cell of tests/test_splitting.py
+OVERRIDES = dict(beacon_speed=3.0, sense_sigma=0.01)  # under noise: 80 blocks of 5 periods (1 s)
 LANES = 8
+NOISE = 34  # z[NOISE + b]: noise block b's coordinate (after 30 segment draws and 4 reset draws)
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +61,55 @@ def test_draw_segment_takes_latent_draws_then_the_hash():
         assert all(np.asarray(x) == np.asarray(y) for x, y in zip(a, b, strict=True))
 
 
+SIGMA = 0.05
+TRUE = mismatch.Seen(jnp.asarray([1.0, -2.0]), jnp.asarray([[0.0, 0.0], [3.0, 1.0], [-1.0, 2.0]]))
+
+
+@jax.jit
+def _noise(key, latent):
+    """The sensing noise of periods 0 .. 11 ``[12, 4, 2]`` with blocks of 4 periods (``latent [L]``)."""
+    seen = jax.vmap(lambda t: mismatch.sensing_noise(key, t, SIGMA, TRUE, latent, 4))(jnp.arange(12))
+    true = jnp.concatenate([TRUE.x_A[None], TRUE.x_D])
+    return jnp.concatenate([seen.x_A[:, None], seen.x_D], axis=1) - true
+
+
+def test_a_noise_block_coordinate_redraws_its_periods_only():
+    """With latent noise blocks, period t's noise is drawn from the key and the bits of
+    coordinate t // 4: the same (key, coordinates) the same bits; a new coordinate b (even
+    one float32 step away) new noise in block b's periods and bitwise the same elsewhere;
+    past the last block the key's own noise, as without blocks."""
+    key = jax.random.key(5)
+    u = jnp.asarray([0.3, -1.2], jnp.float32)  # two blocks: periods 0-3 and 4-7
+    base = np.asarray(_noise(key, u))
+    np.testing.assert_array_equal(base, np.asarray(_noise(key, u)))
+    for b in (0, 1):
+        near = u.at[b].set(jnp.nextafter(u[b], jnp.float32(np.inf)))
+        moved = np.asarray(_noise(key, near))
+        inside = np.arange(12) // 4 == b
+        np.testing.assert_array_equal(moved[~inside], base[~inside])
+        assert np.all(moved[inside] != base[inside])
+    unmoved = np.asarray(_noise(key, None))  # without blocks: today's noise, fold_in(key stream, step)
+    by_hand = jax.random.normal(jax.random.fold_in(jax.random.fold_in(key, mismatch.NOISE_STREAM), 9), (4, 2))
+    np.testing.assert_allclose(unmoved[9], SIGMA * np.asarray(by_hand), atol=1e-6)  # (x + e) - x: rounded
+    np.testing.assert_array_equal(base[8:], unmoved[8:])  # past the blocks: the key's own
+    assert np.all(base[:8] != unmoved[:8])
+
+
+def test_noise_blocks_under_the_prior_are_gaussian_of_spread_sigma():
+    """Coordinates drawn N(0, 1) give each block i.i.d. noise of mean 0 and std sigma:
+    400 coordinates, 4 periods x 8 values each (12,800 draws a block): the mean within
+    4 standard errors, the std within 4 of its standard error (1 / sqrt(2 n)), and
+    block 0 and block 1 uncorrelated (|r| < 4 / sqrt(n))."""
+    u = jax.random.normal(jax.random.key(7), (400, 2), jnp.float32)
+    e = np.asarray(jax.vmap(lambda v: _noise(jax.random.key(8), v))(u))  # [400, 12, 4, 2]
+    for b in (0, 1):
+        x = e[:, 4 * b:4 * b + 4].reshape(-1)
+        assert abs(x.mean()) < 4 * SIGMA / np.sqrt(x.size)
+        assert abs(x.std() / SIGMA - 1) < 4 / np.sqrt(2 * x.size)
+    r = np.corrcoef(e[:, :4].reshape(-1), e[:, 4:8].reshape(-1))[0, 1]
+    assert abs(r) < 4 / np.sqrt(e[:, :4].size)
+
+
 def test_latent_draws_zero_carries_no_latent_state():
     """latent_draws = 0 carries no latent state (the step compiles as before: the smoke sweep's
     bits); > 0 starts it at the hash's own draws (the test above: the same segments)."""
@@ -69,6 +120,10 @@ def test_latent_draws_zero_carries_no_latent_state():
         return jax.eval_shape(lambda k: scenarios.scenario_state("paper", k, config, params), key)
 
     assert reset(Config(dt=0.2, horizon=400)).latent is None
+    noisy = Config(dt=0.2, horizon=400, noise=True)
+    assert reset(noisy).mism.latent is None  # latent_noise_blocks = 0: the noise from the key alone
+    blocks = dataclasses.replace(noisy, latent_noise_blocks=3)
+    assert reset(blocks).mism.latent.shape == (3,) and reset(blocks).mism.latent.dtype == jnp.float32
     assert reset(CONFIG).latent.shape == (30,) and reset(CONFIG).latent.dtype == jnp.float32
     k0, k1 = np.asarray(jax.random.key_data(key), np.uint32)
     np.testing.assert_array_equal(sim._hash_latent(key, CONFIG),
@@ -97,6 +152,27 @@ def test_latent_state_sets_draws_and_traits(system, samples):
     np.testing.assert_allclose(ext.final.headings, 2 * np.pi * np.asarray(ndtr(z[:, 32:34])), rtol=1e-5)
     np.testing.assert_array_equal(ext.final.escape_range, np.float32(0.8))  # R_e fixed in the paper scenario
     assert np.any(ext.final.att_count > 0)
+    assert system.dim == NOISE + 80 and system.config.latent_noise_period == 5
+    np.testing.assert_array_equal(ext.final.mism.latent, z[:, NOISE:].astype(np.float32))
+
+
+@pytest.mark.slow
+def test_a_noise_block_moves_its_periods_only(system, samples):
+    """Two samples apart only in noise block b's coordinate share their path bit for bit
+    before the block's first period (what makes a move local in time reversible) and part
+    in it; noise_first_use is b * 5 where the episode lasts past it."""
+    keys, z, ext = samples
+    b = 2
+    moved = z.copy()
+    moved[:, NOISE + b] += 0.01
+    other = system.run(keys, moved)
+    np.testing.assert_array_equal(other.path[:, :5 * b], ext.path[:, :5 * b])
+    long = ext.final.step > 5 * b + 5
+    assert long.sum() >= LANES // 2
+    assert all(np.any(other.path[i, 5 * b:] != ext.path[i, 5 * b:]) for i in np.flatnonzero(long))
+    first = episodes.noise_first_use(system.config, ext.final.step)
+    assert first.shape == (LANES, 80) and first[0, 3] == 15.0
+    np.testing.assert_array_equal(np.isinf(first), 5 * np.arange(80)[None] >= ext.final.step[:, None])
 
 
 @pytest.mark.slow
@@ -128,6 +204,16 @@ def test_strata_and_refusals():
         episodes.LatentEpisodes("paper", CONFIG, mixed, "breach")
     with pytest.raises(ValueError, match="latent_draws"):
         Config(latent_draws=-1)
+    with pytest.raises(ValueError, match="latent_noise_period"):
+        Config(latent_noise_period=0)
+    with pytest.raises(ValueError, match="latent_noise_blocks needs noise"):
+        Config(latent_noise_blocks=2)
+    # Under sensing noise z moves every stratum (its noise blocks), none without.
+    noisy_vertex = vertex._replace(sense_sigma=jnp.asarray(0.01))
+    assert episodes.latent_moves("vertex", noisy_vertex, Config(noise=True)) == ("noise",)
+    assert episodes.latent_moves("vertex", noisy_vertex) == ()
+    assert episodes.noise_blocks(Config(noise=True, dt=0.05, horizon=4001), noisy_vertex) == (201, 20)
+    assert episodes.noise_blocks(Config(dt=0.05), noisy_vertex) == (0, 20)
 
 
 @pytest.mark.slow

@@ -333,17 +333,17 @@ def test_rare_by_subset_on_latent_episodes(tmp_path):
     import jaxherd
     from jaxherd.types import Config
 
-    config = Config(dt=0.2, horizon=400, latent_draws=30)
+    config = Config(dt=0.2, horizon=400, latent_draws=30, noise=True)
     lines = []
     kwargs = dict(config=config, method="subset", particles=20, quantile=0.5, repeats=2, max_levels=1,
-                  floor=0.6, lanes=8, seed=1, out=tmp_path, beacon_speed=1.0)
+                  floor=0.6, lanes=8, seed=1, out=tmp_path, beacon_speed=1.0, sense_sigma=0.01)
     report = jaxherd.rare("paper", "breach", progress=lines.append, **kwargs)
     (row,) = report.strata
     assert row["method"] == "subset" and row["levels"] == 1.0 and set(row["stops"]) <= {"event", "max_levels"}
     assert 0 < report.summary["p_hat"] <= 0.5 and report.summary["p_low"] <= report.summary["p_hat"]
     assert any(line.startswith("paper: repeat 1 level 1: b = ") for line in lines)
     assert report.run["method"] == "subset" and report.failures
-    assert all(len(f["z"]) == 34 and f["score"] <= 0 for f in report.failures)  # 30 segment draws + 4
+    assert all(len(f["z"]) == 114 and f["score"] <= 0 for f in report.failures)  # 30 + 4 + 80 noise blocks
     first = json.loads((tmp_path / "summary.json").read_text())
     lines.clear()
     again = jaxherd.rare("paper", "breach", progress=lines.append, **kwargs)

@@ -319,15 +319,21 @@ functions of z": the longest of the curve's episodes measured drew 157)."""
 RESET_DRAWS = ("escape_range", "speed_fraction", "heading_0", "heading_1")
 """The reset's continuous attacker draws z holds after the segment draws, in this order."""
 
+NOISE_BLOCK_SECONDS = 1.0
+"""The length of a sensing-noise block a :class:`LatentEpisodes` moves by one coordinate of
+z where the config sets none [s] (``Config.latent_noise_period`` = this over dt, rounded)."""
+
 HEADING_STRATEGIES = ("dash", "feint")
 """The strategies that steer by the reset's headings."""
 
 
-def latent_moves(strategy: str, params: Params) -> tuple[str, ...]:
+def latent_moves(strategy: str, params: Params, config: Config | None = None) -> tuple[str, ...]:
     """What a latent vector moves in a stratum of ``strategy``: ``"segments"``
-    (:data:`SPLITTABLE`), ``"headings"`` (:data:`HEADING_STRATEGIES`), and
-    ``"escape_range"``, ``"speed_fraction"`` where that range has a width (``params``)."""
+    (:data:`SPLITTABLE`), ``"headings"`` (:data:`HEADING_STRATEGIES`), ``"noise"`` under
+    sensing noise (:func:`noisy`; ``config`` None: noiseless), and ``"escape_range"``,
+    ``"speed_fraction"`` where that range has a width (``params``)."""
     moves = ("segments",) * (strategy in SPLITTABLE) + ("headings",) * (strategy in HEADING_STRATEGIES)
+    moves += ("noise",) * (config is not None and noisy(config, params))
     for name, value in (("escape_range", params.R_e), ("speed_fraction", params.att_speed)):
         value = np.asarray(value)
         if value.ndim and value[1] > value[0]:
@@ -337,22 +343,22 @@ def latent_moves(strategy: str, params: Params) -> tuple[str, ...]:
 
 def latent_strata(params: Params, config: Config | None = None) -> list[Stratum]:
     """The strata of a cell for subset simulation: each strategy of positive weight,
-    ``"subset"`` where a latent vector moves its episodes (:func:`latent_moves`),
-    ``"monte_carlo"`` where it moves nothing (``config``: unused, as :func:`strata`'s
-    noiseless case; sensing noise is drawn from the key, fixed along a chain).
+    ``"subset"`` where a latent vector moves its episodes (:func:`latent_moves`: every
+    one under sensing noise), ``"monte_carlo"`` where it moves nothing (``config`` None:
+    noiseless).
 
     Raises:
       ConfigError: z moves no stratum of the cell (one line).
     """
     w = np.asarray(params.weights, np.float64)
     w = w / w.sum()
-    out = [Stratum(name, float(w[i]), "subset" if latent_moves(name, params) else "monte_carlo")
+    out = [Stratum(name, float(w[i]), "subset" if latent_moves(name, params, config) else "monte_carlo")
            for i, name in enumerate(STRATEGIES) if w[i] > 0]
     if not any(s.method == "subset" for s in out):
         raise ConfigError(f"strategy: z moves no stratum (heading draws: {', '.join(SPLITTABLE)}; reset "
                           f"headings: {', '.join(HEADING_STRATEGIES)}; every strategy: R_e or att_speed as "
-                          f"a range [lo, hi]); this cell draws {', '.join(s.strategy for s in out)} with "
-                          f"R_e and att_speed fixed")
+                          f"a range [lo, hi], or sensing noise); this cell draws "
+                          f"{', '.join(s.strategy for s in out)} with R_e and att_speed fixed, no noise")
     return out
 
 
@@ -365,10 +371,15 @@ class LatentEpisodes:
     ``Phi(z)`` (the normal CDF) in place of the key's: ``z[:draws]`` the first
     ``draws`` heading-segment draws (``Config.latent_draws``: 3 a segment, hold
     time, vertex choice, angle; past them the hash of the key), then the reset's
-    R_e, speed fraction and the two headings (:data:`RESET_DRAWS`). Whatever
-    else the key drives (the world's layout, the area radii, sensing noise, the
-    segment draws past ``draws``) is fixed along a chain. The score of a sample
-    is the running minimum of :func:`period_score` over the whole episode.
+    R_e, speed fraction and the two headings (:data:`RESET_DRAWS`), then under
+    sensing noise (:func:`noisy`) one coordinate a block of
+    ``Config.latent_noise_period`` periods (:func:`noise_blocks`): the noise of
+    block ``b`` is drawn from the key and the float32 bits of its coordinate
+    (:func:`jaxherd.mismatch.noise_key`), so a new value redraws that block's
+    noise. Whatever else the key drives (the world's layout, the area radii,
+    the segment draws past ``draws``, the noise past the blocks) is fixed
+    along a chain. The score of a sample is the running minimum of
+    :func:`period_score` over the whole episode.
 
     Raises:
       ConfigError: an unknown event or score, or a stratum z moves nothing in (one line).
@@ -377,18 +388,20 @@ class LatentEpisodes:
     def __init__(self, scenario: str, config: Config, params: Params, event: str, seed: int = 0,
                  cell: int = 0, lanes: int | None = None, score: str = "distance"):
         check_event_and_score(event, score, config)
-        drawn = latent_strata(params)  # raises where z moves nothing
+        drawn = latent_strata(params, config)  # raises where z moves nothing
         if len(drawn) != 1:
             raise ConfigError(f"strategy: a latent system is one stratum; this cell draws "
                               f"{', '.join(s.strategy for s in drawn)} (episodes.stratum_params)")
-        config = dataclasses.replace(config, latent_draws=config.latent_draws or LATENT_DRAWS)
+        blocks, period = noise_blocks(config, params)
+        config = dataclasses.replace(config, latent_draws=config.latent_draws or LATENT_DRAWS,
+                                     latent_noise_blocks=blocks, latent_noise_period=period)
         config = batch.with_drawn_strategies(config, params.weights)
         self.scenario, self.config, self.params, self.event = scenario, config, params, event
         self.seed, self.cell, self.score = seed, cell, score
         self.lanes = batch.resolve_lanes(lanes)
         self.horizon = config.horizon
         self.draws = config.latent_draws
-        self.dim = self.draws + len(RESET_DRAWS)
+        self.dim = self.draws + len(RESET_DRAWS) + blocks
 
     def keys(self, ids) -> np.ndarray:
         return np.asarray(jax.random.key_data(batch.episode_keys(self.seed, self.cell, np.asarray(ids))),
@@ -419,11 +432,36 @@ class LatentEpisodes:
                           outcome=np.asarray(ext.final.outcome, np.int32))
 
 
+def noise_blocks(config: Config, params: Params) -> tuple[int, int]:
+    """``(blocks, period)``: the sensing-noise blocks a :class:`LatentEpisodes` of ``config``
+    moves by z and their length in periods: ``config``'s where it sets blocks, none
+    without sensing noise (:func:`noisy`), else blocks of :data:`NOISE_BLOCK_SECONDS`
+    covering the horizon."""
+    if config.latent_noise_blocks:
+        return config.latent_noise_blocks, config.latent_noise_period
+    if not noisy(config, params):
+        return 0, config.latent_noise_period
+    period = max(1, round(NOISE_BLOCK_SECONDS / config.dt))
+    return -(-config.horizon // period), period
+
+
+def noise_first_use(config: Config, steps) -> np.ndarray:
+    """``[n, latent_noise_blocks]`` float64: the period at which each sample's episode
+    (``steps [n]`` periods long) first reads each noise block's coordinate of z, block
+    ``b`` at period ``b * latent_noise_period``; ``np.inf`` for a block past its end."""
+    start = np.arange(config.latent_noise_blocks, dtype=np.float64) * config.latent_noise_period
+    return np.where(start[None] < np.asarray(steps)[:, None], start[None], np.inf)
+
+
 def latent_state(state: State, z, config: Config, params: Params) -> State:
     """``state`` (one episode at reset) with its draws from the latent vector ``z``
-    (:class:`LatentEpisodes`): ``State.latent`` and the attacker's traits from ``Phi(z)``."""
+    (:class:`LatentEpisodes`): ``State.latent`` and the attacker's traits from ``Phi(z)``,
+    the noise blocks' coordinates (``Mismatch.latent``) ``z``'s last ones, as float32."""
     u = jax.scipy.special.ndtr(z)
     draws = config.latent_draws
+    if config.latent_noise_blocks:
+        noise = z[draws + len(RESET_DRAWS):].astype(jnp.float32)
+        state = state._replace(mism=state.mism._replace(latent=noise))
     return state._replace(
         latent=u[:draws].astype(jnp.float32),
         escape_range=numerics.from_range(u[draws], params.R_e),
@@ -604,8 +642,8 @@ def replay(path, index: int = 0):
     return _replayed(ext, final, frames, config, params), config
 
 
-__all__ = ["EVENTS", "HEADING_STRATEGIES", "LATENT_DRAWS", "RESET_DRAWS", "SCORES", "SPLITTABLE", "Episodes",
-           "LatentEpisodes", "Stratum", "check_event", "extend_lanes", "latent_moves", "latent_state",
-           "latent_strata", "load_failures", "monte_carlo", "noisy", "period_score", "replay", "replay_keys",
-           "replay_sample", "replay_state", "set_inner_distance", "strata", "stratum_params",
-           "without_last_segment"]
+__all__ = ["EVENTS", "HEADING_STRATEGIES", "LATENT_DRAWS", "NOISE_BLOCK_SECONDS", "RESET_DRAWS", "SCORES",
+           "SPLITTABLE", "Episodes", "LatentEpisodes", "Stratum", "check_event", "extend_lanes",
+           "latent_moves", "latent_state", "latent_strata", "load_failures", "monte_carlo", "noise_blocks",
+           "noise_first_use", "noisy", "period_score", "replay", "replay_keys", "replay_sample",
+           "replay_state", "set_inner_distance", "strata", "stratum_params", "without_last_segment"]

@@ -47,13 +47,19 @@ class RareReport(NamedTuple):
 
 def _identity(scenario: str, overrides, config: Config, event, score, settings, mc_episodes, seed, cell,
               lanes):
-    run = dict(scenario=scenario, overrides=overrides, config=dataclasses.asdict(config),
+    config_dict = dataclasses.asdict(config)
+    for field in dataclasses.fields(Config):  # at their defaults, the runs before they existed resume
+        if field.name.startswith("latent_noise_") and config_dict[field.name] == field.default:
+            del config_dict[field.name]
+    run = dict(scenario=scenario, overrides=overrides, config=config_dict,
                event=event, settings=dataclasses.asdict(settings), mc_episodes=mc_episodes, seed=seed,
                cell=cell, lanes=lanes)
     if score != "distance":  # the runs before the option existed stay resumable
         run["score"] = score
     if isinstance(settings, subset.SubsetSettings):  # so do the splitting runs before subset simulation
         run["method"] = "subset"
+        if config.noise:  # the runs before the sensing noise was in z are not resumed
+            run["noise"] = "latent"
     # The runs before a last segment ending otherwise scored +inf are not resumed under it.
     run["last_segment"] = "inf"
     return run
