@@ -43,6 +43,7 @@ def main():
     ap.add_argument("--max-levels", type=int, default=20)
     ap.add_argument("--floor", type=float, default=1e-9)
     ap.add_argument("--stop-below", type=float, default=0.0)
+    ap.add_argument("--moves", default="global", help="global, local or local_own (subset.MOVES)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cell", type=int, default=0)
     ap.add_argument("--lanes", type=int, default=64)
@@ -60,7 +61,7 @@ def main():
                                      args.event, args.seed, args.cell, args.lanes, args.score)
     settings = subset.SubsetSettings(particles=args.particles, quantile=args.quantile, repeats=args.repeats,
                                      max_levels=args.max_levels, floor=args.floor, stop_below=args.stop_below,
-                                     seed=args.seed)
+                                     seed=args.seed, moves=args.moves)
     out = Path(args.out)
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     start = time.time()
@@ -71,7 +72,8 @@ def main():
                method="subset", settings=dataclasses.asdict(settings))
     row = dict(combined, strategy=strategy, weight=1.0, method="subset")
     levels = [{k: r[k] for k in ("p_hat", "stop", "levels", "thresholds", "shares", "accept", "rho",
-                                 "level_env_steps", "env_steps")} for r in reps]
+                                 "level_env_steps", "env_steps", "free", "moved", "distinct", "roots",
+                                 "saved_env_steps")} for r in reps]
     failures = [dict(f, strategy=strategy, repeat=i, outcome_name=OUTCOMES[f["outcome"]])
                 for i, r in enumerate(reps) for f in r["failures"]]
     (out / "summary.json").write_text(json.dumps(dict(run=run, strata=[row], repeats=levels,
