@@ -383,7 +383,8 @@ class LatentEpisodes:
     period each coordinate of z is first read at (a segment's three: the period
     that drew it, ``State.latent_at``, inf where none did; the reset's: 0; a
     noise block's: its first period, :func:`noise_first_use`), which subset
-    simulation's local moves cut at.
+    simulation's local moves cut at, and its ``closest`` the first period at
+    which the running minimum was reached.
 
     Raises:
       ConfigError: an unknown event or score, or a stratum z moves nothing in (one line).
@@ -437,7 +438,8 @@ class LatentEpisodes:
         return Evaluation(score=np.min(ext.path, axis=1).astype(np.float64),
                           env_steps=ext.steps.astype(np.int64),
                           outcome=np.asarray(ext.final.outcome, np.int32),
-                          first_use=np.concatenate(parts, axis=1))
+                          first_use=np.concatenate(parts, axis=1),
+                          closest=np.argmin(ext.path, axis=1).astype(np.int64))
 
 
 def noise_blocks(config: Config, params: Params) -> tuple[int, int]:

@@ -139,10 +139,11 @@ MIN_ROOTS = 5
 """The fewest distinct root samples a level's samples may come from (``Ns`` where that is
 fewer) before its repeat stops as ``stuck``."""
 
-MOVES = ("global", "local", "local_own")
+MOVES = ("global", "local", "local_own", "local_closest")
 """The moves of a chain: pCN on all of z, or on the coordinates first read at or after a cut
-period (:class:`Evaluation` ``first_use``) uniform up to the level's seeds' last read, or up to
-the sample's own (with its Hastings ratio)."""
+period (:class:`Evaluation` ``first_use``) uniform up to the level's seeds' last read, up to the
+sample's own, or up to the period of its score (:class:`Evaluation` ``closest``; these two with
+their Hastings ratio)."""
 
 FAILURES_KEPT = 20
 """The failing samples a repeat's result keeps (the lowest scores, each once): a sample
@@ -162,6 +163,7 @@ class Evaluation(NamedTuple):
     env_steps: np.ndarray  # int64 [n]: periods simulated for that sample
     outcome: np.ndarray  # int32 [n]: the episode's outcome code (jaxherd.types), for the report
     first_use: np.ndarray | None = None  # float64 [n, dim]: the period z[j] is first read at (inf: never)
+    closest: np.ndarray | None = None  # int64 [n]: the period the score was reached at (local_closest)
 
 
 class LatentSystem(Protocol):
@@ -331,6 +333,7 @@ class _Run:
     env_steps: int
     steps: np.ndarray  # [N] each sample's env-steps (what re-simulating it costs)
     first_use: np.ndarray | None  # [N, dim] (Evaluation.first_use) or None
+    closest: np.ndarray | None  # [N] (Evaluation.closest) or None
     free: list  # each level's share of moves accepted without simulating (they changed no read coordinate)
     moved: list  # each level's share of moves accepted with a new score
     distinct: list  # level 0's distinct episodes (N), then each level's (:func:`_distinct`)
@@ -366,12 +369,15 @@ class _Level:
         z, score, outcome = run.z[seeds], run.score[seeds], run.outcome[seeds]
         self.z, self.score, self.outcome, self.steps = [z], [score], [outcome], [run.steps[seeds]]
         self.first_use = [None if run.first_use is None else run.first_use[seeds]]
-        self.law = "global" if run.first_use is None else settings.moves
+        self.closest = [None if run.closest is None else run.closest[seeds]]
+        self.law = settings.moves
+        if run.first_use is None or (self.law == "local_closest" and run.closest is None):
+            self.law = "global"
         if self.law == "local":  # the cut's law: uniform on the periods up to the seeds' last read
             read = self.first_use[0][np.isfinite(self.first_use[0])]
             self.span = int(read.max()) + 1 if read.size else 1
             self.tau = rng.integers(0, self.span, (len(self.xi), settings.seeds))
-        elif self.law == "local_own":  # uniform up to the sample's own last read: its quantile, and the
+        elif self.law != "global":  # uniform up to the sample's own reach: its quantile, and the
             self.cut_u, self.accept_u = rng.random((2, len(self.xi), settings.seeds))  # Hastings test's
         self.accepted = self.proposed = self.env_steps = 0
         self.free = self.moved = self.saved_env_steps = 0
@@ -397,7 +403,8 @@ class _Level:
             if self.law == "local":
                 tau = self.tau[m, on]
             else:
-                tau = np.floor(self.cut_u[m, on] * (_last_read(first_use) + 1)).astype(np.int64)
+                reach = self._reach(first_use, None if self.closest[-1] is None else self.closest[-1][on])
+                tau = np.floor(self.cut_u[m, on] * (reach + 1)).astype(np.int64)
             cut = first_use >= tau[:, None]
             prop = np.where(cut, prop, z)
             simulate = np.any(cut & np.isfinite(first_use), axis=1)
@@ -411,16 +418,20 @@ class _Level:
         prop, simulate, tau = self._pending
         score, outcome, steps = (a[on].copy() for a in (self.score[-1], self.outcome[-1], self.steps[-1]))
         first_use = None if self.first_use[-1] is None else self.first_use[-1][on].copy()
+        closest = None if self.closest[-1] is None else self.closest[-1][on].copy()
         old = score.copy()
         self.saved_env_steps += int(np.sum(steps[~simulate]))
         score[simulate], outcome[simulate] = np.asarray(ev.score), np.asarray(ev.outcome)
         steps[simulate] = np.asarray(ev.env_steps)
         if first_use is not None and ev.first_use is not None:
             first_use[simulate] = np.asarray(ev.first_use)
+        if closest is not None and ev.closest is not None:
+            closest[simulate] = np.asarray(ev.closest)
         ok = score <= self.threshold
-        if self.law == "local_own":  # Hastings: q(tau | z') / q(tau | z), 0 where z' reads nothing from tau
-            last, new_last = _last_read(self.first_use[-1][on]), _last_read(first_use)
-            ratio = np.where(tau <= new_last, (last + 1) / (new_last + 1), 0.0)
+        if self.law in ("local_own", "local_closest"):  # Hastings: q(tau | z') / q(tau | z)
+            reach = self._reach(self.first_use[-1][on], None if closest is None else self.closest[-1][on])
+            new_reach = self._reach(first_use, closest)
+            ratio = np.where(tau <= new_reach, (reach + 1) / (new_reach + 1), 0.0)  # 0: z' cannot cut at tau
             ok &= self.accept_u[m, on] < ratio
         taken = on[ok]
         nz, ns, no, nt = (a.copy() for a in (self.z[-1], self.score[-1], self.outcome[-1], self.steps[-1]))
@@ -429,18 +440,23 @@ class _Level:
         self.score.append(ns)
         self.outcome.append(no)
         self.steps.append(nt)
-        if first_use is not None:
-            nf = self.first_use[-1].copy()
-            nf[taken] = first_use[ok]
-            self.first_use.append(nf)
-        else:
-            self.first_use.append(None)
+        for rows, new in ((self.first_use, first_use), (self.closest, closest)):
+            if new is None:
+                rows.append(None)
+            else:
+                rows.append(rows[-1].copy())
+                rows[-1][taken] = new[ok]
         self.accepted += int(np.sum(ok & simulate))
         self.proposed += int(simulate.sum())
         self.free += int(np.sum(~simulate))
         self.moved += int(np.sum(ok & (score != old)))
         self.env_steps += int(np.sum(ev.env_steps))
         self._pending = None
+
+    def _reach(self, first_use, closest) -> np.ndarray:
+        """``[n]``: the latest cut of each sample's law: its last read (``local_own``) or the period
+        of its score (``local_closest``)."""
+        return _last_read(first_use) if self.law == "local_own" else np.asarray(closest, np.int64)
 
     def samples(self):
         """The level's samples, chain after chain (each from its seed on)."""
@@ -450,8 +466,9 @@ class _Level:
             return np.swapaxes(np.stack(rows), 0, 1)[mask]
         idx = np.broadcast_to(np.arange(len(self.lengths))[:, None], mask.shape)[mask]
         first_use = None if self.first_use[0] is None else flat(self.first_use)
+        closest = None if self.closest[0] is None else flat(self.closest)
         return (self.root[idx], self.keys[idx], flat(self.z), flat(self.score), flat(self.outcome),
-                flat(self.steps), first_use)
+                flat(self.steps), first_use, closest)
 
 
 def _last_read(first_use: np.ndarray) -> np.ndarray:
@@ -482,7 +499,7 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run) -> _Level | None:
 
 def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     """Level ``level``'s samples become the repeat's; ``run.stop`` is set where it stops there."""
-    run.root, run.keys, run.z, run.score, run.outcome, run.steps, run.first_use = level.samples()
+    run.root, run.keys, run.z, run.score, run.outcome, run.steps, run.first_use, run.closest = level.samples()
     run.lengths = level.lengths
     acc = level.accepted / max(level.proposed, 1)  # of the moves simulated
     run.rho.append(level.rho)
@@ -556,12 +573,13 @@ def _start(settings: SubsetSettings, ids, keys, z, ev: Evaluation) -> _Run:
     n = settings.particles
     steps = int(np.sum(ev.env_steps))
     first_use = None if ev.first_use is None else np.asarray(ev.first_use, np.float64)
+    closest = None if ev.closest is None else np.asarray(ev.closest, np.int64)
     return _Run(level=0, root=np.array(ids, np.int64), keys=np.array(keys, np.uint32), z=z,
                 score=np.asarray(ev.score, np.float64), outcome=np.asarray(ev.outcome, np.int32),
                 lengths=np.ones(n, np.int64), sigma=SIGMA0, thresholds=[], shares=[], delta2=[], rho=[],
                 accept=[], roots=[n], level_env_steps=[steps], env_steps=steps,
-                steps=np.asarray(ev.env_steps, np.int64), first_use=first_use, free=[], moved=[],
-                distinct=[n], saved_env_steps=0)
+                steps=np.asarray(ev.env_steps, np.int64), first_use=first_use, closest=closest, free=[],
+                moved=[], distinct=[n], saved_env_steps=0)
 
 
 def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, checkpoint: Path | None = None,
