@@ -1,7 +1,8 @@
 """Each level of subset-simulation runs (docs/rare.md): acceptance, threshold, share, and how many
 distinct root keys and samples the last level holds (chains stuck at their seeds show as an
 acceptance of 0 and few distinct samples); for runs with local moves also each level's share of
-free moves (accepted without simulating), distinct episodes and root keys.
+free moves (accepted without simulating), of moves accepted with a new score, distinct episodes and
+root keys.
 
     python analysis/rare_subset_levels.py runs/rare_wn_subset runs/rare_breach/rare/cell-*
 
@@ -50,7 +51,8 @@ def main():
                     f"{np.mean(acc):.2f} max {max(acc):.2f}, share mean {np.mean(share):.3f}")
             local = [r for _, r in runs if len(getattr(r, "free", [])) > level]
             if local:
-                line += (f", free {' '.join(f'{r.free[level]:.2f}' for r in local)}, distinct episodes "
+                line += (f", free {' '.join(f'{r.free[level]:.2f}' for r in local)}, moved (a new score) "
+                         f"{' '.join(f'{r.moved[level]:.2f}' for r in local)}, distinct episodes "
                          f"{' '.join(str(r.distinct[level + 1]) for r in local)}, root keys "
                          f"{' '.join(str(r.roots[level + 1]) for r in local)}")
             print(line)

@@ -120,7 +120,8 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
     (so the episode up to tau is the same, and the set it changes is the same seen from the
     proposal: reversible); one that changes no coordinate read is accepted without simulating, its
     env-steps counted as saved (local: cuts up to the seeds' last read; local_own: up to the
-    sample's own, so none is free here). Without first_use the moves are global."""
+    sample's own, so none is free here), and the acceptance rate counts the moves simulated and cut
+    at or before the period of the score. Without first_use the moves are global."""
     timed = _Timed()
     settings = subset.SubsetSettings(particles=100, quantile=0.1, moves=moves, seed=2)
     ids = np.arange(100)
@@ -128,7 +129,7 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
     run = subset._start(settings, ids, keys, z, timed.evaluate(keys, z))
     level = subset._plan(settings, 0, run)
     assert level.law == moves
-    taus = []
+    taus, relevant = [], 0
     for m in range(level.moves):
         on = level.active(m)
         before, first_use = level.z[-1][on], level.first_use[-1][on]
@@ -142,12 +143,13 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
         assert np.all(full[cut] != before[cut])
         np.testing.assert_array_equal(simulate, np.any(cut & np.isfinite(first_use), axis=1))
         np.testing.assert_array_equal(proposed, full[simulate])
+        relevant += int(np.sum(simulate & (tau <= level.closest[-1][on])))  # cut at or before the score
         level.take(m, timed.evaluate(k, proposed))
         taus.extend(tau)
     assert set(taus) == set(range(timed.dim if moves != "local_closest" else 3))
     assert level.saved_env_steps == level.free  # one env-step a sample on the toy
     assert (level.free > 0) == (moves == "local")
-    assert level.proposed + level.free == settings.particles - settings.seeds
+    assert level.proposed == relevant and level.env_steps + level.free == settings.particles - settings.seeds
     assert subset._plan(subset.SubsetSettings(particles=100, quantile=0.1, moves="local"), 0,
                         subset._start(settings, ids, keys, z, subset.GaussianTail(A, T).evaluate(keys, z))
                         ).law == "global"

@@ -35,7 +35,7 @@ One repeat, with ``N`` samples a level and ``p0`` (``quantile``), ``Ns = N p0`` 
    :meth:`LatentSystem.evaluate` call per move.
 4. The spread ``sigma = sqrt(1 - rho^2)`` of level ``k + 1`` is level ``k``'s
    times ``exp(GAIN (a_k - accept))`` (GAIN = 1), ``a_k`` its acceptance
-   rate (of the moves simulated: below), at most 1 (0.6 at the first level):
+   rate (of the local moves that can change the score: below), at most 1 (0.6 at the first level):
    toward the target acceptance ``accept`` (0.4), fixed within a level so
    each level's kernel is one Metropolis kernel.
 
@@ -62,8 +62,13 @@ law (the symmetric-proposal Metropolis rule). A proposal whose ``A`` holds no
 coordinate its sample reads (``first_use`` finite) has the sample's episode,
 so its score: it is accepted without simulating (``free``; what simulating it
 would have cost is ``saved_env_steps``), and it still moves the coordinates
-never read, whose law stays the prior's. The acceptance rate that adapts
-``sigma`` and stops a repeat as stuck counts only the moves simulated.
+never read, whose law stays the prior's. A move cut after the period at which
+the sample's score was reached (:class:`Evaluation` ``closest``, where given)
+keeps that score, so it is accepted whatever ``sigma``: the acceptance rate
+that adapts ``sigma``, is reported and stops a repeat as stuck counts only the
+moves simulated and cut at or before it (else the rate would say the chains
+move where their scores are copies; ``moved`` is the share of all moves
+accepted with a new score).
 
 ``moves = "local_own"`` draws the cut from a law that depends on the sample:
 uniform on ``{0, ..., L(z)}``, ``L(z)`` the last period at which the sample
@@ -380,7 +385,7 @@ class _Level:
         elif self.law != "global":  # uniform up to the sample's own reach: its quantile, and the
             self.cut_u, self.accept_u = rng.random((2, len(self.xi), settings.seeds))  # Hastings test's
         self.accepted = self.proposed = self.env_steps = 0
-        self.free = self.moved = self.saved_env_steps = 0
+        self.free = self.moved = self.saved_env_steps = self.simulated = 0
         self._pending = None
 
     @property
@@ -446,8 +451,12 @@ class _Level:
             else:
                 rows.append(rows[-1].copy())
                 rows[-1][taken] = new[ok]
-        self.accepted += int(np.sum(ok & simulate))
-        self.proposed += int(simulate.sum())
+        relevant = simulate  # the moves that could change the score: cut at or before the period of it
+        if tau is not None and self.closest[-1] is not None:
+            relevant = simulate & (tau <= self.closest[-1][on])
+        self.accepted += int(np.sum(ok & relevant))
+        self.proposed += int(relevant.sum())
+        self.simulated += int(simulate.sum())
         self.free += int(np.sum(~simulate))
         self.moved += int(np.sum(ok & (score != old)))
         self.env_steps += int(np.sum(ev.env_steps))
@@ -504,7 +513,7 @@ def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     acc = level.accepted / max(level.proposed, 1)  # of the moves simulated
     run.rho.append(level.rho)
     run.accept.append(acc)
-    moves = level.proposed + level.free
+    moves = level.simulated + level.free
     run.free.append(level.free / max(moves, 1))
     run.moved.append(level.moved / max(moves, 1))
     run.saved_env_steps += level.saved_env_steps
