@@ -159,8 +159,8 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
 def test_local_moves_within_the_interval(moves):
     """Local moves on the timed tail: the t interval of 10 repeats covers the exact 1e-6, the
     chains keep moving, the moves that change nothing read are free (and not in the env-steps).
-    (Over 100 repeats of N = 1000 the means are 1.08, 1.11, 1.23 and 1.15 x the exact value, global,
-    local, local_own, local_closest, standard errors 0.05-0.09: docs/rare.md "Local moves".)"""
+    (Over 100 repeats of N = 1000 the means are 1.08, 1.07, 1.12 and 1.15 x the exact value, global,
+    local, local_own, local_closest, standard errors 0.05-0.06: docs/rare.md "Local moves".)"""
     settings = subset.SubsetSettings(particles=1000, quantile=0.1, repeats=10, moves=moves, seed=3)
     combined, reps = subset.estimate(_Timed(), settings)
     p = subset.exact_tail(A, T)
