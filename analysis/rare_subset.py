@@ -14,11 +14,19 @@ strategy (``--strategy``; default the cell's only one) and writes
 acceptance rates, spreads and env-steps per level), ``OUT/failures.json``
 (replayable: ``jaxherd rare --replay OUT/failures.json --particle I``) and
 the checkpoints under ``OUT/checkpoints`` (a stopped run resumes from them).
+
+Two switches reproduce earlier protocols beside today's, for comparisons on the
+same code (docs/rare.md, "Sensing noise in z"): ``--noise-from-key`` draws the
+sensing noise from the key alone, fixed along a chain (no noise blocks in z,
+as before they were added), and ``--no-stuck`` lets a repeat go on past a level
+of fewer than N p0 distinct samples or min(Ns, 5) root keys (as before
+subset simulation's stuck rule; a level that accepted no move still stops it).
 """
 
 import argparse
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 
@@ -47,7 +55,16 @@ def main():
     ap.add_argument("--cell", type=int, default=0)
     ap.add_argument("--lanes", type=int, default=64)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--noise-from-key", action="store_true",
+                    help="no noise blocks in z: the noise fixed along a chain (its failures do not replay)")
+    ap.add_argument("--no-stuck", action="store_true",
+                    help="without the stuck rule's distinct-sample and root-key floors")
     args = ap.parse_args()
+    if args.noise_from_key:
+        episodes.noise_blocks = lambda config, params: (0, config.latent_noise_period)
+    if args.no_stuck:
+        subset.MIN_ROOTS = 1
+        subset._distinct = lambda run: math.inf
     overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
     config = Config(dt=args.dt, horizon=args.horizon or int(round(200 / args.dt)), noise=args.noise)
     resolved = scenarios.Scenario.resolve(args.scenario, overrides, args.dt, config)
@@ -68,7 +85,8 @@ def main():
     wall = time.time() - start
     run = dict(scenario=resolved.name, overrides=overrides, config=dataclasses.asdict(system.config),
                event=args.event, seed=args.seed, cell=args.cell, lanes=args.lanes, score=args.score,
-               method="subset", settings=dataclasses.asdict(settings))
+               method="subset", settings=dataclasses.asdict(settings),
+               protocol=dict(noise_from_key=args.noise_from_key, no_stuck=args.no_stuck))
     row = dict(combined, strategy=strategy, weight=1.0, method="subset")
     levels = [{k: r[k] for k in ("p_hat", "stop", "levels", "thresholds", "shares", "accept", "rho",
                                  "level_env_steps", "env_steps")} for r in reps]
