@@ -7,7 +7,9 @@
 plain run's counts instead (as docs/rare.md quotes them). ``--groups G`` also splits the repeats
 into G consecutive groups, each an independent estimate: its mean, its
 Student's t 95 % interval (as ``jaxherd rare``'s, from the group's repeats)
-and whether it covers the plain estimate.
+and whether it covers the plain estimate. ``--split A B ...`` pools the repeats of
+several runs of the same cell with different seeds (the pooled interval: Student's t of
+all their repeats).
 
 Reads the plain run of ``analysis/rare_plain_mc.py`` and the summary of a
 ``jaxherd rare --out DIR`` run of the same cell and event (one splitting
@@ -69,6 +71,24 @@ def _group(p_hats, p) -> dict:
                 reached=int(np.sum(p_hats > 0)))
 
 
+def _pooled_split(dirs: list) -> tuple[dict, list]:
+    """Splitting runs of one cell (different seeds) as one stratum row: their repeats pooled,
+    the t 95 % interval of all of them; and their summaries' per-repeat records."""
+    summaries = [json.load(open(f"{d}/summary.json")) for d in dirs]
+    rows = [next(r for r in s["strata"] if r["method"] in ("splitting", "subset")) for s in summaries]
+    if len(rows) == 1:
+        return rows[0], summaries[0].get("repeats", [])
+    if len({s["run"]["seed"] for s in summaries}) < len(rows):
+        raise SystemExit("--split: the runs must have different seeds")
+    p_hats = np.concatenate([r["p_hats"] for r in rows])
+    group = _group(p_hats, 0.0)
+    row = dict(method=rows[0]["method"], p_hats=p_hats.tolist(), p_hat=group["p"], p_low=group["low"],
+               p_high=group["high"], env_steps=sum(r["env_steps"] for r in rows),
+               levels=float(np.mean([r["levels"] for r in rows])),
+               stops=sorted({s for r in rows for s in r["stops"]}))
+    return row, [rep for s in summaries for rep in s.get("repeats", [])]
+
+
 def _ratio_at(p, per_episode, per_repeat, p_hats):
     """Plain over splitting env-steps at equal relative error, both at probability ``p``."""
     return per_episode * (1 - p) / p / (per_repeat * p_hats.var(ddof=1) / p**2)
@@ -79,7 +99,7 @@ def main():
     ap.add_argument("--mc", nargs="+", default=[])
     ap.add_argument("--plain", nargs=3, type=float, metavar=("HITS", "EPISODES", "ENV_STEPS"),
                     help="a plain run's counts instead of --mc files (as docs/rare.md quotes them)")
-    ap.add_argument("--split", required=True)
+    ap.add_argument("--split", nargs="+", required=True)
     ap.add_argument("--event", default="breach")
     ap.add_argument("--groups", type=int, default=0, help="independent groups of the repeats to check")
     args = ap.parse_args()
@@ -93,8 +113,7 @@ def main():
     hits, n = mc["counts"][args.event], mc["episodes"]
     p = hits / n
     low, high = wilson_interval(hits, n)
-    split = json.load(open(f"{args.split}/summary.json"))
-    (row,) = [r for r in split["strata"] if r["method"] in ("splitting", "subset")]
+    row, repeats = _pooled_split(args.split)
     p_hats = np.array(row["p_hats"])
     per_repeat = row["env_steps"] / len(p_hats)
     mc_work = mc["env_steps"] / n * (1 - p) / p
@@ -114,7 +133,7 @@ def main():
                                                          per_repeat, p_hats))
     largest, dead_copies, extinct_particles = [], 0, 0
     ams_runs = [] if row["method"] == "subset" else \
-        sorted(glob.glob(f"{args.split}/checkpoints/*_repeat*.pkl"))
+        sorted(path for d in args.split for path in glob.glob(f"{d}/checkpoints/*_repeat*.pkl"))
     for path in ams_runs:
         with open(path, "rb") as f:
             run = pickle.load(f)
@@ -124,7 +143,7 @@ def main():
             dead_copies += int(np.sum(np.asarray(run.states.outcome) == OUTCOMES.index("contact")))
     out.update(largest_kill=largest, extinct_particles=extinct_particles, branched_at_a_contact=dead_copies)
     if row["method"] == "subset":  # each level's acceptance rate, over the repeats
-        out["accept_per_level"] = [r["accept"] for r in split["repeats"]]
+        out["accept_per_level"] = [r["accept"] for r in repeats]
     if args.groups:
         out["groups"] = [_group(g, p) for g in np.array_split(p_hats, args.groups)]
     print(json.dumps(out, indent=1))

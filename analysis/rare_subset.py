@@ -56,12 +56,10 @@ def main():
     ap.add_argument("--lanes", type=int, default=64)
     ap.add_argument("--out", required=True)
     ap.add_argument("--noise-from-key", action="store_true",
-                    help="no noise blocks in z: the noise fixed along a chain (its failures do not replay)")
+                    help="no noise blocks in z: the noise fixed along a chain")
     ap.add_argument("--no-stuck", action="store_true",
                     help="without the stuck rule's distinct-sample and root-key floors")
     args = ap.parse_args()
-    if args.noise_from_key:
-        episodes.noise_blocks = lambda config, params: (0, config.latent_noise_period)
     if args.no_stuck:
         subset.MIN_ROOTS = 1
         subset._distinct = lambda run: math.inf
@@ -74,7 +72,8 @@ def main():
     if strategy not in drawn:
         raise SystemExit(f"--strategy: one of {', '.join(drawn)}")
     system = episodes.LatentEpisodes(resolved.name, config, episodes.stratum_params(params, strategy),
-                                     args.event, args.seed, args.cell, args.lanes, args.score)
+                                     args.event, args.seed, args.cell, args.lanes, args.score,
+                                     noise_in_z=not args.noise_from_key)
     settings = subset.SubsetSettings(particles=args.particles, quantile=args.quantile, repeats=args.repeats,
                                      max_levels=args.max_levels, floor=args.floor, stop_below=args.stop_below,
                                      seed=args.seed)

@@ -379,20 +379,22 @@ class LatentEpisodes:
     noise. Whatever else the key drives (the world's layout, the area radii,
     the segment draws past ``draws``, the noise past the blocks) is fixed
     along a chain. The score of a sample is the running minimum of
-    :func:`period_score` over the whole episode.
+    :func:`period_score` over the whole episode. ``noise_in_z`` False draws the
+    noise from the key alone, fixed along a chain (the system before the noise
+    blocks: it replays the failures of runs from then, :func:`replay`).
 
     Raises:
       ConfigError: an unknown event or score, or a stratum z moves nothing in (one line).
     """
 
     def __init__(self, scenario: str, config: Config, params: Params, event: str, seed: int = 0,
-                 cell: int = 0, lanes: int | None = None, score: str = "distance"):
+                 cell: int = 0, lanes: int | None = None, score: str = "distance", noise_in_z: bool = True):
         check_event_and_score(event, score, config)
         drawn = latent_strata(params, config)  # raises where z moves nothing
         if len(drawn) != 1:
             raise ConfigError(f"strategy: a latent system is one stratum; this cell draws "
                               f"{', '.join(s.strategy for s in drawn)} (episodes.stratum_params)")
-        blocks, period = noise_blocks(config, params)
+        blocks, period = noise_blocks(config, params) if noise_in_z else (0, config.latent_noise_period)
         config = dataclasses.replace(config, latent_draws=config.latent_draws or LATENT_DRAWS,
                                      latent_noise_blocks=blocks, latent_noise_period=period)
         config = batch.with_drawn_strategies(config, params.weights)
@@ -627,9 +629,10 @@ def replay(path, index: int = 0):
     config = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()})
     resolved = scenarios.Scenario.resolve(run["scenario"], run["overrides"], config.dt, config)
     params = stratum_params(resolved.params(), p["strategy"])
-    if run.get("method") == "subset":
+    if run.get("method") == "subset":  # the noise in z: marked by rare, or in the config's blocks
+        noise_in_z = run.get("noise") == "latent" or config.latent_noise_blocks > 0
         system = LatentEpisodes(resolved.name, config, params, run["event"], run["seed"], run["cell"],
-                                run["lanes"], run.get("score", "distance"))
+                                run["lanes"], run.get("score", "distance"), noise_in_z)
         return replay_sample(system, p["key"], p["z"])
     system = Episodes(resolved.name, config, params, run["event"], run["seed"], run["cell"], run["lanes"],
                       run.get("score", "distance"))
