@@ -214,6 +214,9 @@ def test_strata_and_refusals():
     assert episodes.latent_moves("vertex", noisy_vertex) == ()
     assert episodes.noise_blocks(Config(noise=True, dt=0.05, horizon=4001), noisy_vertex) == (201, 20)
     assert episodes.noise_blocks(Config(dt=0.05), noisy_vertex) == (0, 20)
+    noisy_paper = scenarios.Scenario.resolve("paper", OVERRIDES, 0.2).params()
+    assert episodes.LatentEpisodes("paper", CONFIG, noisy_paper, "breach").dim == NOISE + 80
+    assert episodes.LatentEpisodes("paper", CONFIG, noisy_paper, "breach", noise_in_z=False).dim == NOISE
 
 
 @pytest.mark.slow
@@ -222,7 +225,7 @@ def test_replay_of_a_sample_is_its_episode(system, samples, tmp_path):
     keys, z, ext = samples
     i = int(np.argmin(ext.path.min(axis=1)))
     run = dict(scenario="paper", overrides=OVERRIDES, config=dataclasses.asdict(CONFIG), event="breach",
-               seed=1, cell=0, lanes=LANES, method="subset")
+               seed=1, cell=0, lanes=LANES, method="subset", noise="latent")  # as rare marks the noise in z
     particle = dict(strategy="paper", repeat=0, root=i, key=keys[i].tolist(), z=z[i].tolist(),
                     score=float(ext.path[i].min()), outcome=int(ext.final.outcome[i]))
     path = tmp_path / "failures.json"
