@@ -51,7 +51,7 @@ def main():
     ap.add_argument("--max-levels", type=int, default=20)
     ap.add_argument("--floor", type=float, default=1e-9)
     ap.add_argument("--stop-below", type=float, default=0.0)
-    ap.add_argument("--moves", default="global", help="global, local or local_own (subset.MOVES)")
+    ap.add_argument("--moves", default="global", help="subset.MOVES: global, local, local_own, local_closest")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cell", type=int, default=0)
     ap.add_argument("--lanes", type=int, default=64)
