@@ -78,9 +78,11 @@ cut's law then enters the acceptance: the move is Metropolis-Hastings on
 ``(z, tau)``, accepted iff ``score(z') <= b`` and a uniform is below
 ``q(tau | z') / q(tau | z) = (L(z) + 1) / (L(z') + 1)`` (0 where ``tau > L(z')``:
 the reverse move could not draw this cut); (ii) and (iii) hold for each
-``tau`` as above. (A law that favours the period ``t*`` of the sample's
-closest approach, where a cut can move the score, is the same construction
-with ``t*(z')`` from the proposal's episode: not built.)
+``tau`` as above. ``moves = "local_closest"`` is the same construction with
+``t*(z)``, the period at which the sample's score was reached
+(:class:`Evaluation` ``closest``), in place of ``L(z)``: every cut is at or
+before it, where a change can move the score; the ratio is ``(t*(z) + 1) /
+(t*(z') + 1)``, ``t*(z')`` from the proposal's episode.
 
 **Its coefficient of variation** (Au & Beck, eqs. 19-25): each share ``c`` of
 a level has ``delta^2 = (1 - c) / (N c) (1 + gamma)``. Au & Beck's ``gamma =
