@@ -318,8 +318,8 @@ def _add_rare_parser(sub) -> None:
                    help="with --method subset: the acceptance rate its moves adapt toward (default 0.4)")
     p.add_argument("--moves", default="global",
                    help="with --method subset: global (default: pCN on all of z), local (in time: pCN "
-                   "on the draws first read at or after a cut period drawn per move) or local_own (the cut "
-                   "drawn up to the sample's own last draw)")
+                   "on the draws first read at or after a cut period drawn per move), local_own (the cut "
+                   "drawn up to the sample's own last draw) or local_closest (up to its closest approach)")
     p.add_argument("--score", default="distance",
                    help="breach score: distance (default, the inward distance) or judgment (min J above 0 "
                    "plus the distance)")

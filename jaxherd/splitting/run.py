@@ -98,8 +98,8 @@ class RareSettings:
     over the episodes' latent vector, :class:`jaxherd.splitting.subset.SubsetSettings`:
     ``particles`` is then the samples per level N, ``quantile`` the share p0 of a
     level that seeds the next, ``accept`` the acceptance rate its proposal is
-    adapted toward, ``moves`` its moves: ``"global"``, or ``"local"`` or ``"local_own"``
-    in time, :data:`jaxherd.splitting.subset.MOVES`).
+    adapted toward, ``moves`` its moves: ``"global"``, or ``"local"``, ``"local_own"`` or
+    ``"local_closest"`` in time, :data:`jaxherd.splitting.subset.MOVES`).
 
     Raises:
       ConfigError: an unknown event, score or method, particles < 2, a quantile
@@ -365,7 +365,7 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     of ``(key, z)`` (:class:`jaxherd.splitting.episodes.LatentEpisodes`):
     ``repeats`` repeats of ``particles`` samples a level, ``quantile`` the share
     p0 of a level that seeds the next, ``accept`` the target acceptance rate,
-    ``moves`` ``"global"``, ``"local"`` or ``"local_own"`` (in time: :mod:`jaxherd.splitting.subset`).
+    ``moves`` one of :data:`jaxherd.splitting.subset.MOVES` (in time: :mod:`jaxherd.splitting.subset`).
 
     Args:
       scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`.

@@ -207,9 +207,10 @@ class SubsetSettings:
         reaching its current level is below this (0: never).
       accept: the acceptance rate the proposal's spread is adapted toward, in (0, 1).
       moves: ``"global"`` (pCN on all of z), ``"local"`` (pCN on the coordinates first read
-        at or after a cut period drawn per move, uniform up to the level's seeds' last read) or
-        ``"local_own"`` (the cut uniform up to the sample's own last read, with its Hastings ratio);
-        global where the system gives no ``first_use``.
+        at or after a cut period drawn per move, uniform up to the level's seeds' last read),
+        ``"local_own"`` (the cut uniform up to the sample's own last read, with its Hastings ratio)
+        or ``"local_closest"`` (up to the period of its score, ditto); global where the system
+        gives no ``first_use`` (``local_closest``: or no ``closest``).
       seed: root of every draw (level 0's ``z``, the moves, the ties).
     """
 
