@@ -431,3 +431,24 @@ def test_rare_by_subset_on_latent_episodes(tmp_path):
     again = jaxherd.rare("paper", "breach", progress=lines.append, **kwargs)
     assert not lines and again.summary == report.summary
     assert json.loads((tmp_path / "summary.json").read_text()) == first
+
+
+def test_checkpoint_from_before_local_moves_resumes(tail, tmp_path):
+    """A checkpoint without what local moves added (each sample's env-steps, first_use, closest, the
+    per-level free, moved and distinct) resumes with global moves to the bits of an unbroken repeat."""
+    import dataclasses
+    import pickle
+
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=1, seed=5)
+    unbroken = subset.run_repeat(tail, settings, 0)
+    path = tmp_path / "repeat.pkl"
+    two_levels = dataclasses.replace(settings, max_levels=2, floor=0.5)
+    subset.run_repeat(tail, two_levels, 0, path)
+    run = pickle.loads(path.read_bytes())
+    run.stop = ""
+    for name in ("steps", "first_use", "closest", "free", "moved", "distinct", "saved_env_steps"):
+        delattr(run, name)
+    path.write_bytes(pickle.dumps(run))
+    resumed = subset.run_repeat(tail, settings, 0, path)
+    assert resumed["levels"] == unbroken["levels"] == 3
+    assert (resumed["p_hat"], resumed["thresholds"]) == (unbroken["p_hat"], unbroken["thresholds"])

@@ -483,6 +483,16 @@ class _Level:
                 flat(self.steps), first_use, closest)
 
 
+def _upgrade(run: _Run) -> _Run:
+    """A checkpoint from before local moves, given what they added: its levels' free, moved and
+    distinct unknown (empty), no ``first_use`` or ``closest`` (its moves stay global)."""
+    for name, value in dict(steps=np.zeros(len(run.score), np.int64), first_use=None, closest=None, free=[],
+                            moved=[], distinct=[], saved_env_steps=0).items():
+        if not hasattr(run, name):
+            setattr(run, name, value)
+    return run
+
+
 def _last_read(first_use: np.ndarray) -> np.ndarray:
     """``[n]``: the latest period each row of ``first_use [n, dim]`` reads a coordinate first (0: none)."""
     return np.max(np.where(np.isfinite(first_use), first_use, 0.0), axis=1).astype(np.int64)
@@ -648,7 +658,7 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
     """
     repeats = list(repeats)
     checkpoints = [None] * len(repeats) if checkpoints is None else list(checkpoints)
-    runs = load_runs(checkpoints)
+    runs = [None if run is None else _upgrade(run) for run in load_runs(checkpoints)]
     fresh = [i for i, run in enumerate(runs) if run is None]
     if fresh:
         n = settings.particles
