@@ -55,7 +55,7 @@ def spec_path(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def cache_dir(tmp_path_factory):
-    """The workers' compilation cache, shared by this module's Ray sweeps."""
+    """The workers' compilation cache, shared by this module's sweeps of ``spec_path``."""
     return tmp_path_factory.mktemp("jax_cache")
 
 
@@ -163,13 +163,14 @@ def test_an_adaptive_sweep_runs_its_rounds_on_ray_with_the_local_tables(cluster,
 
 
 @pytest.mark.slow
-def test_a_rare_sweep_on_ray_gives_the_local_columns(cluster, cache_dir, tmp_path, monkeypatch, capsys):
-    """[sweep] rare: every repeat one Ray task, the same cells table as in this process."""
+def test_a_rare_sweep_on_ray_gives_the_local_columns(cluster, tmp_path, capsys):
+    """[sweep] rare: every repeat one Ray task, the same cells table as in this process (the workers
+    take the run's compilation cache from its environment variable, where the local sweep left the
+    programs they run)."""
     from test_rare_sweep import SPEC as RARE_SPEC
 
     from jaxherd.sweep.rare import RARE_COLUMNS
 
-    monkeypatch.setenv(executors.CACHE_ENV, str(cache_dir))
     spec = tmp_path / "rare.toml"
     spec.write_text(RARE_SPEC)
     assert cli.main(["sweep", str(spec), "--out", str(tmp_path / "local"), "--quiet"]) == 0
