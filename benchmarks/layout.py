@@ -217,18 +217,8 @@ def _judge_with(obstacle_tests, state, config, p, start, end, centres1, escortin
     s_success = s_arrival if success_always else jnp.where(escorting, s_arrival, events.NEVER)
     if "areas" in drop:
         s_intrusion = s_success = jnp.asarray(events.NEVER, x_A.dtype)
-    first = jnp.asarray(events.NEVER, x_A.dtype)
-    event_code = jnp.asarray(RUNNING, jnp.int32)
     times = (jnp.min(s_obs), jnp.min(s_contact), s_intrusion, s_breach, s_success)
-    for s_k, code in reversed(tuple(zip(times, sim.EVENT_PRIORITY, strict=True))):
-        earlier = s_k <= first
-        first = jnp.where(earlier, s_k, first)
-        event_code = jnp.where(earlier, code, event_code)
-    happened = first <= 1.0
-    timeout = state.step + 1 >= config.horizon
-    outcome = jnp.where(happened, event_code, jnp.where(timeout, sim.TIMEOUT, RUNNING))
-    outcome = jnp.where(finite, outcome, sim.NUMERICAL_FAULT).astype(jnp.int32)
-    s_end = jnp.where(finite & happened, first, 1.0)
+    outcome, s_end = sim.first_event(times, finite, state.step, config.horizon)
     u_A, u_D = velocities
     j = jnp.argmin(s_contact)
     s_j = jnp.minimum(s_contact[j], 1.0)
@@ -275,18 +265,8 @@ def _judge_all_xy(state, config, p, start, end, centres1, escorting, fence, velo
         s_breach = jnp.where(escorting, events.polygon_exit(inside0, inside1), events.NEVER)
     s_arrival = area_entry(state.x_T, state.r_T)
     s_success = s_arrival if success_always else jnp.where(escorting, s_arrival, events.NEVER)
-    first = jnp.asarray(events.NEVER, x_A.dtype)
-    event_code = jnp.asarray(RUNNING, jnp.int32)
     times = (jnp.min(s_obs), jnp.min(s_contact), s_intrusion, s_breach, s_success)
-    for s_k, code in reversed(tuple(zip(times, sim.EVENT_PRIORITY, strict=True))):
-        earlier = s_k <= first
-        first = jnp.where(earlier, s_k, first)
-        event_code = jnp.where(earlier, code, event_code)
-    happened = first <= 1.0
-    timeout = state.step + 1 >= config.horizon
-    outcome = jnp.where(happened, event_code, jnp.where(timeout, sim.TIMEOUT, RUNNING))
-    outcome = jnp.where(finite, outcome, sim.NUMERICAL_FAULT).astype(jnp.int32)
-    s_end = jnp.where(finite & happened, first, 1.0)
+    outcome, s_end = sim.first_event(times, finite, state.step, config.horizon)
     u_A, u_D = velocities
     onehot = jnp.arange(x_D.shape[0]) == jnp.argmin(s_contact)
 

@@ -206,6 +206,36 @@ EVENT_PRIORITY = (COLLISION, CONTACT, INTRUSION, BREACH, SUCCESS)
 """Events of a period, in the order that resolves an exact tie in time."""
 
 
+def first_event(times, finite, step, horizon: int):
+    """The period's outcome from its events' times.
+
+    Args:
+      times: the fractions of the period at which each event of :data:`EVENT_PRIORITY`
+        first happens, in that order (``events.NEVER``: not in this period).
+      finite: bool, every position of the period is finite.
+      step, horizon: the period's number and the episode's periods (static): the last
+        period without an event is a timeout.
+
+    Returns:
+      ``(outcome, s_end)``: the earliest event's code (an exact tie goes to the first of
+      :data:`EVENT_PRIORITY`), else TIMEOUT or RUNNING, NUMERICAL_FAULT where not
+      ``finite``; and the fraction of the period at which the episode ended (1 where
+      no event happened or not ``finite``).
+    """
+    # Going from the last priority to the first, ``<=`` hands a tie to the first.
+    first = jnp.asarray(events.NEVER, times[0].dtype)
+    event_code = jnp.asarray(RUNNING, jnp.int32)
+    for s_k, code in reversed(tuple(zip(times, EVENT_PRIORITY, strict=True))):
+        earlier = s_k <= first
+        first = jnp.where(earlier, s_k, first)
+        event_code = jnp.where(earlier, code, event_code)
+    happened = first <= 1.0
+    timeout = step + 1 >= horizon
+    outcome = jnp.where(happened, event_code, jnp.where(timeout, TIMEOUT, RUNNING))
+    outcome = jnp.where(finite, outcome, NUMERICAL_FAULT).astype(jnp.int32)
+    return outcome, jnp.where(finite & happened, first, 1.0)
+
+
 def _judge(state: State, config: Config, p: Params, start, end, centres1, escorting, fence, velocities,
            success_always: bool = False):
     """The outcome of one period, judged in continuous time (:mod:`jaxherd.events`).
@@ -257,19 +287,8 @@ def _judge(state: State, config: Config, p: Params, start, end, centres1, escort
     s_arrival = events.disc_entry(x_A - state.x_T, x_A1 - state.x_T, state.r_T)
     s_success = s_arrival if success_always else jnp.where(escorting, s_arrival, events.NEVER)
 
-    # The earliest event; going from the last priority to the first, ``<=`` hands a tie to the first.
-    first = jnp.asarray(events.NEVER, x_A.dtype)
-    event_code = jnp.asarray(RUNNING, jnp.int32)
     times = (jnp.min(s_obs), jnp.min(s_contact), s_intrusion, s_breach, s_success)
-    for s_k, code in reversed(tuple(zip(times, EVENT_PRIORITY, strict=True))):
-        earlier = s_k <= first
-        first = jnp.where(earlier, s_k, first)
-        event_code = jnp.where(earlier, code, event_code)
-    happened = first <= 1.0
-    timeout = state.step + 1 >= config.horizon
-    outcome = jnp.where(happened, event_code, jnp.where(timeout, TIMEOUT, RUNNING))
-    outcome = jnp.where(finite, outcome, NUMERICAL_FAULT).astype(jnp.int32)
-    s_end = jnp.where(finite & happened, first, 1.0)
+    outcome, s_end = first_event(times, finite, state.step, config.horizon)
 
     clearance = jnp.full(n + 1, geometry.FAR, x_A.dtype)
     for m, (rel0, rel1) in enumerate(rel):
