@@ -29,25 +29,14 @@ needs only ``capture.assign``, which both have).
 from __future__ import annotations
 
 import argparse
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from layout import cpu_seconds  # benchmarks/ is the script's directory
 
 from jaxherd import batch, capture, design, geometry, scenarios, sim
 from jaxherd.types import Config, make_params
-
-
-def _timed(fn, *args, reps: int = 3):
-    """Least process CPU seconds of ``reps`` calls of a compiled ``fn`` (one warm-up)."""
-    jax.block_until_ready(fn(*args))
-    best = np.inf
-    for _ in range(reps):
-        t0 = time.process_time()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.process_time() - t0)
-    return best
 
 
 def stage_ns(config: Config, n_batch: int, periods: int = 50):
@@ -64,11 +53,11 @@ def stage_ns(config: Config, n_batch: int, periods: int = 50):
             lambda ks: jax.lax.fori_loop(0, periods, lambda _, s: vstep(ks[0], s), ks[1]), (keys, s)))
 
     full, escort_only = advancer(False), advancer(True)
-    capture_s = _timed(full, states)
+    capture_s = cpu_seconds(full, states, reps=3)
     later = states
     for _ in range(300 // periods):
         later = full(later)
-    escort_s = _timed(escort_only, jax.block_until_ready(later))
+    escort_s = cpu_seconds(escort_only, jax.block_until_ready(later), reps=3)
     per = periods * n_batch
     return capture_s / per * 1e9, escort_s / per * 1e9
 
@@ -95,7 +84,7 @@ def assign_ns(config: Config, n_batch: int, reps_inner: int = 50):
         return jax.lax.fori_loop(0, reps_inner, body, jnp.zeros(x_D.shape[:2], jnp.int32))
 
     run = jax.jit(lambda x_A, x_D: jax.lax.map(loop, (x_A, x_D)))
-    seconds = _timed(run, states.x_A, states.x_D)
+    seconds = cpu_seconds(run, states.x_A, states.x_D, reps=3)
     return seconds / (reps_inner * n_batch) * 1e9
 
 
@@ -104,7 +93,7 @@ def rollout(config: Config, n_batch: int):
     capture stage and the process CPU ns per alive defender-step (warm, best of three)."""
     keys = batch.episode_keys(0, 0, np.arange(n_batch))
     params = batch.broadcast_params(make_params(), n_batch)
-    seconds = _timed(lambda: batch.run_batch(keys, config, params))
+    seconds = cpu_seconds(lambda: batch.run_batch(keys, config, params), reps=3)
     out = batch.run_batch(keys, config, params)
     steps = np.asarray(out.steps)
     escort = np.rint(np.asarray(out.escort_time) / config.dt).astype(int)
