@@ -164,7 +164,6 @@ def check_event_and_score(event: str, score: str, config: Config) -> None:
 
 
 @partial(jax.jit, static_argnames=("config", "event", "score", "whole"))
-
 def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Config, event: str,
                  score: str = "distance", whole: bool = False):
     """:meth:`jaxherd.splitting.ams.System.extend` of episodes on ``n`` lanes (``params`` shared).
