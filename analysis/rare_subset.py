@@ -52,6 +52,10 @@ def main():
     ap.add_argument("--floor", type=float, default=1e-9)
     ap.add_argument("--stop-below", type=float, default=0.0)
     ap.add_argument("--moves", default="global", help="subset.MOVES: global, local, local_own, local_closest")
+    ap.add_argument("--noise-law", default=None, help="Config.latent_noise_law: hash or rotation")
+    ap.add_argument("--layout-in-z", action="store_true", help="the paper world's layout in z")
+    ap.add_argument("--key-moves", type=float, default=0.0,
+                    help="the share of moves that propose a fresh key (SubsetSettings.key_moves)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cell", type=int, default=0)
     ap.add_argument("--lanes", type=int, default=64)
@@ -74,10 +78,11 @@ def main():
         raise SystemExit(f"--strategy: one of {', '.join(drawn)}")
     system = episodes.LatentEpisodes(resolved.name, config, episodes.stratum_params(params, strategy),
                                      args.event, args.seed, args.cell, args.lanes, args.score,
-                                     noise_in_z=not args.noise_from_key)
+                                     noise_in_z=not args.noise_from_key, noise_law=args.noise_law,
+                                     layout_in_z=args.layout_in_z)
     settings = subset.SubsetSettings(particles=args.particles, quantile=args.quantile, repeats=args.repeats,
                                      max_levels=args.max_levels, floor=args.floor, stop_below=args.stop_below,
-                                     seed=args.seed, moves=args.moves)
+                                     seed=args.seed, moves=args.moves, key_moves=args.key_moves)
     out = Path(args.out)
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     start = time.time()
@@ -90,7 +95,7 @@ def main():
     row = dict(combined, strategy=strategy, weight=1.0, method="subset")
     levels = [{k: r[k] for k in ("p_hat", "stop", "levels", "thresholds", "shares", "accept", "rho",
                                  "level_env_steps", "env_steps", "free", "moved", "distinct", "roots",
-                                 "saved_env_steps")} for r in reps]
+                                 "saved_env_steps", "key_accept")} for r in reps]
     failures = [dict(f, strategy=strategy, repeat=i, outcome_name=OUTCOMES[f["outcome"]])
                 for i, r in enumerate(reps) for f in r["failures"]]
     (out / "summary.json").write_text(json.dumps(dict(run=run, strata=[row], repeats=levels,

@@ -298,7 +298,9 @@ def cmd_rare(args) -> int:
                   repeats=args.repeats, max_levels=args.max_levels, floor=args.floor,
                   stop_below=args.stop_below, mc_episodes=args.mc_episodes, seed=args.seed, cell=args.cell,
                   lanes=args.lanes, score=args.score, method=args.method, accept=args.accept,
-                  moves=args.moves, out=args.out, progress=None if args.quiet else stderr_progress)
+                  moves=args.moves, key_moves=args.key_moves, latent_noise=args.latent_noise,
+                  latent_layout=args.latent_layout, out=args.out,
+                  progress=None if args.quiet else stderr_progress)
     if args.json:
         print(json.dumps(dict(summary=report.summary, strata=report.strata)))
     else:
@@ -320,6 +322,15 @@ def _add_rare_parser(sub) -> None:
                    help="with --method subset: global (default: pCN on all of z), local (in time: pCN "
                    "on the draws first read at or after a cut period drawn per move), local_own (the cut "
                    "drawn up to the sample's own last draw) or local_closest (up to its closest approach)")
+    p.add_argument("--key-moves", type=float, default=0.0,
+                   help="with --method subset: the share of moves that propose a fresh episode key, z kept "
+                   "(default 0)")
+    p.add_argument("--latent-noise", default="hash",
+                   help="with --method subset: how z draws the sensing noise: hash (default: one coordinate "
+                   "per 1 s block, a new value new noise), rotation (the block's noise turned by it) or "
+                   "normal (z holds every period's noise)")
+    p.add_argument("--latent-layout", action="store_true",
+                   help="with --method subset, the paper world: z draws the obstacles' layout, not the key")
     p.add_argument("--score", default="distance",
                    help="breach score: distance (default, the inward distance) or judgment (min J above 0 "
                    "plus the distance)")

@@ -55,6 +55,10 @@ ASSIGNMENTS = ("auto", "exact", "hungarian")
 INERTIA = ("none", "accel", "lag")
 """``Config.inertia`` (:mod:`jaxherd.mismatch`): single integrators; the acceleration limit; the lag
 (then the limit)."""
+NOISE_LAWS = ("hash", "rotation", "normal")
+"""``Config.latent_noise_law`` (:func:`jaxherd.mismatch.sensing_noise`): how a noise block's latent
+coordinates draw its noise: anew for a new value, turned continuously with it, or (blocks of one
+period) the noise's own normals."""
 ESTIMATORS = ("none", "alpha_beta")
 """``Config.estimator``: the dual-stage controller's finite difference of the attacker's position; the
 α-β filter."""

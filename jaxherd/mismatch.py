@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxherd import numerics
-from jaxherd.constants import ESTIMATORS, INERTIA  # noqa: F401  (re-exported beside the functions)
+from jaxherd.constants import ESTIMATORS, INERTIA, NOISE_LAWS  # noqa: F401  (re-exported beside the functions)
 
 NOISE_STREAM = 0x6E6F6973
 """Folded into the episode key for the sensing noise: a stream apart from the
@@ -48,6 +48,10 @@ attacker's counter-based draws (the key's words) and the reset's splits."""
 NOISE_LATENT_STREAM = 0x6E6F697A
 """Folded into the episode key for the noise blocks' latent coordinates at reset
 (:func:`latent_noise_init`), a stream apart from the noise's own."""
+
+NOISE_ROTATION_STREAM = 0x6E6F6972
+"""Folded into the noise stream for the second draw of the ``"rotation"`` law
+(:func:`sensing_noise`)."""
 
 
 class Seen(NamedTuple):
@@ -88,17 +92,27 @@ def noise_key(key, step, latent=None, period: int = 1):
     return jax.random.fold_in(stream, step)
 
 
-def latent_noise_init(key, blocks: int):
-    """``Mismatch.latent`` at reset: ``blocks`` standard normals (float32) from their own
+def latent_noise_init(key, blocks: int, shape: tuple = ()):
+    """``Mismatch.latent`` at reset: ``[blocks, *shape]`` standard normals (float32) from their own
     stream of ``key`` (:data:`NOISE_LATENT_STREAM`), the law a latent vector's noise
     coordinates have (:class:`jaxherd.splitting.episodes.LatentEpisodes`); None for 0 blocks."""
     if not blocks:
         return None
-    return jax.random.normal(jax.random.fold_in(key, NOISE_LATENT_STREAM), (blocks,), jnp.float32)
+    return jax.random.normal(jax.random.fold_in(key, NOISE_LATENT_STREAM), (blocks, *shape), jnp.float32)
 
 
-def sensing_noise(key, step, sigma, seen: Seen, latent=None, period: int = 1) -> Seen:
+def sensing_noise(key, step, sigma, seen: Seen, latent=None, period: int = 1, law: str = "hash") -> Seen:
     """``seen`` with zero-mean Gaussian error of standard deviation ``sigma`` on every coordinate.
+
+    With ``latent`` and ``law`` ``"rotation"`` the error of a period of block ``b``
+    (``step // period < L``) is ``sigma (cos(t) e0 + sin(t) e1)``, ``t = latent[b]``,
+    ``e0`` the draw without ``latent`` (``fold_in(fold_in(key, NOISE_STREAM), step)``)
+    and ``e1`` one from the stream folded with :data:`NOISE_ROTATION_STREAM`: for any
+    ``t`` a standard normal pair rotated is standard normal, so the law is kept, and a
+    small change of ``t`` changes the block's noise a little (``"hash"``, :func:`noise_key`:
+    any change of ``t`` draws it anew). Past the last block ``t = 0``: the draw without ``latent``.
+    With ``law`` ``"normal"`` (blocks of one period) ``latent[step]`` (``[N + 1, 2]``) is the
+    period's standard-normal error itself, past the last block the draw without ``latent``.
 
     Args:
       key: the episode's key (new-style or raw ``uint32[2]``).
@@ -108,10 +122,26 @@ def sensing_noise(key, step, sigma, seen: Seen, latent=None, period: int = 1) ->
       seen: the true positions.
       latent, period: the noise blocks' coordinates ``[L]`` (None: none) and their length
         in periods (static).
+      law: ``"hash"``, ``"rotation"`` or ``"normal"`` (static; :data:`jaxherd.constants.NOISE_LAWS`), how
+        ``latent`` draws.
     """
-    k = noise_key(key, step, latent, period)
-    n = seen.x_D.shape[0]
-    e = jax.random.normal(k, (n + 1, 2), seen.x_A.dtype) * sigma
+    shape, dtype = (seen.x_D.shape[0] + 1, 2), seen.x_A.dtype
+    if latent is None or law == "hash":
+        e = jax.random.normal(noise_key(key, step, latent, period), shape, dtype)
+    elif law == "normal":
+        last = latent.shape[0] - 1
+        e = jnp.where(step <= last, latent[jnp.minimum(step, last)].astype(dtype),
+                      jax.random.normal(noise_key(key, step), shape, dtype))
+    else:
+        stream = jax.random.fold_in(key, NOISE_STREAM)
+        block = step // period
+        last = latent.shape[0] - 1
+        t = jnp.where(block <= last, latent[jnp.minimum(block, last)], 0.0).astype(dtype)
+        e0 = jax.random.normal(jax.random.fold_in(stream, step), shape, dtype)
+        e1 = jax.random.normal(jax.random.fold_in(jax.random.fold_in(stream, NOISE_ROTATION_STREAM), step),
+                               shape, dtype)
+        e = jnp.cos(t) * e0 + jnp.sin(t) * e1
+    e = e * sigma
     return Seen(seen.x_A + e[0], seen.x_D + e[1:])
 
 
@@ -201,7 +231,8 @@ def initial(config, x_A, x_D, key=None) -> Mismatch | None:
     return Mismatch(
         buffer=delay_init(Seen(x_A, x_D), config.delay_max) if config.delay_max > 0 else None,
         v_D=jnp.zeros_like(x_D) if config.inertia != "none" else None,
-        latent=latent_noise_init(key, config.latent_noise_blocks),
+        latent=latent_noise_init(key, config.latent_noise_blocks,
+                                 (config.N + 1, 2) if config.latent_noise_law == "normal" else ()),
     )
 
 
@@ -211,7 +242,7 @@ def measure(key, step, mism: Mismatch, true: Seen, config, params):
     Args:
       key: the episode's key; step: the period number (int32).
       mism: the carried :class:`Mismatch`; true: the true positions.
-      config: static (``noise``, ``delay_max``, ``latent_noise_period``); params: traced
+      config: static (``noise``, ``delay_max``, ``latent_noise_period``, ``latent_noise_law``); params: traced
         (``sense_sigma``, ``delay``).
 
     Returns:
@@ -219,7 +250,8 @@ def measure(key, step, mism: Mismatch, true: Seen, config, params):
       delay), those the controller acts on, and the new :class:`Mismatch`.
     """
     if config.noise:
-        measured = sensing_noise(key, step, params.sense_sigma, true, mism.latent, config.latent_noise_period)
+        measured = sensing_noise(key, step, params.sense_sigma, true, mism.latent, config.latent_noise_period,
+                                 config.latent_noise_law)
     else:
         measured = true
     seen, buffer = measured, mism.buffer

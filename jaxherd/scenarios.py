@@ -70,15 +70,23 @@ PAPER_DEFENDER_RING = 4.0  # [m] from the protected-area centre
 PAPER_DEFENDER_BEARINGS = (-90.0, 30.0, 150.0)  # [deg], N = 3
 
 
-def paper_obstacles(key, config: Config, params: Params) -> Obstacles:
-    """The paper's six obstacles in the first slots of ``config.M``, randomised by ``key``."""
+PAPER_LAYOUT_DRAWS = 3 * len(PAPER_OBSTACLES)
+"""The uniforms that randomise the paper's obstacles: each one's two jitter coordinates, then the phases."""
+
+
+def paper_obstacles(key, config: Config, params: Params, layout=None) -> Obstacles:
+    """The paper's six obstacles in the first slots of ``config.M``, randomised by ``key``, or by
+    ``layout`` (``[PAPER_LAYOUT_DRAWS]`` uniforms in [0, 1): the jitters, then the phases) where given."""
     k = len(PAPER_OBSTACLES)
     if config.M < k:
         raise ValueError(f"the paper scenario needs M >= {k} obstacle slots, got M={config.M}")
     dtype = params.V_A.dtype
     table = jnp.asarray(PAPER_OBSTACLES, dtype)
-    # uniform(k_jit, (k, 2), dtype, -1, 1) and uniform(k_phase, (k,), dtype, 0, 2 pi) in one draw
-    u = numerics.uniform_rows(jax.random.split(key), 2 * k, dtype)
+    if layout is None:  # uniform(k_jit, (k, 2), -1, 1) and uniform(k_phase, (k,), 0, 2 pi) in one draw
+        u = numerics.uniform_rows(jax.random.split(key), 2 * k, dtype)
+    else:
+        layout = jnp.asarray(layout, dtype)
+        u = jnp.stack([layout[:2 * k], jnp.concatenate([layout[2 * k:], jnp.zeros(k, dtype)])])
     jitter = (2.0 * u[0].reshape(k, 2) - 1.0) * params.obstacle_jitter
     moving = table[:, 5] > 0
     drawn = 2 * jnp.pi * u[1, :k]
@@ -107,12 +115,13 @@ def paper_defenders(config: Config, params: Params):
     return params.x_P + PAPER_DEFENDER_RING * ring
 
 
-def paper_state(key, config: Config, params: Params) -> State:
+def paper_state(key, config: Config, params: Params, layout=None) -> State:
     """Initial state of a (randomised) paper episode.
 
-    The obstacles use ``key`` itself (as they always have); the attacker's
-    traits and the area radii use keys folded from it, so the defaults (the
-    paper strategy, fixed R_e and speed) leave the paper episodes unchanged.
+    The obstacles use ``key`` itself (as they always have), or ``layout``
+    (:func:`paper_obstacles`); the attacker's traits and the area radii use keys
+    folded from it, so the defaults (the paper strategy, fixed R_e and speed)
+    leave the paper episodes unchanged.
     """
     dtype = params.V_A.dtype
     x_A = jnp.asarray(PAPER_ATTACKER_START, dtype)
@@ -121,8 +130,9 @@ def paper_state(key, config: Config, params: Params) -> State:
     u = jax.random.uniform(k_areas, (2,), dtype)
     areas = (params.x_P, numerics.from_range(u[0], params.r_P),
              params.x_T, numerics.from_range(u[1], params.r_T))
-    return sim.initial_state(x_A, paper_defenders(config, params), paper_obstacles(key, config, params),
-                             config, params, traits, areas, key=key)
+    obstacles = paper_obstacles(key, config, params, layout)
+    return sim.initial_state(x_A, paper_defenders(config, params), obstacles, config, params, traits, areas,
+                             key=key)
 
 
 WORLDS = {"paper": paper_state, "random": worlds.sample_world}

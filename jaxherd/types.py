@@ -30,6 +30,7 @@ from jaxherd.constants import (  # noqa: F401  (re-exported: the names beside th
     GENERAL_STRATEGIES,
     GOAL,
     INTRUSION,
+    NOISE_LAWS,
     NUMERICAL_FAULT,
     OBSTACLE_KINDS,
     OTP,
@@ -101,6 +102,13 @@ class Config:
         without it. ``Mismatch.latent`` starts as standard normals from the key, so a
         state given no other values draws i.i.d. Gaussian noise, as without it.
       latent_noise_period: the length of a noise block [periods], >= 1.
+      latent_noise_law: how a block's coordinates draw its noise: ``"hash"`` (a new
+        value, new noise), ``"rotation"`` (the noise turns with it, continuously) or
+        ``"normal"`` (blocks of one period: ``Mismatch.latent`` ``[blocks, N + 1, 2]`` holds
+        the noise's own normals; :func:`jaxherd.mismatch.sensing_noise`).
+      latent_layout: a :class:`jaxherd.splitting.episodes.LatentEpisodes` of the paper
+        world draws the obstacles' layout from its latent vector, not from the key
+        (the step is the same either way).
 
     Each mismatch switch off (the defaults) compiles the step without it.
 
@@ -127,6 +135,8 @@ class Config:
     latent_draws: int = 0
     latent_noise_blocks: int = 0
     latent_noise_period: int = 20
+    latent_noise_law: str = "hash"
+    latent_layout: bool = False
 
     def __post_init__(self):
         if self.N < 3:
@@ -164,6 +174,13 @@ class Config:
             value = getattr(self, field)
             if isinstance(value, bool) or not isinstance(value, int) or value < least:
                 raise ValueError(f"{field} must be an integer >= {least}, got {value!r}")
+        if not isinstance(self.latent_layout, bool):
+            raise ValueError(f"latent_layout must be true or false, got {self.latent_layout!r}")
+        if self.latent_noise_law not in NOISE_LAWS:
+            raise ValueError(f"latent_noise_law must be one of {NOISE_LAWS}, got {self.latent_noise_law!r}")
+        if self.latent_noise_law == "normal" and self.latent_noise_blocks and self.latent_noise_period != 1:
+            raise ValueError(f"latent_noise_law 'normal' needs blocks of one period, "
+                             f"got latent_noise_period={self.latent_noise_period}")
         if self.latent_noise_blocks and not self.noise:
             raise ValueError(f"latent_noise_blocks needs noise, got {self.latent_noise_blocks} without it")
         for field in ("inertia", "estimator"):

@@ -221,6 +221,77 @@ def test_a_small_change_of_z_moves_the_score_a_little(system, samples):
     assert np.any(delta > 0) and np.all(delta < 0.05)
 
 
+@jax.jit
+def _law_noise(key, latent, t):
+    """Sensing noise ``[4, 2]`` of period ``t`` under the rotation law (``latent [L]``, blocks of 4
+    periods) and under the normal law (``latent [L, 4, 2]``, blocks of one period)."""
+    def one(law, lat, period):
+        seen = mismatch.sensing_noise(key, t, SIGMA, TRUE, lat, period, law)
+        return jnp.concatenate([seen.x_A[None], seen.x_D]) - jnp.concatenate([TRUE.x_A[None], TRUE.x_D])
+    return one("rotation", latent[0], 4), one("normal", latent[1], 1)
+
+
+def test_rotation_and_normal_laws():
+    """The rotation law turns block b's noise by its coordinate t: t = 0 is the draw without
+    blocks, t = pi / 2 the second stream's, any t the pair rotated (so a small change of t is a
+    small change of the noise); past the blocks the key's own draw. The normal law reads period
+    t's noise from z itself (sigma z[t]) and, past the blocks, the key's own draw."""
+    key = jax.random.key(5)
+    normals = jax.random.normal(jax.random.key(6), (3, 4, 2), jnp.float32)
+    plain = [np.asarray(_noise(key, None))[t] for t in range(12)]
+    stream = jax.random.fold_in(jax.random.fold_in(key, mismatch.NOISE_STREAM),
+                                mismatch.NOISE_ROTATION_STREAM)
+    turned = jnp.full(2, 0.7, jnp.float32)
+    for t in (1, 6):
+        e1 = SIGMA * np.asarray(jax.random.normal(jax.random.fold_in(stream, t), (4, 2)))
+        mixed = np.cos(0.7) * plain[t] + np.sin(0.7) * e1
+        for angle, want in ((0.0, plain[t]), (np.pi / 2, e1), (0.7, mixed)):
+            rot, _ = _law_noise(key, (jnp.full(2, angle, jnp.float32), normals), t)
+            np.testing.assert_allclose(np.asarray(rot), want, atol=2e-7)
+    for t in (0, 2):  # the normal law's three blocks: periods 0, 1, 2
+        _, nor = _law_noise(key, (turned, normals), t)
+        np.testing.assert_allclose(np.asarray(nor), SIGMA * np.asarray(normals[t]), atol=2e-7)
+    _, nor = _law_noise(key, (turned, normals), 3)
+    rot, _ = _law_noise(key, (turned, normals), 9)  # the rotation law's two blocks: periods 0 .. 7
+    np.testing.assert_allclose(np.asarray(nor), plain[3], atol=2e-7)
+    np.testing.assert_allclose(np.asarray(rot), plain[9], atol=2e-7)
+    with pytest.raises(ValueError, match="one period"):
+        Config(noise=True, latent_noise_law="normal", latent_noise_blocks=3, latent_noise_period=2)
+    with pytest.raises(ValueError, match="latent_noise_law"):
+        Config(latent_noise_law="gauss")
+
+
+def test_normal_law_and_layout_in_z():
+    """Under the normal law z holds every period's 2 (N + 1) normals (blocks of one period, first read
+    at their period, inf past the episode's end) and latent_state reshapes them into Mismatch.latent;
+    the paper layout in z appends its 18 uniforms' coordinates, and the layout the key draws is
+    paper_obstacles' with those uniforms given; the random world's layout is refused in z."""
+    params = scenarios.Scenario.resolve("paper", OVERRIDES, 0.2).params()
+    system = episodes.LatentEpisodes("paper", CONFIG, params, "breach", noise_law="normal", layout_in_z=True)
+    blocks, width = CONFIG.horizon, 2 * (CONFIG.N + 1)
+    assert system.config.latent_noise_period == 1 and episodes.noise_width(system.config) == width == 8
+    assert system.dim == NOISE + blocks * width + scenarios.PAPER_LAYOUT_DRAWS
+    first = episodes.noise_first_use(system.config, np.array([3, 400]))
+    assert first.shape == (2, blocks * width)
+    np.testing.assert_array_equal(first[0, :3 * width], np.repeat(np.arange(3.0), width))
+    assert np.all(np.isinf(first[0, 3 * width:])) and np.all(np.isfinite(first[1]))
+    key = jax.random.key(3)
+    z = jax.random.normal(jax.random.key(4), (system.dim,))
+    state = episodes.latent_state(scenarios.paper_state(key, system.config, params), z, system.config, params)
+    np.testing.assert_array_equal(np.asarray(state.mism.latent),
+                                  np.asarray(z[NOISE:NOISE + blocks * width].reshape(blocks, 4, 2)))
+    k = len(scenarios.PAPER_OBSTACLES)
+    u = numerics.uniform_rows(jax.random.split(key), 2 * k, params.V_A.dtype)
+    by_key = scenarios.paper_obstacles(key, CONFIG, params)
+    given = scenarios.paper_obstacles(jax.random.key(99), CONFIG, params, jnp.concatenate([u[0], u[1, :k]]))
+    for a, b in zip(jax.tree.leaves(by_key), jax.tree.leaves(given), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    random = scenarios.Scenario.resolve("random", OVERRIDES, 0.2).params()
+    random = episodes.stratum_params(random, "paper")
+    with pytest.raises(ConfigError, match="layout_in_z: only the paper world"):
+        episodes.LatentEpisodes("random", CONFIG, random, "breach", layout_in_z=True)
+
+
 def test_strata_and_refusals():
     params = scenarios.Scenario.resolve("paper", {}, 0.05).params()
     assert [(s.strategy, s.method) for s in episodes.latent_strata(params)] == [("paper", "subset")]

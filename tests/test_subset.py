@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from jaxherd.splitting import subset
+from jaxherd.types import Config
 from jaxherd.validate import ConfigError
 
 A, T = (0.6, 0.8, 0.0, 0.0), 4.753424  # P(a . z >= t) = Phi(-t / |a|) = 1.0000e-6
@@ -28,6 +29,8 @@ def test_exact_tail():
     (dict(particles=5, quantile=0.1), "integer >= 1"), (dict(repeats=0), "repeats"),
     (dict(max_levels=0), "max_levels"), (dict(accept=1.0), "accept"), (dict(stop_below=1.0), "stop_below"),
     (dict(max_levels=3, floor=1e-7), "cannot reach"), (dict(moves="gibbs"), "moves"),
+    (dict(key_moves=1.0), "key_moves"), (dict(key_moves=-0.1), "key_moves"),
+    (dict(particles=1000, repeats=2**21, key_moves=0.1), "fresh keys"),
 ])
 def test_settings_refused(kwargs, word):
     with pytest.raises(ConfigError, match=word) as err:
@@ -121,7 +124,9 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
     proposal: reversible); one that changes no coordinate read is accepted without simulating, its
     env-steps counted as saved (local: cuts up to the seeds' last read; local_own: up to the
     sample's own, so none is free here), and the acceptance rate counts the moves simulated and cut
-    at or before the period of the score. Without first_use the moves are global."""
+    at or before the period of the current sample's score (not the proposal's: under "local_own"
+    some moves cut after it reach a new score later, here). Without first_use the moves are
+    global."""
     timed = _Timed()
     settings = subset.SubsetSettings(particles=100, quantile=0.1, moves=moves, seed=2)
     ids = np.arange(100)
@@ -129,12 +134,12 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
     run = subset._start(settings, ids, keys, z, timed.evaluate(keys, z))
     level = subset._plan(settings, 0, run)
     assert level.law == moves
-    taus, relevant = [], 0
+    taus, relevant, later = [], 0, 0  # later: cut after the sample's score, the new one reached after it
     for m in range(level.moves):
         on = level.active(m)
         before, first_use = level.z[-1][on], level.first_use[-1][on]
         k, proposed = level.proposal(m)
-        full, simulate, tau = level._pending
+        full, _, simulate, tau = level._pending
         bound = {"local": timed.dim - 1, "local_own": subset._last_read(first_use),
                  "local_closest": level.closest[-1][on]}[moves]
         assert np.all(tau <= bound)
@@ -143,13 +148,16 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
         assert np.all(full[cut] != before[cut])
         np.testing.assert_array_equal(simulate, np.any(cut & np.isfinite(first_use), axis=1))
         np.testing.assert_array_equal(proposed, full[simulate])
-        relevant += int(np.sum(simulate & (tau <= level.closest[-1][on])))  # cut at or before the score
+        old = level.closest[-1][on]
+        relevant += int(np.sum(simulate & (tau <= old)))  # cut at or before the score's period
         level.take(m, timed.evaluate(k, proposed))
+        later += int(np.sum(simulate & (tau > old) & (tau <= level.closest[-1][on])))
         taus.extend(tau)
     assert set(taus) == set(range(timed.dim if moves != "local_closest" else 3))
     assert level.saved_env_steps == level.free  # one env-step a sample on the toy
     assert (level.free > 0) == (moves == "local")
     assert level.proposed == relevant and level.env_steps + level.free == settings.particles - settings.seeds
+    assert {"local_own": later > 0, "local_closest": later == 0}.get(moves, True)  # (the current sample's t*)
     assert subset._plan(subset.SubsetSettings(particles=100, quantile=0.1, moves="local"), 0,
                         subset._start(settings, ids, keys, z, subset.GaussianTail(A, T).evaluate(keys, z))
                         ).law == "global"
@@ -278,6 +286,73 @@ def test_stuck_chains_claim_no_below():
     assert not combined["below"] and combined["p_high"] >= max(r["reach_upper95"] for r in reps) > 1e-7
 
 
+class _Keyed(subset.GaussianTail):
+    """The event ``a . z + c g(key) >= t``, ``g(key)`` a standard normal hashed from the key's second
+    word (the key's part of the episode, which pCN moves of z never change); ``|a| = 1, c = 2``."""
+
+    C = 2.0
+
+    def __init__(self, t):
+        super().__init__(A[:2], t, seed=11)
+
+    def g(self, keys):
+        from scipy import stats
+
+        h = (np.asarray(keys, np.uint64)[:, 1] * np.uint64(2654435761) + np.uint64(12345)) % np.uint64(2**32)
+        return stats.norm.ppf((h.astype(np.float64) + 0.5) / 2.0**32)
+
+    def evaluate(self, keys, z):
+        ev = super().evaluate(keys, z)
+        return ev._replace(score=ev.score - self.C * self.g(keys))
+
+
+def test_key_moves_draw_fresh_keys_and_keep_z():
+    """A key move proposes the fresh key of a root id drawn from FRESH_IDS with the sample's z, and is
+    accepted iff the level holds; an accepted one gives the sample that key and root id, a rejected
+    one (or a pCN move) keeps both; the pCN acceptance rate counts pCN moves only."""
+    toy = _Keyed(4.0)
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, key_moves=0.5, seed=4)
+    ids = np.arange(100)
+    keys, z = toy.keys(ids), np.random.default_rng(0).standard_normal((100, toy.dim))
+    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+    level = subset._plan(settings, 0, run, toy.keys)
+    pcn = 0
+    for m in range(level.moves):
+        on, fresh = level.active(m), level.refresh[m, level.active(m)]
+        before_z, before_key, before_root = level.z[-1][on], level.keys[-1][on], level.root[-1][on]
+        k, prop = level.proposal(m)
+        low, high = subset.FRESH_IDS
+        assert np.all((level.fresh_root[m, on] >= low) & (level.fresh_root[m, on] < high))
+        np.testing.assert_array_equal(k[fresh], toy.keys(level.fresh_root[m, on][fresh]))
+        np.testing.assert_array_equal(k[~fresh], before_key[~fresh])
+        np.testing.assert_array_equal(prop[fresh], before_z[fresh])
+        ev = toy.evaluate(k, prop)
+        level.take(m, ev)
+        ok = ev.score <= level.threshold
+        taken = fresh & ok
+        fresh_root = level.fresh_root[m, on]
+        np.testing.assert_array_equal(level.root[-1][on], np.where(taken, fresh_root, before_root))
+        np.testing.assert_array_equal(level.keys[-1][on], np.where(taken[:, None], k, before_key))
+        pcn += int(np.sum(~fresh))
+    assert level.key_proposed == int(level.refresh.sum()) > 0 and level.proposed == pcn
+    assert 0 < level.key_accepted < level.key_proposed
+
+
+def test_key_moves_within_the_interval():
+    """On the keyed toy (p = Phi(-6.5 / sqrt 5) = 1.83e-3, most of its spread in the key) with one
+    move in three a fresh key, 10 repeats reach the event and their t interval covers p; the key
+    moves are accepted at a rate in (0, 1). (They do not stop the keys collapsing deeper down: a
+    fresh key is a draw from the prior, accepted less and less often: docs/rare.md.)"""
+    from scipy import stats
+
+    toy = _Keyed(6.5)
+    p = float(stats.norm.sf(6.5 / math.sqrt(1 + toy.C**2)))
+    settings = subset.SubsetSettings(particles=500, quantile=0.1, repeats=10, seed=5, key_moves=0.3)
+    combined, reps = subset.estimate(toy, settings)
+    assert combined["stops"] == ["event"] and combined["p_low"] <= p <= combined["p_high"]
+    assert all(0 < a < 1 for r in reps for a in r["key_accept"])
+
+
 def test_few_roots_stuck(tail):
     """At N = 100 (Ns = 10) the toy's level samples descend from fewer and fewer roots (about half
     a level): a level from fewer than min(Ns, MIN_ROOTS) = 5 root samples ends its repeat as stuck,
@@ -311,14 +386,14 @@ def test_seeds_at_ties_drawn_uniformly():
     low = []
     for repeat in range(400):
         lv = subset._Level(settings, repeat, run, 1.0)
-        roots = lv.root
+        roots = lv.root[0]
         assert len(set(roots.tolist())) == 10 and np.all(run.score[roots] <= 1.0)
         low.append(np.sum(roots < 5))
     assert 0.17 < np.mean(low) / 5 < 0.23  # 2000 draws of p = 0.2: s.e. 0.009
-    np.testing.assert_array_equal(subset._Level(settings, 3, run, 1.0).root,
-                                  subset._Level(settings, 3, run, 1.0).root)
+    np.testing.assert_array_equal(subset._Level(settings, 3, run, 1.0).root[0],
+                                  subset._Level(settings, 3, run, 1.0).root[0])
     settings, run = _level0(np.arange(100.0)[::-1])
-    np.testing.assert_array_equal(subset._Level(settings, 0, run, 9.0).root, np.arange(99, 89, -1))
+    np.testing.assert_array_equal(subset._Level(settings, 0, run, 9.0).root[0], np.arange(99, 89, -1))
 
 
 @pytest.mark.parametrize("tied, stalled", [(91, True), (90, False)])
@@ -403,6 +478,19 @@ def test_rare_settings_method():
     local = RareSettings.from_table({"method": "subset", "particles": 1000, "moves": "local"})
     assert local.estimator().moves == "local" and local.canonical()["moves"] == "local"
     assert "moves" not in sub.canonical()  # global: the hash from before local moves
+    latent = RareSettings.from_table({"method": "subset", "particles": 1000, "key_moves": 0.1,
+                                      "latent_noise": "normal", "latent_layout": True})
+    assert latent.estimator().key_moves == 0.1
+    assert {"key_moves", "latent_noise", "latent_layout"} <= set(latent.canonical())
+    assert not {"key_moves", "latent_noise", "latent_layout"} & set(sub.canonical())
+    config = latent.latent_config(Config())
+    assert (config.latent_noise_law, config.latent_layout) == ("normal", True)
+    assert RareSettings().latent_config(Config()) == Config()
+    for key, value in (("key_moves", 0.1), ("latent_noise", "normal"), ("latent_layout", True)):
+        with pytest.raises(ConfigError, match=f"{key}: only with method = 'subset'"):
+            RareSettings.from_table({key: value})
+    with pytest.raises(ConfigError, match="latent_noise: must be one of"):
+        RareSettings.from_table({"method": "subset", "latent_noise": "gauss"})
 
 
 @pytest.mark.slow  # compiles the latent episodes (test_latent.py's config and lanes: shared in a worker)

@@ -385,29 +385,45 @@ class LatentEpisodes:
     simulation's local moves cut at, and its ``closest`` the first period at
     which the running minimum was reached. ``noise_in_z`` False draws the
     noise from the key alone, fixed along a chain (the system before the noise
-    blocks: it replays the failures of runs from then, :func:`replay`).
+    blocks: it replays the failures of runs from then, :func:`replay`). ``noise_law``
+    (``Config.latent_noise_law``; None: ``config``'s): ``"hash"``, a new value of a block's coordinate
+    draws its noise anew; ``"rotation"``, the block's noise turns with it, so a
+    small move of z is a small change of the noise (:func:`jaxherd.mismatch.sensing_noise`).
+    ``layout_in_z`` (None: ``Config.latent_layout``; the paper world only) appends the
+    obstacles' layout draws (:data:`jaxherd.scenarios.PAPER_LAYOUT_DRAWS`, from ``Phi(z)``:
+    the jitters, then the phases, first read at 0) in place of the key's, so a chain moves
+    the layout too.
 
     Raises:
-      ConfigError: an unknown event or score, or a stratum z moves nothing in (one line).
+      ConfigError: an unknown event or score, a stratum z moves nothing in, or the layout
+        in z of a world other than the paper's (one line).
     """
 
     def __init__(self, scenario: str, config: Config, params: Params, event: str, seed: int = 0,
-                 cell: int = 0, lanes: int | None = None, score: str = "distance", noise_in_z: bool = True):
+                 cell: int = 0, lanes: int | None = None, score: str = "distance", noise_in_z: bool = True,
+                 noise_law: str | None = None, layout_in_z: bool | None = None):
         check_event_and_score(event, score, config)
         drawn = latent_strata(params, config)  # raises where z moves nothing
         if len(drawn) != 1:
             raise ConfigError(f"strategy: a latent system is one stratum; this cell draws "
                               f"{', '.join(s.strategy for s in drawn)} (episodes.stratum_params)")
-        blocks, period = noise_blocks(config, params) if noise_in_z else (0, config.latent_noise_period)
+        law = noise_law or config.latent_noise_law
+        layout_in_z = config.latent_layout if layout_in_z is None else layout_in_z
+        blocks, period = noise_blocks(config, params, law) if noise_in_z else (0, config.latent_noise_period)
         config = dataclasses.replace(config, latent_draws=config.latent_draws or LATENT_DRAWS,
-                                     latent_noise_blocks=blocks, latent_noise_period=period)
+                                     latent_noise_blocks=blocks, latent_noise_period=period,
+                                     latent_noise_law=law if blocks else "hash", latent_layout=layout_in_z)
         config = batch.with_drawn_strategies(config, params.weights)
+        if layout_in_z and scenarios.Scenario.load(scenario).world != "paper":
+            raise ConfigError(f"layout_in_z: only the paper world's layout can be drawn from z, "
+                              f"not {scenarios.Scenario.load(scenario).world!r}'s")
+        self.layout = scenarios.PAPER_LAYOUT_DRAWS if layout_in_z else 0
         self.scenario, self.config, self.params, self.event = scenario, config, params, event
         self.seed, self.cell, self.score = seed, cell, score
         self.lanes = batch.resolve_lanes(lanes)
         self.horizon = config.horizon
         self.draws = config.latent_draws
-        self.dim = self.draws + len(RESET_DRAWS) + blocks
+        self.dim = self.draws + len(RESET_DRAWS) + blocks * noise_width(config) + self.layout
 
     def keys(self, ids) -> np.ndarray:
         return np.asarray(jax.random.key_data(batch.episode_keys(self.seed, self.cell, np.asarray(ids))),
@@ -435,7 +451,8 @@ class LatentEpisodes:
         ext = self.run(keys, z)
         drawn = np.asarray(ext.final.latent_at)
         parts = [np.repeat(np.where(drawn >= 0, drawn, np.inf), 3, axis=1)[:, :self.draws],
-                 np.zeros((len(drawn), len(RESET_DRAWS))), noise_first_use(self.config, ext.final.step)]
+                 np.zeros((len(drawn), len(RESET_DRAWS))), noise_first_use(self.config, ext.final.step),
+                 np.zeros((len(drawn), self.layout))]
         return Evaluation(score=np.min(ext.path, axis=1).astype(np.float64),
                           env_steps=ext.steps.astype(np.int64),
                           outcome=np.asarray(ext.final.outcome, np.int32),
@@ -443,35 +460,44 @@ class LatentEpisodes:
                           closest=np.argmin(ext.path, axis=1).astype(np.int64))
 
 
-def noise_blocks(config: Config, params: Params) -> tuple[int, int]:
+def noise_blocks(config: Config, params: Params, law: str = "hash") -> tuple[int, int]:
     """``(blocks, period)``: the sensing-noise blocks a :class:`LatentEpisodes` of ``config``
     moves by z and their length in periods: ``config``'s where it sets blocks, none
     without sensing noise (:func:`noisy`), else blocks of :data:`NOISE_BLOCK_SECONDS`
-    covering the horizon."""
+    covering the horizon (``law`` ``"normal"``: of one period)."""
     if config.latent_noise_blocks:
         return config.latent_noise_blocks, config.latent_noise_period
     if not noisy(config, params):
         return 0, config.latent_noise_period
-    period = max(1, round(NOISE_BLOCK_SECONDS / config.dt))
+    period = 1 if law == "normal" else max(1, round(NOISE_BLOCK_SECONDS / config.dt))
     return -(-config.horizon // period), period
 
 
+def noise_width(config: Config) -> int:
+    """The coordinates of z a noise block holds: ``2 (N + 1)`` normals under ``"normal"``, else one."""
+    return 2 * (config.N + 1) if config.latent_noise_law == "normal" else 1
+
+
 def noise_first_use(config: Config, steps) -> np.ndarray:
-    """``[n, latent_noise_blocks]`` float64: the period at which each sample's episode
-    (``steps [n]`` periods long) first reads each noise block's coordinate of z, block
-    ``b`` at period ``b * latent_noise_period``; ``np.inf`` for a block past its end."""
+    """``[n, latent_noise_blocks * noise_width]`` float64: the period at which each sample's episode
+    (``steps [n]`` periods long) first reads each noise block's coordinates of z (:func:`noise_width`),
+    block ``b`` at period ``b * latent_noise_period``; ``np.inf`` for a block past its end."""
     start = np.arange(config.latent_noise_blocks, dtype=np.float64) * config.latent_noise_period
-    return np.where(start[None] < np.asarray(steps)[:, None], start[None], np.inf)
+    first = np.where(start[None] < np.asarray(steps)[:, None], start[None], np.inf)
+    return np.repeat(first, noise_width(config), axis=1)
 
 
 def latent_state(state: State, z, config: Config, params: Params) -> State:
     """``state`` (one episode at reset) with its draws from the latent vector ``z``
     (:class:`LatentEpisodes`): ``State.latent`` and the attacker's traits from ``Phi(z)``,
-    the noise blocks' coordinates (``Mismatch.latent``) ``z``'s last ones, as float32."""
+    the noise blocks' coordinates (``Mismatch.latent``) the next ones, as float32."""
     u = jax.scipy.special.ndtr(z)
     draws = config.latent_draws
     if config.latent_noise_blocks:
-        noise = z[draws + len(RESET_DRAWS):].astype(jnp.float32)
+        start, blocks = draws + len(RESET_DRAWS), config.latent_noise_blocks
+        noise = z[start:start + blocks * noise_width(config)].astype(jnp.float32)
+        if config.latent_noise_law == "normal":
+            noise = noise.reshape(blocks, config.N + 1, 2)
         state = state._replace(mism=state.mism._replace(latent=noise))
     return state._replace(
         latent=u[:draws].astype(jnp.float32),
@@ -482,8 +508,14 @@ def latent_state(state: State, z, config: Config, params: Params) -> State:
 
 @partial(jax.jit, static_argnames=("config", "scenario", "event", "score"))
 def _latent_run(keys, z, params: Params, config: Config, scenario: str, event: str, score: str):
-    states = jax.vmap(lambda k, x: latent_state(scenarios.scenario_state(scenario, k, config, params), x,
-                                                config, params))(jax.random.wrap_key_data(keys), z)
+    def reset(k, x):
+        if config.latent_layout:  # the paper world's obstacles from z's last coordinates
+            layout = jax.scipy.special.ndtr(x[-scenarios.PAPER_LAYOUT_DRAWS:])
+            world = scenarios.paper_state(k, config, params, layout)
+        else:
+            world = scenarios.scenario_state(scenario, k, config, params)
+        return latent_state(world, x, config, params)
+    states = jax.vmap(reset)(jax.random.wrap_key_data(keys), z)
     return extend_lanes(states, keys, jnp.full(keys.shape[0], config.horizon, jnp.int32), keys, params,
                         config, event, score, whole=True)
 

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 from jaxherd import batch, scenarios
 from jaxherd.splitting import ams, episodes, subset
-from jaxherd.types import Config
+from jaxherd.types import NOISE_LAWS, Config
 from jaxherd.validate import ConfigError
 
 
@@ -49,7 +49,8 @@ def _identity(scenario: str, overrides, config: Config, event, score, settings, 
               lanes):
     config_dict = dataclasses.asdict(config)
     for field in dataclasses.fields(Config):  # at their defaults, the runs before they existed resume
-        if field.name.startswith("latent_noise_") and config_dict[field.name] == field.default:
+        new = field.name.startswith(("latent_noise_", "latent_layout"))
+        if new and config_dict[field.name] == field.default:
             del config_dict[field.name]
     run = dict(scenario=scenario, overrides=overrides, config=config_dict,
                event=event, settings=dataclasses.asdict(settings), mc_episodes=mc_episodes, seed=seed,
@@ -82,7 +83,7 @@ def _claim(out: Path, run: dict) -> None:
 def _split_row(combined: dict, settings) -> dict:
     keys = ("p_hat", "p_low", "p_high", "asym_low", "asym_high", "env_steps", "resim_env_steps", "levels",
             "below", "stops", "repeats", "p_hats", "accept_min", "accept", "rho", "free", "distinct", "roots",
-            "saved_env_steps")
+            "saved_env_steps", "key_accept")
     row = {k: combined[k] for k in keys if k in combined}
     if combined["below"]:
         row["p_high"] = max(row["p_high"], settings.stop_below)
@@ -99,13 +100,16 @@ class RareSettings:
     ``particles`` is then the samples per level N, ``quantile`` the share p0 of a
     level that seeds the next, ``accept`` the acceptance rate its proposal is
     adapted toward, ``moves`` its moves: ``"global"``, or ``"local"``, ``"local_own"`` or
-    ``"local_closest"`` in time, :data:`jaxherd.splitting.subset.MOVES`).
+    ``"local_closest"`` in time, :data:`jaxherd.splitting.subset.MOVES`; ``key_moves`` the
+    share of moves that propose a fresh key; ``latent_noise`` how the sensing noise is drawn
+    from z, ``Config.latent_noise_law``: ``"hash"``, ``"rotation"`` or ``"normal"``;
+    ``latent_layout`` the paper world's layout in z, ``Config.latent_layout``).
 
     Raises:
       ConfigError: an unknown event, score or method, particles < 2, a quantile
         outside (0, 1), repeats < 1, a budget that cannot reach the event, subset's
-        N p0 not an integer >= 1, accept outside (0, 1), accept or moves given for ams,
-        unknown moves (one line, naming the key).
+        N p0 not an integer >= 1, accept outside (0, 1), accept, moves, key_moves, latent_noise
+        or latent_layout given for ams, unknown moves or noise law (one line, naming the key).
     """
 
     event: str = "breach"
@@ -120,6 +124,9 @@ class RareSettings:
     method: str = "ams"
     accept: float = 0.4
     moves: str = "global"
+    key_moves: float = 0.0
+    latent_noise: str = "hash"
+    latent_layout: bool = False
 
     def __post_init__(self):
         if self.event not in episodes.EVENTS:
@@ -134,9 +141,15 @@ class RareSettings:
         if self.method == "ams" and self.accept != RareSettings.accept:
             raise ConfigError(f"accept: only with method = 'subset' (the target acceptance of its moves), "
                               f"got {self.accept!r} with ams")
-        if self.method == "ams" and self.moves != RareSettings.moves:
-            raise ConfigError(f"moves: only with method = 'subset' (its MCMC moves), "
-                              f"got {self.moves!r} with ams")
+        for name in SUBSET_ONLY[2:]:
+            if self.method == "ams" and getattr(self, name) != getattr(RareSettings, name):
+                raise ConfigError(f"{name}: only with method = 'subset' (its moves and latent vector), "
+                                  f"got {getattr(self, name)!r} with ams")
+        if self.latent_noise not in NOISE_LAWS:
+            raise ConfigError(f"latent_noise: must be one of {', '.join(NOISE_LAWS)}, "
+                              f"got {self.latent_noise!r}")
+        if not isinstance(self.latent_layout, bool):
+            raise ConfigError(f"latent_layout: must be true or false, got {self.latent_layout!r}")
         self.estimator()
 
     def estimator(self, seed: int = 0):
@@ -148,7 +161,8 @@ class RareSettings:
         :class:`jaxherd.splitting.subset.SubsetSettings`)."""
         return subset.SubsetSettings(particles=self.particles, quantile=self.quantile, repeats=self.repeats,
                                      max_levels=self.max_levels, floor=self.floor, stop_below=self.stop_below,
-                                     accept=self.accept, moves=self.moves, seed=seed)
+                                     accept=self.accept, moves=self.moves, key_moves=self.key_moves,
+                                     seed=seed)
 
     def ams(self, seed: int = 0) -> ams.AMSSettings:
         """The splitting settings of each repeat (checked: :class:`jaxherd.splitting.ams.AMSSettings`)."""
@@ -174,14 +188,28 @@ class RareSettings:
     def canonical(self) -> dict:
         """Everything that decides the results (the spec hash's part; without ``method`` and
         ``accept`` for ams, so the specs from before subset simulation keep their hashes, and
-        without ``moves`` where global, so do those from before local moves)."""
+        without ``moves``, ``key_moves``, ``latent_noise`` and ``latent_layout`` at their
+        defaults, so do those from before them)."""
         out = dataclasses.asdict(self)
         if self.method == "ams":
             del out["method"], out["accept"]
-        if self.moves == "global":
-            del out["moves"]
+        for name in SUBSET_ONLY[2:]:
+            if out[name] == getattr(RareSettings, name):
+                del out[name]
         return out
 
+    def latent_config(self, config: Config) -> Config:
+        """``config`` with the latent vector's options (subset simulation: ``latent_noise``,
+        ``latent_layout``; ams: unchanged)."""
+        if self.method != "subset":
+            return config
+        return dataclasses.replace(config, latent_noise_law=self.latent_noise,
+                                   latent_layout=self.latent_layout)
+
+
+SUBSET_ONLY = ("method", "accept", "moves", "key_moves", "latent_noise", "latent_layout")
+""":class:`RareSettings` keys of subset simulation (past the first two: dropped from the spec hash at
+their defaults)."""
 
 METHODS = ("ams", "subset")
 """The estimators :func:`rare` runs: generalised adaptive multilevel splitting, subset simulation."""
@@ -322,7 +350,8 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
               quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
               stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
               lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-              moves: str = "global", out=None, overrides=None) -> RareCell:
+              moves: str = "global", key_moves: float = 0.0, latent_noise: str = "hash",
+              latent_layout: bool = False, out=None, overrides=None) -> RareCell:
     """The :class:`RareCell` of a cell given by its scenario name, config and params.
 
     Raises:
@@ -330,10 +359,13 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
         the event, breach with a controller that declares no containment set, a cell
         with no stratum to split (one line each).
     """
-    settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
-                            max_levels=max_levels, floor=floor, stop_below=stop_below,
-                            mc_episodes=mc_episodes, score=score, method=method,
-                            accept=accept, moves=moves).estimator(seed)
+    rare_settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
+                                 max_levels=max_levels, floor=floor, stop_below=stop_below,
+                                 mc_episodes=mc_episodes, score=score, method=method, accept=accept,
+                                 moves=moves, key_moves=key_moves, latent_noise=latent_noise,
+                                 latent_layout=latent_layout)
+    settings = rare_settings.estimator(seed)
+    config = rare_settings.latent_config(config)
     episodes.check_event(event, config)
     (episodes.latent_strata if method == "subset" else episodes.strata)(params, config)
     lanes = batch.resolve_lanes(lanes)
@@ -346,7 +378,8 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
          quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
          stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
          lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-         moves: str = "global", out=None, progress: Callable[[str], None] | None = None,
+         moves: str = "global", key_moves: float = 0.0, latent_noise: str = "hash",
+         latent_layout: bool = False, out=None, progress: Callable[[str], None] | None = None,
          **overrides) -> RareReport:
     """The probability that an episode of a cell ends by ``event``, by splitting or subset simulation.
 
@@ -365,7 +398,9 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     of ``(key, z)`` (:class:`jaxherd.splitting.episodes.LatentEpisodes`):
     ``repeats`` repeats of ``particles`` samples a level, ``quantile`` the share
     p0 of a level that seeds the next, ``accept`` the target acceptance rate,
-    ``moves`` one of :data:`jaxherd.splitting.subset.MOVES` (in time: :mod:`jaxherd.splitting.subset`).
+    ``moves`` one of :data:`jaxherd.splitting.subset.MOVES` (in time: :mod:`jaxherd.splitting.subset`),
+    ``key_moves`` the share of moves that draw a fresh key, ``latent_noise`` and ``latent_layout``
+    what of the sensing noise and the paper world's layout z holds (:class:`RareSettings`).
 
     Args:
       scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`.
@@ -400,7 +435,8 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     job = rare_cell(resolved.name, config, resolved.params(), event, particles=particles, quantile=quantile,
                     repeats=repeats, max_levels=max_levels, floor=floor, stop_below=stop_below,
                     mc_episodes=mc_episodes, seed=seed, cell=cell, lanes=lanes, score=score, method=method,
-                    accept=accept, moves=moves, out=out, overrides=resolved.overrides)
+                    accept=accept, moves=moves, key_moves=key_moves, latent_noise=latent_noise,
+                    latent_layout=latent_layout, out=out, overrides=resolved.overrides)
     job.claim()
     return job.report(job.run_units(job.units(), progress))
 

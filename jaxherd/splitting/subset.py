@@ -152,6 +152,10 @@ period (:class:`Evaluation` ``first_use``) uniform up to the level's seeds' last
 sample's own, or up to the period of its score (:class:`Evaluation` ``closest``; these two with
 their Hastings ratio)."""
 
+FRESH_IDS = (2**30, 2**31)
+"""The root ids a key move draws its fresh key from, uniformly (:meth:`LatentSystem.keys`; level 0's
+ids are below them)."""
+
 FAILURES_KEPT = 20
 """The failing samples a repeat's result keeps (the lowest scores, each once): a sample
 carries its whole ``z``."""
@@ -211,6 +215,8 @@ class SubsetSettings:
         ``"local_own"`` (the cut uniform up to the sample's own last read, with its Hastings ratio)
         or ``"local_closest"`` (up to the period of its score, ditto); global where the system
         gives no ``first_use`` (``local_closest``: or no ``closest``).
+      key_moves: the share of moves that propose a fresh key, ``z`` kept (a key move, accepted
+        iff the level holds), in [0, 1); 0: none (every chain keeps its seed's key).
       seed: root of every draw (level 0's ``z``, the moves, the ties).
     """
 
@@ -222,6 +228,7 @@ class SubsetSettings:
     stop_below: float = 0.0
     accept: float = 0.4
     moves: str = "global"
+    key_moves: float = 0.0
     seed: int = 0
 
     def __post_init__(self):
@@ -246,6 +253,13 @@ class SubsetSettings:
             raise ConfigError(f"accept: must be in (0, 1), got {self.accept!r}")
         if self.moves not in MOVES:
             raise ConfigError(f"moves: must be one of {', '.join(MOVES)}, got {self.moves!r}")
+        if not 0.0 <= self.key_moves < 1.0:
+            raise ConfigError(f"key_moves: the share of moves that draw a fresh key must be in [0, 1), "
+                              f"got {self.key_moves!r}")
+        if self.key_moves and self.particles * self.repeats > FRESH_IDS[0]:
+            raise ConfigError(f"key_moves: level 0's root ids (particles * repeats = "
+                              f"{self.particles * self.repeats}) must stay below the fresh keys' "
+                              f"{FRESH_IDS[0]}")
         reach = self.quantile ** self.max_levels
         if reach > self.floor:
             raise ConfigError(f"max_levels: {self.max_levels} levels of p0 = {self.quantile:g} reach at most "
@@ -346,6 +360,7 @@ class _Run:
     moved: list  # each level's share of moves accepted with a new score
     distinct: list  # level 0's distinct episodes (N), then each level's (:func:`_distinct`)
     saved_env_steps: int  # what the moves accepted without simulating would have cost
+    key_accept: list = dataclasses.field(default_factory=list)  # per level: key moves' acceptance or None
     stop: str = ""
 
 
@@ -362,7 +377,8 @@ def _upper95(run: _Run) -> float:
 class _Level:
     """One level's chains of one repeat, moved in lockstep with the others'."""
 
-    def __init__(self, settings: SubsetSettings, repeat: int, run: _Run, threshold: float):
+    def __init__(self, settings: SubsetSettings, repeat: int, run: _Run, threshold: float,
+                 keys_of: Callable[[np.ndarray], np.ndarray] | None = None):
         rng = np.random.default_rng([settings.seed, repeat, run.level + 1])
         u = rng.random(len(run.score))
         pick = np.lexsort((u, run.score > threshold))[:settings.seeds]  # uniform among score <= b
@@ -373,7 +389,7 @@ class _Level:
         self.rho = math.sqrt(1.0 - run.sigma**2)
         self.xi = rng.standard_normal((int(self.lengths.max()) - 1, settings.seeds, run.z.shape[1]))
         self._active = [np.flatnonzero(self.lengths - 1 > m) for m in range(len(self.xi))]
-        self.root, self.keys = run.root[seeds], run.keys[seeds]
+        self.root, self.keys = [run.root[seeds]], [run.keys[seeds]]
         z, score, outcome = run.z[seeds], run.score[seeds], run.outcome[seeds]
         self.z, self.score, self.outcome, self.steps = [z], [score], [outcome], [run.steps[seeds]]
         self.first_use = [None if run.first_use is None else run.first_use[seeds]]
@@ -387,7 +403,13 @@ class _Level:
             self.tau = rng.integers(0, self.span, (len(self.xi), settings.seeds))
         elif self.law != "global":  # uniform up to the sample's own reach: its quantile, and the
             self.cut_u, self.accept_u = rng.random((2, len(self.xi), settings.seeds))  # Hastings test's
-        self.accepted = self.proposed = self.env_steps = 0
+        self.refresh = np.zeros((len(self.xi), settings.seeds), bool)
+        if settings.key_moves and len(self.xi):  # which moves draw a fresh key, and its root id
+            self.refresh = rng.random(self.refresh.shape) < settings.key_moves
+            self.fresh_root = rng.integers(*FRESH_IDS, self.refresh.shape)
+            fresh_keys = np.asarray(keys_of(self.fresh_root.ravel()), np.uint32)
+            self.fresh_keys = fresh_keys.reshape(*self.refresh.shape, 2)
+        self.accepted = self.proposed = self.env_steps = self.key_accepted = self.key_proposed = 0
         self.free = self.moved = self.saved_env_steps = self.simulated = 0
         self._pending = None
 
@@ -401,9 +423,10 @@ class _Level:
 
     def proposal(self, m: int) -> tuple[np.ndarray, np.ndarray]:
         """Move ``m``'s ``(keys, z')`` of the chains still moving that need simulating (local
-        moves: those that change a coordinate their episode reads; the others are taken as they are)."""
+        moves: those that change a coordinate their episode reads; the others are taken as they are;
+        a key move: the fresh key with the sample's ``z``)."""
         on = self.active(m)
-        z = self.z[-1][on]
+        z, keys, fresh = self.z[-1][on], self.keys[-1][on], self.refresh[m, on]
         prop = self.rho * z + self.sigma * self.xi[m, on]
         simulate, tau = np.ones(len(on), bool), None
         if self.law != "global":
@@ -416,18 +439,24 @@ class _Level:
             cut = first_use >= tau[:, None]
             prop = np.where(cut, prop, z)
             simulate = np.any(cut & np.isfinite(first_use), axis=1)
-        self._pending = (prop, simulate, tau)
-        return self.keys[on][simulate], prop[simulate]
+        if fresh.any():
+            prop = np.where(fresh[:, None], z, prop)
+            keys = np.where(fresh[:, None], self.fresh_keys[m, on], keys)
+            simulate = simulate | fresh
+        self._pending = (prop, keys, simulate, tau)
+        return keys[simulate], prop[simulate]
 
     def take(self, m: int, ev: Evaluation) -> None:
         """Accept or reject move ``m``'s proposals with the evaluation ``ev`` of those simulated
-        (a proposal not simulated has its sample's episode, so its score: accepted)."""
+        (a proposal not simulated has its sample's episode, so its score: accepted; a key move is
+        accepted iff the level holds)."""
         on = self.active(m)
-        prop, simulate, tau = self._pending
+        prop, keys, simulate, tau = self._pending
+        fresh = self.refresh[m, on]
         score, outcome, steps = (a[on].copy() for a in (self.score[-1], self.outcome[-1], self.steps[-1]))
         first_use = None if self.first_use[-1] is None else self.first_use[-1][on].copy()
         closest = None if self.closest[-1] is None else self.closest[-1][on].copy()
-        old = score.copy()
+        old, old_closest = score.copy(), None if closest is None else closest.copy()
         self.saved_env_steps += int(np.sum(steps[~simulate]))
         score[simulate], outcome[simulate] = np.asarray(ev.score), np.asarray(ev.outcome)
         steps[simulate] = np.asarray(ev.env_steps)
@@ -440,7 +469,7 @@ class _Level:
             reach = self._reach(self.first_use[-1][on], None if closest is None else self.closest[-1][on])
             new_reach = self._reach(first_use, closest)
             ratio = np.where(tau <= new_reach, (reach + 1) / (new_reach + 1), 0.0)  # 0: z' cannot cut at tau
-            ok &= self.accept_u[m, on] < ratio
+            ok &= fresh | (self.accept_u[m, on] < ratio)
         taken = on[ok]
         nz, ns, no, nt = (a.copy() for a in (self.z[-1], self.score[-1], self.outcome[-1], self.steps[-1]))
         nz[taken], ns[taken], no[taken], nt[taken] = prop[ok], score[ok], outcome[ok], steps[ok]
@@ -448,17 +477,23 @@ class _Level:
         self.score.append(ns)
         self.outcome.append(no)
         self.steps.append(nt)
-        for rows, new in ((self.first_use, first_use), (self.closest, closest)):
+        root = self.root[-1][on]
+        if fresh.any():
+            root = np.where(fresh, self.fresh_root[m, on], root)
+        for rows, new in ((self.first_use, first_use), (self.closest, closest), (self.keys, keys),
+                          (self.root, root)):
             if new is None:
                 rows.append(None)
             else:
                 rows.append(rows[-1].copy())
                 rows[-1][taken] = new[ok]
-        relevant = simulate  # the moves that could change the score: cut at or before the period of it
-        if tau is not None and self.closest[-1] is not None:
-            relevant = simulate & (tau <= self.closest[-1][on])
+        relevant = simulate & ~fresh  # the pCN moves that could change the score: cut at or before
+        if tau is not None and old_closest is not None:  # the period of the sample's score
+            relevant &= tau <= old_closest
         self.accepted += int(np.sum(ok & relevant))
         self.proposed += int(relevant.sum())
+        self.key_accepted += int(np.sum(ok & fresh))
+        self.key_proposed += int(fresh.sum())
         self.simulated += int(simulate.sum())
         self.free += int(np.sum(~simulate))
         self.moved += int(np.sum(ok & (score != old)))
@@ -476,10 +511,9 @@ class _Level:
 
         def flat(rows):
             return np.swapaxes(np.stack(rows), 0, 1)[mask]
-        idx = np.broadcast_to(np.arange(len(self.lengths))[:, None], mask.shape)[mask]
         first_use = None if self.first_use[0] is None else flat(self.first_use)
         closest = None if self.closest[0] is None else flat(self.closest)
-        return (self.root[idx], self.keys[idx], flat(self.z), flat(self.score), flat(self.outcome),
+        return (flat(self.root), flat(self.keys), flat(self.z), flat(self.score), flat(self.outcome),
                 flat(self.steps), first_use, closest)
 
 
@@ -487,7 +521,7 @@ def _upgrade(run: _Run) -> _Run:
     """A checkpoint from before local moves, given what they added: its levels' free, moved and
     distinct unknown (empty), no ``first_use`` or ``closest`` (its moves stay global)."""
     for name, value in dict(steps=np.zeros(len(run.score), np.int64), first_use=None, closest=None, free=[],
-                            moved=[], distinct=[], saved_env_steps=0).items():
+                            moved=[], distinct=[], saved_env_steps=0, key_accept=[]).items():
         if not hasattr(run, name):
             setattr(run, name, value)
     return run
@@ -498,8 +532,10 @@ def _last_read(first_use: np.ndarray) -> np.ndarray:
     return np.max(np.where(np.isfinite(first_use), first_use, 0.0), axis=1).astype(np.int64)
 
 
-def _plan(settings: SubsetSettings, repeat: int, run: _Run) -> _Level | None:
-    """The next level's chains, or None once the repeat is done (``run.stop`` says why)."""
+def _plan(settings: SubsetSettings, repeat: int, run: _Run,
+          keys_of: Callable[[np.ndarray], np.ndarray] | None = None) -> _Level | None:
+    """The next level's chains, or None once the repeat is done (``run.stop`` says why); ``keys_of``
+    (:meth:`LatentSystem.keys`) gives key moves their fresh keys."""
     threshold = float(np.sort(run.score)[settings.seeds - 1])
     if threshold <= 0:
         run.stop = "event"
@@ -516,7 +552,7 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run) -> _Level | None:
     if settings.stop_below > 0 and _upper95(run) < settings.stop_below:
         run.stop = "below"  # the share rests on samples that passed the stuck check: no level spent
         return None
-    return _Level(settings, repeat, run, threshold)
+    return _Level(settings, repeat, run, threshold, keys_of)
 
 
 def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
@@ -530,6 +566,7 @@ def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     run.free.append(level.free / max(moves, 1))
     run.moved.append(level.moved / max(moves, 1))
     run.saved_env_steps += level.saved_env_steps
+    run.key_accept.append(level.key_accepted / level.key_proposed if level.key_proposed else None)
     run.sigma = float(np.clip(level.sigma * math.exp(GAIN * (acc - settings.accept)), SIGMA_MIN, 1.0))
     run.level_env_steps.append(level.env_steps)
     run.env_steps += level.env_steps
@@ -588,7 +625,8 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
                 shares=run.shares, delta2=run.delta2, rho=run.rho, accept=run.accept, roots=run.roots,
                 level_env_steps=run.level_env_steps, failures=failures,
                 moves=settings.moves if run.first_use is not None else "global", free=run.free,
-                moved=run.moved, distinct=run.distinct, saved_env_steps=run.saved_env_steps)
+                moved=run.moved, distinct=run.distinct, saved_env_steps=run.saved_env_steps,
+                key_accept=run.key_accept)
 
 
 def _start(settings: SubsetSettings, ids, keys, z, ev: Evaluation) -> _Run:
@@ -670,7 +708,8 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
             runs[i] = _start(settings, x, k, z, ev)
             save_run(checkpoints[i], runs[i])
     while True:
-        levels = [(i, _plan(settings, repeats[i], run)) for i, run in enumerate(runs) if not run.stop]
+        levels = [(i, _plan(settings, repeats[i], run, system.keys))
+                  for i, run in enumerate(runs) if not run.stop]
         levels = [(i, lv) for i, lv in levels if lv is not None]
         if not levels:
             break
@@ -686,9 +725,12 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
                 save_run(checkpoints[i], run)
             if progress is not None:
                 free = f" (+{run.free[-1]:.2f} free)" if run.free[-1] else ""
+                if run.key_accept[-1] is not None:
+                    free += f", key moves accepted {run.key_accept[-1]:.2f}"
                 progress(f"repeat {repeats[i]} level {run.level}: b = {run.thresholds[-1]:.4g}, "
                          f"share {run.shares[-1]:.3g}, rho {run.rho[-1]:.3f}, accepted {run.accept[-1]:.2f}"
-                         f"{free}, P(reach) = {math.exp(_log_reach(run)):.3g}, env-steps {run.env_steps}")
+                         f"{free}, roots {run.roots[-1]}, P(reach) = {math.exp(_log_reach(run)):.3g}, "
+                         f"env-steps {run.env_steps}")
     for run, checkpoint in zip(runs, checkpoints, strict=True):
         save_run(checkpoint, run)
     return [_result(run, settings) for run in runs]
@@ -739,7 +781,7 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
                 accept_min=min((a for r in results for a in r["accept"]), default=None),
                 accept=[r["accept"] for r in results], rho=[r["rho"] for r in results],
                 free=[r["free"] for r in results], distinct=[r["distinct"] for r in results],
-                roots=[r["roots"] for r in results],
+                roots=[r["roots"] for r in results], key_accept=[r.get("key_accept", []) for r in results],
                 saved_env_steps=int(sum(r["saved_env_steps"] for r in results)),
                 stops=sorted({r["stop"] for r in results}), p_hats=p.tolist())
 
