@@ -130,9 +130,9 @@ def paper_state(key, config: Config, params: Params, layout=None) -> State:
     u = jax.random.uniform(k_areas, (2,), dtype)
     areas = (params.x_P, numerics.from_range(u[0], params.r_P),
              params.x_T, numerics.from_range(u[1], params.r_T))
-    obstacles = paper_obstacles(key, config, params, layout)
-    return sim.initial_state(x_A, paper_defenders(config, params), obstacles, config, params, traits, areas,
-                             key=key)
+    defenders = paper_defenders(config, params)
+    return sim.initial_state(x_A, defenders, paper_obstacles(key, config, params, layout), config, params,
+                             traits, areas, key=key)
 
 
 WORLDS = {"paper": paper_state, "random": worlds.sample_world}
