@@ -52,8 +52,8 @@ def main():
     ap.add_argument("--floor", type=float, default=1e-9)
     ap.add_argument("--stop-below", type=float, default=0.0)
     ap.add_argument("--moves", default="global", help="subset.MOVES: global, local, local_own, local_closest")
-    ap.add_argument("--noise-law", default=None, help="Config.latent_noise_law: hash or rotation")
-    ap.add_argument("--layout-in-z", action="store_true", help="the paper world's layout in z")
+    ap.add_argument("--latent-noise", default=None, help="Config.latent_noise_law: hash, rotation or normal")
+    ap.add_argument("--latent-layout", action="store_true", help="Config.latent_layout: paper layout in z")
     ap.add_argument("--key-moves", type=float, default=0.0,
                     help="the share of moves that propose a fresh key (SubsetSettings.key_moves)")
     ap.add_argument("--seed", type=int, default=0)
@@ -78,8 +78,8 @@ def main():
         raise SystemExit(f"--strategy: one of {', '.join(drawn)}")
     system = episodes.LatentEpisodes(resolved.name, config, episodes.stratum_params(params, strategy),
                                      args.event, args.seed, args.cell, args.lanes, args.score,
-                                     noise_in_z=not args.noise_from_key, noise_law=args.noise_law,
-                                     layout_in_z=args.layout_in_z)
+                                     noise_in_z=not args.noise_from_key, noise_law=args.latent_noise,
+                                     layout_in_z=args.latent_layout)
     settings = subset.SubsetSettings(particles=args.particles, quantile=args.quantile, repeats=args.repeats,
                                      max_levels=args.max_levels, floor=args.floor, stop_below=args.stop_below,
                                      seed=args.seed, moves=args.moves, key_moves=args.key_moves)
