@@ -2,7 +2,9 @@
 distinct root keys and samples the last level holds (chains stuck at their seeds show as an
 acceptance of 0 and few distinct samples); for runs with local moves also each level's share of
 free moves (accepted without simulating), of moves accepted with a new score, distinct episodes and
-root keys.
+root keys; for each repeat, where its last level's scores were reached: the outcomes those
+episodes ended by and the median period of their closest approach (its share at the first period
+of the escort: the capture's floor; at the last period: the episode ended there, by contact).
 
     python analysis/rare_subset_levels.py runs/rare_wn_subset runs/rare_breach/rare/cell-*
 
@@ -18,6 +20,8 @@ import math
 import pickle
 
 import numpy as np
+
+from jaxherd.types import OUTCOMES
 
 
 def main():
@@ -41,6 +45,12 @@ def main():
             print(f"  {name}: stop {r.stop or 'running'}, levels {r.level}, p_hat {p:.3g}, last level: "
                   f"{len(set(r.root.tolist()))} root keys, {distinct} distinct samples of {len(r.root)}, "
                   f"thresholds {' '.join(f'{t:.3g}' for t in r.thresholds)}, env-steps {r.env_steps:,}")
+            closest = getattr(r, "closest", None)
+            if closest is not None:
+                ended = np.bincount(r.outcome, minlength=len(OUTCOMES))
+                outcomes = ", ".join(f"{n} {OUTCOMES[i]}" for i, n in enumerate(ended) if n)
+                print(f"    last level: {outcomes}; closest approach at period {np.median(closest):.0f} "
+                      f"(median), at the episode's last period in {np.mean(closest == r.steps - 1):.2f}")
         level0 = sum(r.level_env_steps[0] for _, r in runs) / sum(len(r.root) for _, r in runs)
         print(f"  level 0: {level0:.1f} periods a sample (the plain law's episode length, z i.i.d.)")
         depth = max(len(r.accept) for _, r in runs)

@@ -267,23 +267,26 @@ def test_normal_law_and_layout_in_z():
     the paper layout in z appends its 18 uniforms' coordinates, and the layout the key draws is
     paper_obstacles' with those uniforms given; the random world's layout is refused in z."""
     params = scenarios.Scenario.resolve("paper", OVERRIDES, 0.2).params()
-    system = episodes.LatentEpisodes("paper", CONFIG, params, "breach", noise_law="normal", layout_in_z=True)
-    blocks, width = CONFIG.horizon, 2 * (CONFIG.N + 1)
+    short = dataclasses.replace(CONFIG, horizon=6)
+    system = episodes.LatentEpisodes("paper", short, params, "breach", noise_law="normal", layout_in_z=True)
+    blocks, width = short.horizon, 2 * (short.N + 1)
     assert system.config.latent_noise_period == 1 and episodes.noise_width(system.config) == width == 8
     assert system.dim == NOISE + blocks * width + scenarios.PAPER_LAYOUT_DRAWS
-    first = episodes.noise_first_use(system.config, np.array([3, 400]))
+    first = episodes.noise_first_use(system.config, np.array([3, 6]))
     assert first.shape == (2, blocks * width)
     np.testing.assert_array_equal(first[0, :3 * width], np.repeat(np.arange(3.0), width))
     assert np.all(np.isinf(first[0, 3 * width:])) and np.all(np.isfinite(first[1]))
     key = jax.random.key(3)
     z = jax.random.normal(jax.random.key(4), (system.dim,))
-    state = episodes.latent_state(scenarios.paper_state(key, system.config, params), z, system.config, params)
+    state = jax.jit(lambda k, x: episodes.latent_state(scenarios.paper_state(k, system.config, params), x,
+                                                       system.config, params))(key, z)
     np.testing.assert_array_equal(np.asarray(state.mism.latent),
                                   np.asarray(z[NOISE:NOISE + blocks * width].reshape(blocks, 4, 2)))
     k = len(scenarios.PAPER_OBSTACLES)
     u = numerics.uniform_rows(jax.random.split(key), 2 * k, params.V_A.dtype)
-    by_key = scenarios.paper_obstacles(key, CONFIG, params)
-    given = scenarios.paper_obstacles(jax.random.key(99), CONFIG, params, jnp.concatenate([u[0], u[1, :k]]))
+    obstacles = jax.jit(lambda k, layout: scenarios.paper_obstacles(k, CONFIG, params, layout))
+    by_key = jax.jit(lambda k: scenarios.paper_obstacles(k, CONFIG, params))(key)
+    given = obstacles(jax.random.key(99), jnp.concatenate([u[0], u[1, :k]]))
     for a, b in zip(jax.tree.leaves(by_key), jax.tree.leaves(given), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     random = scenarios.Scenario.resolve("random", OVERRIDES, 0.2).params()
