@@ -1,0 +1,71 @@
+"""A second look at subset simulation's levels (docs/rare.md): plain Monte-Carlo of the same
+latent episodes (z i.i.d., the model's own law) gives P(score <= b) for each threshold b a run's
+repeats reached, beside the probability the repeats put on reaching it.
+
+    python analysis/rare_level_check.py runs/rare_breach/rare/cell-000000 --samples 10000 \\
+        --out runs/level_check_1x.json
+
+Reads the cell's ``run.json`` (scenario, overrides, config, score, seed, cell, lanes) and its
+checkpoints, draws ``--samples`` samples (keys of root ids from 10**9 on, apart from the run's,
+z standard normal from ``--seed``) through :class:`jaxherd.splitting.episodes.LatentEpisodes` with
+the run's latent options, and prints, per repeat and level, the threshold, the repeat's
+P(reach) (the product of its shares) and the plain share below the threshold with its Wilson
+95 % interval.
+"""
+
+import argparse
+import glob
+import json
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from jaxherd import scenarios
+from jaxherd.splitting import episodes
+from jaxherd.stats import wilson_interval
+from jaxherd.types import Config
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("cell", help="a rare cell's directory (run.json, checkpoints/)")
+    ap.add_argument("--samples", type=int, default=10_000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    cell = Path(args.cell)
+    run = json.loads((cell / "run.json").read_text())
+    config = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()})
+    resolved = scenarios.Scenario.resolve(run["scenario"], run["overrides"], config.dt, config)
+    rows, scores = [], None
+    for path in sorted(glob.glob(str(cell / "checkpoints" / "*_repeat*.pkl"))):
+        strategy = Path(path).name.split("_repeat")[0]
+        with open(path, "rb") as f:
+            rep = pickle.load(f)
+        if scores is None:
+            params = episodes.stratum_params(resolved.params(), strategy)
+            system = episodes.LatentEpisodes(resolved.name, config, params, run["event"], run["seed"],
+                                             run["cell"], run["lanes"], run.get("score", "distance"))
+            keys = system.keys(10**9 + np.arange(args.samples))
+            z = np.random.default_rng(args.seed).standard_normal((args.samples, system.dim))
+            scores = system.evaluate(keys, z).score
+        reach = 1.0
+        for level, (b, c) in enumerate(zip(rep.thresholds, rep.shares, strict=True), 1):
+            reach *= c
+            hits = int(np.sum(scores <= b))
+            low, high = wilson_interval(hits, len(scores))
+            share = hits / len(scores)
+            rows.append(dict(repeat=Path(path).name, level=level, threshold=b, reach=reach, plain=share,
+                             plain_low=float(low), plain_high=float(high), hits=hits))
+            print(f"{Path(path).name} level {level}: b = {b:.4g}, P(reach) {reach:.3g}, plain "
+                  f"{hits}/{len(scores)} = {share:.3g} ({low:.3g} .. {high:.3g})")
+    print(f"plain: min score {scores.min():.4g}, {int(np.sum(scores <= 0))} events in {len(scores)}")
+    if args.out:
+        Path(args.out).write_text(json.dumps(dict(cell=str(cell), samples=args.samples, rows=rows,
+                                                  min_score=float(scores.min()),
+                                                  events=int(np.sum(scores <= 0))), indent=1))
+
+
+if __name__ == "__main__":
+    main()
