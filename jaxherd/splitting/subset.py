@@ -84,6 +84,15 @@ the reverse move could not draw this cut); (ii) and (iii) hold for each
 before it, where a change can move the score; the ratio is ``(t*(z) + 1) /
 (t*(z') + 1)``, ``t*(z')`` from the proposal's episode.
 
+**Key moves** (``key_moves`` > 0): that share of a level's moves, drawn per move from the
+level's stream (so fixed within the level, not a function of the sample), proposes a fresh key,
+that of a root id uniform on :data:`FRESH_IDS`, with the sample's ``z``, accepted iff its score is
+``<= b``: an independence proposal from the key's prior, so reversible for the law given the
+level, and the mixture with the pCN moves is too. An accepted key move gives the sample that
+root id, so ``root`` is then the id of a sample's key (the root-grouped ``gamma`` and the root
+rule below count keys); their acceptance is reported per level (``key_accept``) and kept out of
+the rate that adapts ``sigma``.
+
 **Its coefficient of variation** (Au & Beck, eqs. 19-25): each share ``c`` of
 a level has ``delta^2 = (1 - c) / (N c) (1 + gamma)``. Au & Beck's ``gamma =
 2 sum_l (pairs(l) / N) rho_I(l)``, ``rho_I(l)`` the lag-``l`` autocorrelation of
