@@ -291,7 +291,7 @@ def test_normal_law_and_layout_in_z():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     random = scenarios.Scenario.resolve("random", OVERRIDES, 0.2).params()
     random = episodes.stratum_params(random, "paper")
-    with pytest.raises(ConfigError, match="layout_in_z: only the paper world"):
+    with pytest.raises(ConfigError, match="latent_layout: only the paper world"):
         episodes.LatentEpisodes("random", CONFIG, random, "breach", layout_in_z=True)
 
 

@@ -451,7 +451,10 @@ def test_certain_event_stops_at_once():
     (["--method", "mcmc"], "method"), (["--method", "subset", "--particles", "15"], "integer >= 1"),
     (["--method", "subset", "--quantile", "1.5"], "quantile"), (["--accept", "0.3"], "only with method"),
     (["--method", "subset", "--accept", "0"], "accept"), (["--moves", "local"], "only with method"),
-    (["--method", "subset", "--moves", "later"], "moves"),
+    (["--method", "subset", "--moves", "later"], "moves"), (["--key-moves", "0.1"], "key_moves: only"),
+    (["--latent-layout"], "latent_layout: only"),
+    (["--method", "subset", "--latent-noise", "x"], "latent_noise"),
+    (["--method", "subset", "--key-moves", "1"], "key_moves"),
     (["--method", "subset", "--max-levels", "3", "--floor", "1e-7"], "cannot reach"),
 ])
 def test_cli_refuses(argv, word, tmp_path, capsys):
@@ -461,6 +464,17 @@ def test_cli_refuses(argv, word, tmp_path, capsys):
     err = capsys.readouterr().err
     assert word in err and err.count("\n") == 1
     assert not (tmp_path / "r").exists()
+
+
+def test_cli_refuses_the_random_worlds_layout_in_z(tmp_path, capsys):
+    from jaxherd import cli
+
+    out = tmp_path / "r"
+    argv = ["rare", "random", "--method", "subset", "--latent-layout", "--out", str(out)]
+    argv += [arg for w in ("vertex", "otp", "dash", "goal") for arg in ("--set", f"w_{w}=0")]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "latent_layout: only the paper world" in err and err.count("\n") == 1 and not out.exists()
 
 
 def test_rare_settings_method():

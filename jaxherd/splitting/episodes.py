@@ -414,9 +414,7 @@ class LatentEpisodes:
                                      latent_noise_blocks=blocks, latent_noise_period=period,
                                      latent_noise_law=law if blocks else "hash", latent_layout=layout_in_z)
         config = batch.with_drawn_strategies(config, params.weights)
-        if layout_in_z and scenarios.Scenario.load(scenario).world != "paper":
-            raise ConfigError(f"layout_in_z: only the paper world's layout can be drawn from z, "
-                              f"not {scenarios.Scenario.load(scenario).world!r}'s")
+        check_layout(scenario, layout_in_z)
         self.layout = scenarios.PAPER_LAYOUT_DRAWS if layout_in_z else 0
         self.scenario, self.config, self.params, self.event = scenario, config, params, event
         self.seed, self.cell, self.score = seed, cell, score
@@ -458,6 +456,18 @@ class LatentEpisodes:
                           outcome=np.asarray(ext.final.outcome, np.int32),
                           first_use=np.concatenate(parts, axis=1),
                           closest=np.argmin(ext.path, axis=1).astype(np.int64))
+
+
+def check_layout(scenario: str, layout_in_z: bool) -> None:
+    """Refuse the layout in z (``Config.latent_layout``) for a world other than the paper's.
+
+    Raises:
+      ConfigError: one line.
+    """
+    world = scenarios.Scenario.load(scenario).world
+    if layout_in_z and world != "paper":
+        raise ConfigError(f"latent_layout: only the paper world's layout can be drawn from z, "
+                          f"not {world!r}'s")
 
 
 def noise_blocks(config: Config, params: Params, law: str = "hash") -> tuple[int, int]:
@@ -687,7 +697,8 @@ def replay(path, index: int = 0):
 
 
 __all__ = ["EVENTS", "HEADING_STRATEGIES", "LATENT_DRAWS", "NOISE_BLOCK_SECONDS", "RESET_DRAWS", "SCORES",
-           "SPLITTABLE", "Episodes", "LatentEpisodes", "Stratum", "check_event", "extend_lanes",
-           "latent_moves", "latent_state", "latent_strata", "load_failures", "monte_carlo", "noise_blocks",
-           "noise_first_use", "noisy", "period_score", "replay", "replay_keys", "replay_sample",
-           "replay_state", "set_inner_distance", "strata", "stratum_params", "without_last_segment"]
+           "SPLITTABLE", "Episodes", "LatentEpisodes", "Stratum", "check_event", "check_layout",
+           "extend_lanes", "latent_moves", "latent_state", "latent_strata", "load_failures", "monte_carlo",
+           "noise_blocks", "noise_first_use", "noise_width", "noisy", "period_score", "replay", "replay_keys",
+           "replay_sample", "replay_state", "set_inner_distance", "strata", "stratum_params",
+           "without_last_segment"]

@@ -367,6 +367,7 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
     settings = rare_settings.estimator(seed)
     config = rare_settings.latent_config(config)
     episodes.check_event(event, config)
+    episodes.check_layout(scenario, config.latent_layout)
     (episodes.latent_strata if method == "subset" else episodes.strata)(params, config)
     lanes = batch.resolve_lanes(lanes)
     run = _identity(scenario, overrides, config, event, score, settings, mc_episodes, seed, cell, lanes)
