@@ -6,11 +6,11 @@ repeats reached, beside the probability the repeats put on reaching it.
         --out runs/level_check_1x.json
 
 Reads the cell's ``run.json`` (scenario, overrides, config, score, seed, cell, lanes) and its
-checkpoints, draws ``--samples`` samples (keys of root ids from 10**9 on, apart from the run's,
-z standard normal from ``--seed``) through :class:`jaxherd.splitting.episodes.LatentEpisodes` with
-the run's latent options, and prints, per repeat and level, the threshold, the repeat's
-P(reach) (the product of its shares) and the plain share below the threshold with its Wilson
-95 % interval.
+checkpoints, draws ``--samples`` samples (keys of root ids from 10**9 on, apart from the
+run's; z standard normal from ``--seed``, :data:`BATCH` samples at a time) through
+:class:`jaxherd.splitting.episodes.LatentEpisodes` with the run's latent options, and prints,
+per repeat and level, the threshold, the repeat's P(reach) (the product of its shares) and
+the plain share below the threshold with its Wilson 95 % interval.
 """
 
 import argparse
@@ -25,6 +25,9 @@ from jaxherd import scenarios
 from jaxherd.splitting import episodes
 from jaxherd.stats import wilson_interval
 from jaxherd.types import Config
+
+BATCH = 500
+"""Samples evaluated at a time (z of the normal noise law is 32,562 numbers a sample at dt = 0.05 s)."""
 
 
 def main():
@@ -47,9 +50,12 @@ def main():
             params = episodes.stratum_params(resolved.params(), strategy)
             system = episodes.LatentEpisodes(resolved.name, config, params, run["event"], run["seed"],
                                              run["cell"], run["lanes"], run.get("score", "distance"))
-            keys = system.keys(10**9 + np.arange(args.samples))
-            z = np.random.default_rng(args.seed).standard_normal((args.samples, system.dim))
-            scores = system.evaluate(keys, z).score
+            rng, parts = np.random.default_rng(args.seed), []
+            for lo in range(0, args.samples, BATCH):  # the episodes' scores only, a batch at a time
+                ids = 10**9 + np.arange(lo, min(lo + BATCH, args.samples))
+                ext = system.run(system.keys(ids), rng.standard_normal((len(ids), system.dim)))
+                parts.append(np.min(np.asarray(ext.path), axis=1))
+            scores = np.concatenate(parts)
         reach = 1.0
         for level, (b, c) in enumerate(zip(rep.thresholds, rep.shares, strict=True), 1):
             reach *= c
