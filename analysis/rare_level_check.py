@@ -10,7 +10,8 @@ checkpoints, draws ``--samples`` samples (keys of root ids from 10**9 on, apart 
 run's; z standard normal from ``--seed``, :data:`BATCH` samples at a time) through
 :class:`jaxherd.splitting.episodes.LatentEpisodes` with the run's latent options, and prints,
 per repeat and level, the threshold, the repeat's P(reach) (the product of its shares) and
-the plain share below the threshold with its Wilson 95 % interval.
+the plain share below the threshold with its Wilson 95 % interval, then the plain samples
+with the lowest scores (where and how their episodes came closest).
 """
 
 import argparse
@@ -24,10 +25,13 @@ import numpy as np
 from jaxherd import scenarios
 from jaxherd.splitting import episodes
 from jaxherd.stats import wilson_interval
-from jaxherd.types import Config
+from jaxherd.types import OUTCOMES, Config
 
 BATCH = 500
 """Samples evaluated at a time (z of the normal noise law is 32,562 numbers a sample at dt = 0.05 s)."""
+
+LOWEST = 5
+"""The lowest-scoring plain samples printed: root id, score, the period it was reached at, outcome."""
 
 
 def main():
@@ -54,8 +58,14 @@ def main():
             for lo in range(0, args.samples, BATCH):  # the episodes' scores only, a batch at a time
                 ids = 10**9 + np.arange(lo, min(lo + BATCH, args.samples))
                 ext = system.run(system.keys(ids), rng.standard_normal((len(ids), system.dim)))
-                parts.append(np.min(np.asarray(ext.path), axis=1))
-            scores = np.concatenate(parts)
+                periods = np.asarray(ext.path)
+                parts.append(np.stack([ids, np.min(periods, axis=1), np.argmin(periods, axis=1),
+                                       np.asarray(ext.steps), np.asarray(ext.final.outcome)], axis=1))
+            table = np.concatenate(parts)
+            scores = table[:, 1]
+            low = table[np.argsort(scores)[:LOWEST]]
+            lowest = [dict(root=int(r), score=float(sc), closest=int(c), steps=int(st),
+                           outcome=OUTCOMES[int(o)]) for r, sc, c, st, o in low]
         reach = 1.0
         for level, (b, c) in enumerate(zip(rep.thresholds, rep.shares, strict=True), 1):
             reach *= c
@@ -67,9 +77,12 @@ def main():
             print(f"{Path(path).name} level {level}: b = {b:.4g}, P(reach) {reach:.3g}, plain "
                   f"{hits}/{len(scores)} = {share:.3g} ({low:.3g} .. {high:.3g})")
     print(f"plain: min score {scores.min():.4g}, {int(np.sum(scores <= 0))} events in {len(scores)}")
+    for row in lowest:
+        print(f"  root {row['root']}: score {row['score']:.4g} reached at period {row['closest']} of "
+              f"{row['steps']}, {row['outcome']}")
     if args.out:
         Path(args.out).write_text(json.dumps(dict(cell=str(cell), samples=args.samples, rows=rows,
-                                                  min_score=float(scores.min()),
+                                                  min_score=float(scores.min()), lowest=lowest,
                                                   events=int(np.sum(scores <= 0))), indent=1))
 
 
