@@ -375,9 +375,10 @@ class LatentEpisodes:
     ``Config.latent_noise_period`` periods (:func:`noise_blocks`): the noise of
     block ``b`` is drawn from the key and the float32 bits of its coordinate
     (:func:`jaxherd.mismatch.noise_key`), so a new value redraws that block's
-    noise. Whatever else the key drives (the world's layout, the area radii,
-    the segment draws past ``draws``, the noise past the blocks) is fixed
-    along a chain. The score of a sample is the running minimum of
+    noise. Whatever else the key drives (the world's layout unless
+    ``layout_in_z``, the area radii, the segment draws past ``draws``, the
+    noise past the blocks) is fixed along a chain (but for key moves:
+    :mod:`jaxherd.splitting.subset`). The score of a sample is the running minimum of
     :func:`period_score` over the whole episode, and its ``first_use`` the
     period each coordinate of z is first read at (a segment's three: the period
     that drew it, ``State.latent_at``, inf where none did; the reset's: 0; a
@@ -388,7 +389,9 @@ class LatentEpisodes:
     blocks: it replays the failures of runs from then, :func:`replay`). ``noise_law``
     (``Config.latent_noise_law``; None: ``config``'s): ``"hash"``, a new value of a block's coordinate
     draws its noise anew; ``"rotation"``, the block's noise turns with it, so a
-    small move of z is a small change of the noise (:func:`jaxherd.mismatch.sensing_noise`).
+    small move of z is a small change of the noise; ``"normal"``, blocks of one period
+    whose ``2 (N + 1)`` coordinates are the period's noise itself (:func:`noise_width`,
+    :func:`jaxherd.mismatch.sensing_noise`).
     ``layout_in_z`` (None: ``Config.latent_layout``; the paper world only) appends the
     obstacles' layout draws (:data:`jaxherd.scenarios.PAPER_LAYOUT_DRAWS`, from ``Phi(z)``:
     the jitters, then the phases, first read at 0) in place of the key's, so a chain moves
