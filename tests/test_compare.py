@@ -156,11 +156,12 @@ def test_paired_table_and_the_difference_heatmap(tmp_path):
 
 @pytest.fixture(scope="module")
 def compared(tmp_path_factory):
-    """A sweep of two controllers x two alpha_hat in a random world, compared with corrected."""
+    """A sweep of two controllers x two alpha_hat in a random world, compared with corrected: one
+    episode a chunk in one lane, so no chunk steps lanes padded with copies of its first episode."""
     out = tmp_path_factory.mktemp("dice") / "run"
-    s = {**BASE, "sweep": {**BASE["sweep"], "compare": "corrected"},
+    s = {**BASE, "sweep": {**BASE["sweep"], "compare": "corrected", "lanes": 1},
          "axes": {"controller": ["corrected", "printed"], "alpha_hat": [0.65, 0.8]}}
-    sweep.run_sweep(s, out, chunk_size=8, progress=False)
+    sweep.run_sweep(s, out, chunk_size=1, progress=False)
     return out
 
 
@@ -184,7 +185,7 @@ def test_controllers_meet_the_same_episodes_and_are_paired(compared, capsys):
     assert cells.loc[:1, ["diff_ci_low", "diff_ci_high"]].isna().all().all()
     # A printed row replays from its key index, in Python and as a command.
     row = ep[ep.controller == "printed"].iloc[-1]
-    again = sweep.replay(row)
+    again = sweep.replay(row, lanes=1)
     assert again["outcome"] == row["outcome"] and again["steps"] == row["steps"]
     assert f"--cell {row['key_cell']} " in sweep.replay_command(row)
     # The CLI draws the difference.

@@ -134,7 +134,7 @@ def test_outcome_codes(paper_config):
         dict(beacon_speed=2.0),
         dict(beacon_speed_abs=6.0),  # the fence flees at twice the defenders' speed: left behind
     )
-    s = batch.run_batch(keys_for(8), paper_config, params)
+    s = batch.run_batch(keys_for(8), paper_config, params, lanes=8)
     got = [OUTCOMES[i] for i in np.asarray(s.outcome)]
     assert got[:6] == ["success", "contact", "intrusion", "collision", "timeout", "timeout"]
     assert got[7] == "breach" and np.asarray(s.breaches)[7] == 1
@@ -202,10 +202,10 @@ def test_jit_and_no_jit_agree(paper_config, paper_params):
     s0 = scenarios.paper_state(key, paper_config, paper_params)
     s_escort = run_steps(key, s0, paper_config, paper_params, 135, step_jit)
     assert int(s_escort.stage) == ESCORT
-    for start in (s0, s_escort):
-        fast = run_steps(key, start, paper_config, paper_params, 8, step_jit)
+    for start in (s0, s_escort):  # 4 periods from each stage (op by op without jit)
+        fast = run_steps(key, start, paper_config, paper_params, 4, step_jit)
         with jax.disable_jit():
-            slow = run_steps(key, start, paper_config, paper_params, 8, sim.step_frame)
+            slow = run_steps(key, start, paper_config, paper_params, 4, sim.step_frame)
         for a, b in zip(jax.tree.leaves(fast), jax.tree.leaves(slow), strict=True):
             np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-5, atol=1e-5)
 
@@ -213,10 +213,10 @@ def test_jit_and_no_jit_agree(paper_config, paper_params):
 @pytest.mark.slow
 def test_new_param_values_do_not_recompile(paper_config):
     keys = keys_for(8, seed=11)
-    batch.run_batch(keys, paper_config, stack_params(*[dict()] * 8))
+    batch.run_batch(keys, paper_config, stack_params(*[dict()] * 8), lanes=8)  # test_outcome_codes' program
     size = batch.run_batch._cache_size()
     s = batch.run_batch(keys, paper_config, stack_params(*[dict(alpha_hat=0.8, K_p=1.5, eps_P=0.7,
-                                                                 beacon_speed=0.5, V_A=1.0)] * 8))
+                                                                 beacon_speed=0.5, V_A=1.0)] * 8), lanes=8)
     assert batch.run_batch._cache_size() == size
     assert np.all(np.isfinite(np.asarray(s.escort_time)))
 
@@ -280,15 +280,17 @@ def test_no_obstacle_slots():
 
 @pytest.mark.slow
 def test_summary_rollout_memory_does_not_grow_with_the_horizon(paper_params):
-    keys = keys_for(64)
-    params = batch.broadcast_params(paper_params, 64)
+    # The programs of test_a_short_batch_runs_the_pipeline (160 periods) and test_outcome_codes
+    # (4,000): 8 episodes in 8 lanes, compiled there already when the module runs whole.
+    keys = keys_for(8)
+    params = batch.broadcast_params(paper_params, 8)
     sizes = []
-    for horizon in (200, 2000):
-        compiled = batch.run_batch.lower(keys, Config(horizon=horizon), params).compile()
+    for horizon in (160, Config().horizon):
+        compiled = batch.run_batch.lower(keys, Config(horizon=horizon), params, lanes=8).compile()
         m = compiled.memory_analysis()
         sizes.append((m.temp_size_in_bytes, m.output_size_in_bytes))
     assert sizes[0] == sizes[1]
-    assert sizes[0][0] < 1 << 20  # well under a MiB for 64 lanes
+    assert sizes[0][0] < 1 << 17  # well under 128 KiB for 8 lanes (71,608 bytes)
 
 
 @pytest.mark.slow
@@ -315,18 +317,21 @@ def test_escort_only_step_is_the_whole_step_in_the_escort_stage(paper_config, pa
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario, weights", [("paper", {}), ("random", {"w_paper": 0.0, "w_dash": 0.0})])
-def test_the_specialised_step_is_the_general_one_to_rounding(scenario, weights):
+@pytest.mark.parametrize("weights, strategies", [({}, ("paper",)), ({"w_vertex": 1.0}, ("paper", "vertex"))])
+def test_the_specialised_step_is_the_general_one_to_rounding(weights, strategies):
     # The specialised step evaluates only the drawn strategies and the world's obstacle kinds;
     # from any state (capture and escort stage) one period agrees with the general step to
-    # rounding (XLA fuses the smaller program differently), discrete leaves exactly.
-    params = scenarios.scenario_params(scenario, **weights)
+    # rounding (XLA fuses the smaller program differently), discrete leaves exactly. The paper
+    # world, its one strategy and a mix of two (each lane picks its own of the compiled pair):
+    # the general programs are test_vmap_equals_loop's and test_escort_only_step_...'s.
+    params = scenarios.scenario_params("paper", **weights)
     general = Config()
-    special = batch.specialised_config(general, scenarios.Scenario.load(scenario).world, params.weights)
-    assert special.strategies == (("paper",) if scenario == "paper" else ("vertex", "otp", "feint", "goal"))
-    assert special.obstacle_kinds == (("static", "sine") if scenario == "paper" else general.obstacle_kinds)
+    special = batch.specialised_config(general, scenarios.Scenario.load("paper").world, params.weights)
+    assert special.strategies == strategies and special.obstacle_kinds == ("static", "sine")
     keys = keys_for(LANES, seed=3)
-    s = jax.vmap(lambda k: scenarios.scenario_state(scenario, k, general, params))(keys)
+    s = jax.vmap(lambda k: scenarios.scenario_state("paper", k, general, params))(keys)
+    drawn = {STRATEGIES[i] for i in np.asarray(s.strategy).tolist()}
+    assert drawn == set(strategies)
     stages, escort_only_compared = set(), False
     for period in range(300):
         a = vstep(general)(keys, s, params)

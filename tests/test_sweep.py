@@ -392,13 +392,17 @@ def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_pa
         "this run uses the other; resume with --specialise or pass --overwrite\n")
 
 
-def test_dry_run_plans_and_writes_nothing(base, spec_path, tmp_path, capsys):
+def test_dry_run_plans_and_writes_nothing(base, spec_path, tmp_path, capsys, monkeypatch):
+    # The calibration's own compile is left to test_adaptive's dry run, which runs it for real.
+    from jaxherd.sweep import estimate
+
+    monkeypatch.setattr(estimate, "calibrate", lambda plan, group: (10.0, 1e-3))
     argv = ["sweep", str(spec_path), "--dry-run", "--chunk-size", "8", "--out", str(tmp_path / "n")]
     assert cli.main(argv) == 0
     out = capsys.readouterr().out
     assert "sweep tiny: 12 cells x 3 episodes = 36 episodes" in out
     assert "2 static group(s) (one compile each), 6 chunks of 8 on 1 x cpu" in out
-    assert "estimated time:" in out
+    assert "estimated time: 29 s" in out  # 2 groups' compiles of 10 s + 6 chunks x 1,500 periods x 1 ms
     assert not (tmp_path / "n").exists()
     report = sweep.run_sweep(spec_path, base, chunk_size=CHUNK, dry_run=True)
     assert report.chunks_done == 6 and report.estimate_s == 0.0

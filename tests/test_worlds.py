@@ -252,14 +252,14 @@ def test_strategy_frequencies_of_10000_worlds_match_the_weights(sampled, random_
 
 @pytest.mark.slow
 def test_a_mixed_batch_is_one_compiled_call_and_new_weights_do_not_recompile(random_params):
-    cfg = Config(horizon=200)
+    cfg = Config(horizon=25)  # one block of run_batch's lanes: the batch's draws and its one program
     keys = keys_for(4096, seed=9)
     params = batch.broadcast_params(random_params, 4096)
     first = batch.run_batch(keys, cfg, params, "random")
     size = batch.run_batch._cache_size()
     counts = np.bincount(np.asarray(first.strategy), minlength=len(STRATEGIES))
     assert np.all(counts[:-1] > 500) and counts[-1] == 0, counts  # all six (not wander) in the one call
-    states = _sample(keys, Config(horizon=200), random_params)
+    states = _sample(keys, cfg, random_params)
     kinds = np.asarray(states.obstacles.kind)[np.asarray(states.obstacles.mask)]
     assert set(kinds.tolist()) == set(range(len(OBSTACLE_KINDS)))
     np.testing.assert_array_equal(np.asarray(first.strategy), np.asarray(states.strategy))
