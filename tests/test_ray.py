@@ -55,7 +55,7 @@ def spec_path(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def cache_dir(tmp_path_factory):
-    """The workers' compilation cache, shared by this module's sweeps of ``spec_path``."""
+    """The workers' compilation cache of the first Ray sweep and its resume."""
     return tmp_path_factory.mktemp("jax_cache")
 
 
@@ -143,22 +143,21 @@ def test_ray_not_installed_or_address_without_ray_is_one_line_exit_2(spec_path, 
 
 
 @pytest.mark.slow
-def test_an_adaptive_sweep_runs_its_rounds_on_ray_with_the_local_tables(cluster, spec_path, cache_dir,
-                                                                         tmp_path):
+def test_an_adaptive_sweep_runs_its_rounds_on_ray_with_the_local_tables(cluster, spec_path, tmp_path):
     # Cells that never succeed (alpha_hat = alpha_V, 4 x the beacon bound) are decided below 0.7
-    # after one round of 2; the others run 4.
+    # after one round of 2; the others run 4. Both runs in chunks of 8: the workers load from the
+    # run's compilation cache (their default) the program this process compiled for the local run.
     path = tmp_path / "adaptive.toml"
     path.write_text(RAY_SPEC.replace("horizon = 1500\n", "horizon = 1500\nadaptive = {threshold = 0.7, "
                                      "confidence = 0.5, round = 2, max_episodes = 4}\n"))
     local = sweep.run_sweep(path, tmp_path / "local", chunk_size=8)
-    executor = executors.RayExecutor(cache_dir=str(cache_dir))
-    report = sweep.run_sweep(path, tmp_path / "ray", chunk_size=4, executor=executor)
+    report = sweep.run_sweep(path, tmp_path / "ray", chunk_size=8, executor=executors.RayExecutor())
     assert set(report.table["n"]) == {2, 4} and report.devices == "Ray tasks (local cluster)"
     for x, y in zip(tables(tmp_path / "local"), tables(tmp_path / "ray"), strict=True):
         assert_frame_equal(x, y, check_exact=True)
-    again = int((report.table["n"] == 4).sum())  # 6 cells x 2 episodes, then these x 2, in chunks of 4
+    again = int((report.table["n"] == 4).sum())  # 6 cells x 2 episodes, then these x 2, in chunks of 8
     assert sorted(p.name[:14] for p in (tmp_path / "ray" / "episodes").iterdir()) == [
-        "part-L00-R0000"] * 3 + ["part-L00-R0001"] * -(-2 * again // 4)
+        "part-L00-R0000"] * 2 + ["part-L00-R0001"] * -(-2 * again // 8)
     assert local.table["decision"].tolist() == report.table["decision"].tolist()
 
 
