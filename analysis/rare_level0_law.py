@@ -18,9 +18,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from jaxherd import scenarios
 from jaxherd.splitting import episodes
-from jaxherd.types import Config
 
 BATCH = 500
 
@@ -33,11 +31,7 @@ def main():
     ap.add_argument("--seed", type=int, default=123)
     args = ap.parse_args()
     run = json.loads((Path(args.cell) / "run.json").read_text())
-    config = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()})
-    resolved = scenarios.Scenario.resolve(run["scenario"], run["overrides"], config.dt, config)
-    params = episodes.stratum_params(resolved.params(), "paper")
-    system = episodes.LatentEpisodes(resolved.name, config, params, run["event"], run["seed"], run["cell"],
-                                     run["lanes"], run.get("score", "distance"))
+    system = episodes.latent_system(run, "paper")
     n, p0, seed = run["settings"]["particles"], run["settings"]["quantile"], run["settings"]["seed"]
 
     def scores(ids, z):

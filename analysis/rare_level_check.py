@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxherd import scenarios
 from jaxherd.splitting import episodes
 from jaxherd.stats import wilson_interval
-from jaxherd.types import OUTCOMES, Config
+from jaxherd.types import OUTCOMES
 
 BATCH = 500
 """Samples evaluated at a time (z of the normal noise law is 32,562 numbers a sample at dt = 0.05 s)."""
@@ -43,17 +42,13 @@ def main():
     args = ap.parse_args()
     cell = Path(args.cell)
     run = json.loads((cell / "run.json").read_text())
-    config = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()})
-    resolved = scenarios.Scenario.resolve(run["scenario"], run["overrides"], config.dt, config)
     rows, scores = [], None
     for path in sorted(glob.glob(str(cell / "checkpoints" / "*_repeat*.pkl"))):
         strategy = Path(path).name.split("_repeat")[0]
         with open(path, "rb") as f:
             rep = pickle.load(f)
         if scores is None:
-            params = episodes.stratum_params(resolved.params(), strategy)
-            system = episodes.LatentEpisodes(resolved.name, config, params, run["event"], run["seed"],
-                                             run["cell"], run["lanes"], run.get("score", "distance"))
+            system = episodes.latent_system(run, strategy)
             rng, parts = np.random.default_rng(args.seed), []
             for lo in range(0, args.samples, BATCH):  # the episodes' scores only, a batch at a time
                 ids = 10**9 + np.arange(lo, min(lo + BATCH, args.samples))

@@ -657,6 +657,24 @@ def load_failures(path) -> dict:
     return data
 
 
+def _run_cell(run: dict):
+    """``(config, resolved scenario)`` of a rare run's identity (``run.json``; a
+    ``failures.json``'s ``run``)."""
+    config = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()})
+    return config, scenarios.Scenario.resolve(run["scenario"], run["overrides"], config.dt, config)
+
+
+def latent_system(run: dict, strategy: str) -> LatentEpisodes:
+    """The :class:`LatentEpisodes` of stratum ``strategy`` of a subset-simulation run, from its
+    identity (``run.json``; a ``failures.json``'s ``run``): its scenario, overrides, config, event,
+    seed, cell, lanes and score, the noise in z where the run marks it or its config has blocks
+    (the runs from before the noise blocks draw it from the key)."""
+    config, resolved = _run_cell(run)
+    noise_in_z = run.get("noise") == "latent" or config.latent_noise_blocks > 0
+    return LatentEpisodes(resolved.name, config, stratum_params(resolved.params(), strategy), run["event"],
+                          run["seed"], run["cell"], run["lanes"], run.get("score", "distance"), noise_in_z)
+
+
 def replay(path, index: int = 0):
     """Replay failing particle ``index`` of a ``failures.json``: its frames, for the figures
     (a subset simulation's, ``run["method"] == "subset"``: :func:`replay_sample`).
@@ -680,14 +698,10 @@ def replay(path, index: int = 0):
     if not isinstance(index, int) or not 0 <= index < len(particles):
         raise ConfigError(f"--particle: must be an integer in [0, {len(particles)}), got {index!r}")
     run, p = data["run"], particles[index]
-    config = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()})
-    resolved = scenarios.Scenario.resolve(run["scenario"], run["overrides"], config.dt, config)
+    if run.get("method") == "subset":
+        return replay_sample(latent_system(run, p["strategy"]), p["key"], p["z"])
+    config, resolved = _run_cell(run)
     params = stratum_params(resolved.params(), p["strategy"])
-    if run.get("method") == "subset":  # the noise in z: marked by rare, or in the config's blocks
-        noise_in_z = run.get("noise") == "latent" or config.latent_noise_blocks > 0
-        system = LatentEpisodes(resolved.name, config, params, run["event"], run["seed"], run["cell"],
-                                run["lanes"], run.get("score", "distance"), noise_in_z)
-        return replay_sample(system, p["key"], p["z"])
     system = Episodes(resolved.name, config, params, run["event"], run["seed"], run["cell"], run["lanes"],
                       run.get("score", "distance"))
     config = system.config
@@ -701,7 +715,7 @@ def replay(path, index: int = 0):
 
 __all__ = ["EVENTS", "HEADING_STRATEGIES", "LATENT_DRAWS", "NOISE_BLOCK_SECONDS", "RESET_DRAWS", "SCORES",
            "SPLITTABLE", "Episodes", "LatentEpisodes", "Stratum", "check_event", "check_layout",
-           "extend_lanes", "latent_moves", "latent_state", "latent_strata", "load_failures", "monte_carlo",
-           "noise_blocks", "noise_first_use", "noise_width", "noisy", "period_score", "replay", "replay_keys",
-           "replay_sample", "replay_state", "set_inner_distance", "strata", "stratum_params",
-           "without_last_segment"]
+           "extend_lanes", "latent_moves", "latent_state", "latent_strata", "latent_system",
+           "load_failures", "monte_carlo", "noise_blocks", "noise_first_use", "noise_width", "noisy",
+           "period_score", "replay", "replay_keys", "replay_sample", "replay_state", "set_inner_distance",
+           "strata", "stratum_params", "without_last_segment"]
