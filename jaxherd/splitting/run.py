@@ -138,13 +138,10 @@ class RareSettings:
             raise ConfigError(f"mc_episodes: must be an integer >= 1, got {self.mc_episodes!r}")
         if self.method not in METHODS:
             raise ConfigError(f"method: must be one of {', '.join(METHODS)}, got {self.method!r}")
-        if self.method == "ams" and self.accept != RareSettings.accept:
-            raise ConfigError(f"accept: only with method = 'subset' (the target acceptance of its moves), "
-                              f"got {self.accept!r} with ams")
-        for name in SUBSET_ONLY[2:]:
+        for name in SUBSET_ONLY[1:]:
             if self.method == "ams" and getattr(self, name) != getattr(RareSettings, name):
-                raise ConfigError(f"{name}: only with method = 'subset' (its moves and latent vector), "
-                                  f"got {getattr(self, name)!r} with ams")
+                raise ConfigError(f"{name}: only with method = 'subset' (a setting of its moves or latent "
+                                  f"vector), got {getattr(self, name)!r} with ams")
         if self.latent_noise not in NOISE_LAWS:
             raise ConfigError(f"latent_noise: must be one of {', '.join(NOISE_LAWS)}, "
                               f"got {self.latent_noise!r}")
