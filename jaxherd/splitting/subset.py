@@ -464,8 +464,9 @@ class _Level:
         fresh = self.refresh[m, on]
         score, outcome, steps = (a[on].copy() for a in (self.score[-1], self.outcome[-1], self.steps[-1]))
         first_use = None if self.first_use[-1] is None else self.first_use[-1][on].copy()
-        closest = None if self.closest[-1] is None else self.closest[-1][on].copy()
-        old, old_closest = score.copy(), None if closest is None else closest.copy()
+        old_closest = None if self.closest[-1] is None else self.closest[-1][on]  # the current samples'
+        closest = None if old_closest is None else old_closest.copy()
+        old = score.copy()
         self.saved_env_steps += int(np.sum(steps[~simulate]))
         score[simulate], outcome[simulate] = np.asarray(ev.score), np.asarray(ev.outcome)
         steps[simulate] = np.asarray(ev.env_steps)
@@ -475,7 +476,7 @@ class _Level:
             closest[simulate] = np.asarray(ev.closest)
         ok = score <= self.threshold
         if self.law in ("local_own", "local_closest"):  # Hastings: q(tau | z') / q(tau | z)
-            reach = self._reach(self.first_use[-1][on], None if closest is None else self.closest[-1][on])
+            reach = self._reach(self.first_use[-1][on], old_closest)
             new_reach = self._reach(first_use, closest)
             ratio = np.where(tau <= new_reach, (reach + 1) / (new_reach + 1), 0.0)  # 0: z' cannot cut at tau
             ok &= fresh | (self.accept_u[m, on] < ratio)
