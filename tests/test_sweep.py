@@ -97,10 +97,13 @@ def spec_path(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def base(spec_path, tmp_path_factory):
-    """The reference run: chunk size 8, one device, in process."""
+    """The reference run: chunk size 8, one device, in process; one compile per static group (the
+    module's first sweep: conftest.HEAVY_FIRST runs it before test_ray's and test_adaptive's)."""
     out = tmp_path_factory.mktemp("base") / "run"
+    before = run_batch._cache_size()
     report = sweep.run_sweep(spec_path, out, chunk_size=CHUNK)
     assert report.chunks_run == report.chunks_total == 6 and report.compiles == 2
+    assert run_batch._cache_size() - before == 2
     return out
 
 
@@ -193,17 +196,9 @@ def test_a_heatmap_of_a_finished_sweep_imports_neither_jax_nor_optax(base, tmp_p
 
 
 @pytest.mark.slow
-def test_bitwise_equal_across_chunk_sizes_one_compile_per_group(base, spec_path, tmp_path):
-    before = run_batch._cache_size()
-    report = sweep.run_sweep(spec_path, tmp_path / "c5", chunk_size=5)
-    assert report.chunks_total == 8  # 18 episodes per group: 5 + 5 + 5 + 3 (padded)
-    assert run_batch._cache_size() - before == 2
-    assert_same_tables(base, tmp_path / "c5")
-
-
-@pytest.mark.slow
-def test_bitwise_equal_on_two_devices(base, spec_path, tmp_path):
-    # Chunk size 5 is rounded up to 6 (a multiple of 2 devices): another shape too, same bits.
+def test_bitwise_equal_across_chunk_sizes_and_on_two_devices(base, spec_path, tmp_path):
+    # Chunk size 5 is rounded up to 6 (a multiple of 2 devices): another chunk size, another shape
+    # (3 episodes a device), another device count, the same bits.
     proc = cli_subprocess(sweep_argv(spec_path, tmp_path / "d2", 5), devices=2)
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
