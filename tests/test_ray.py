@@ -1,7 +1,9 @@
-"""Sweeps as Ray tasks on a local two-CPU cluster: the same tables as a local run,
-through a ``file://`` URL and a plain path, after a worker is SIGKILLed mid-sweep
-(with a controller the workers import by its import path), on resume; and the
-command line's dry run and errors.
+"""Sweeps as Ray tasks on a local cluster: the same tables as a local run, through a
+``file://`` URL and a plain path, after a worker is SIGKILLed mid-sweep (with a controller
+the workers import by its import path), on resume; and the command line's dry run and errors.
+
+The cluster has one CPU: one task at a time, so a program the workers compile is compiled
+once (by the first worker; the one that retries the killed task loads it from the cache).
 
 The spec is test_sweep's without its N axis: 6 cells, 18 episodes, one static
 group, run locally at chunk size 8 and on Ray at chunk size 4 (5 tasks).
@@ -35,7 +37,7 @@ def ray():
 
 @pytest.fixture(scope="module")
 def cluster(ray):
-    executors.init_local_ray(num_cpus=2, object_store_memory=100 * 2**20)
+    executors.init_local_ray(num_cpus=1, object_store_memory=100 * 2**20)
     yield
     ray.shutdown()
 
@@ -80,11 +82,11 @@ MINE = dataclasses.replace(dual_stage.DUAL_STAGE, name="my_herder", source="")
 def test_ray_tables_equal_local_ones_through_a_file_url_after_a_worker_is_killed(cluster, local, spec_path,
                                                                                  cache_dir, tmp_path,
                                                                                  monkeypatch, capsys):
-    # One Ray sweep tries three things at once (each a compile of the workers' own):
+    # One Ray sweep tries three things at once (one compile, the first worker's, into cache_dir):
     # - its controller is named by an import path into a module only this process can import
     #   (tmp_path joined its sys.path after the cluster started): the workers import it from the
     #   PYTHONPATH the executor gives them, and run it as the local run ran dual_stage;
-    # - a worker is SIGKILLed after its first chunk, and its task is retried;
+    # - a worker is SIGKILLed after its first chunk, and its task is retried on a new worker;
     # - the tables are written through a file:// URL.
     (tmp_path / "my_herder.py").write_text(MY_HERDER)
     monkeypatch.syspath_prepend(str(tmp_path))
