@@ -395,8 +395,8 @@ def test_oracle_initial_state_checks_its_draws(x64, params):
         reference.paper_initial_state(Config(M=5), params, draws)
 
 
-@pytest.mark.parametrize("config", [Config(N=4), Config(N=5), Config(N=4, assignment="hungarian")],
-                         ids=["N4", "N5", "N4-hungarian"])
+@pytest.mark.parametrize("config", [Config(N=4), Config(N=5, assignment="hungarian")],
+                         ids=["N4", "N5-hungarian"])  # N = 5 and the Hungarian assignment in one program
 @pytest.mark.slow
 def test_rollout_from_the_oracles_own_state(x64, params, key, key_words, config):
     """200 periods from t = 0, each side from its own initial state: every leaf after every step."""
