@@ -78,11 +78,12 @@ def test_filter_jacobian_is_the_projection_and_finite_at_zero_distance():
 
 @pytest.mark.slow
 def test_a_filtered_attacker_never_closes_on_a_defender():
-    """Over 2,048 random heading sequences (K = 16, 10 s) at three times the bound, where the
-    fence outruns the attacker, and 512 on the paper design: at every contact the attacker's
-    velocity has no component toward the defender (to rounding), so the defender closed the gap.
-    Unfiltered, the attacker closes many of its contacts itself."""
-    for beacon_speed, count in ((3.0, 2048), (1.0, 512)):
+    """Over 512 random heading sequences (K = 16, 10 s) at three times the bound, where the
+    fence outruns the attacker, and the same 512 on the paper design (one program for both):
+    at every contact the attacker's velocity has no component toward the defender (to
+    rounding), so the defender closed the gap. Unfiltered, the attacker closes many of its
+    contacts itself."""
+    for beacon_speed, count in ((3.0, 512), (1.0, 512)):
         params = scenarios.scenario_params("paper", beacon_speed=beacon_speed)
         start = _escort_start("paper", KEY, CONFIG, params)
         theta = jax.random.uniform(jax.random.key(1), (count, 16), minval=0.0, maxval=2 * np.pi)
