@@ -298,8 +298,8 @@ def cmd_rare(args) -> int:
                   repeats=args.repeats, max_levels=args.max_levels, floor=args.floor,
                   stop_below=args.stop_below, mc_episodes=args.mc_episodes, seed=args.seed, cell=args.cell,
                   lanes=args.lanes, score=args.score, method=args.method, accept=args.accept,
-                  moves=args.moves, key_moves=args.key_moves, latent_noise=args.latent_noise,
-                  latent_layout=args.latent_layout, out=args.out,
+                  moves=args.moves, key_moves=args.key_moves, first=args.first,
+                  latent_noise=args.latent_noise, latent_layout=args.latent_layout, out=args.out,
                   progress=None if args.quiet else stderr_progress)
     if args.json:
         print(json.dumps(dict(summary=report.summary, strata=report.strata)))
@@ -325,6 +325,10 @@ def _add_rare_parser(sub) -> None:
     p.add_argument("--key-moves", type=float, default=0.0,
                    help="with --method subset: the share of moves that propose a fresh episode key, z kept "
                    "(default 0)")
+    p.add_argument("--first", type=int, default=0,
+                   help="with --method subset: level 0's samples (default 0: as many as a level's; more puts "
+                   "every mode of prior mass above about 1/first among the seeds and checks each level "
+                   "against them)")
     p.add_argument("--latent-noise", default="hash",
                    help="with --method subset: how z draws the sensing noise: hash (default: one coordinate "
                    "per 1 s block, a new value new noise), rotation (the block's noise turned by it) or "

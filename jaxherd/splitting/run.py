@@ -101,15 +101,18 @@ class RareSettings:
     level that seeds the next, ``accept`` the acceptance rate its proposal is
     adapted toward, ``moves`` its moves: ``"global"``, or ``"local"``, ``"local_own"`` or
     ``"local_closest"`` in time, :data:`jaxherd.splitting.subset.MOVES`; ``key_moves`` the
-    share of moves that propose a fresh key; ``latent_noise`` how the sensing noise is drawn
+    share of moves that propose a fresh key; ``first`` level 0's samples N0 (0: N; more puts
+    every mode of prior mass above about 1 / N0 among the seeds and checks every level against
+    them); ``latent_noise`` how the sensing noise is drawn
     from z, ``Config.latent_noise_law``: ``"hash"``, ``"rotation"`` or ``"normal"``;
     ``latent_layout`` the paper world's layout in z, ``Config.latent_layout``).
 
     Raises:
       ConfigError: an unknown event, score or method, particles < 2, a quantile
         outside (0, 1), repeats < 1, a budget that cannot reach the event, subset's
-        N p0 not an integer >= 1, accept outside (0, 1), accept, moves, key_moves, latent_noise
-        or latent_layout given for ams, unknown moves or noise law (one line, naming the key).
+        N p0 not an integer >= 1, accept outside (0, 1), first neither 0 nor >= particles,
+        accept, moves, key_moves, first, latent_noise or latent_layout given for ams, unknown
+        moves or noise law (one line, naming the key).
     """
 
     event: str = "breach"
@@ -125,6 +128,7 @@ class RareSettings:
     accept: float = 0.4
     moves: str = "global"
     key_moves: float = 0.0
+    first: int = 0
     latent_noise: str = "hash"
     latent_layout: bool = False
 
@@ -159,7 +163,7 @@ class RareSettings:
         return subset.SubsetSettings(particles=self.particles, quantile=self.quantile, repeats=self.repeats,
                                      max_levels=self.max_levels, floor=self.floor, stop_below=self.stop_below,
                                      accept=self.accept, moves=self.moves, key_moves=self.key_moves,
-                                     seed=seed)
+                                     first=self.first, seed=seed)
 
     def ams(self, seed: int = 0) -> ams.AMSSettings:
         """The splitting settings of each repeat (checked: :class:`jaxherd.splitting.ams.AMSSettings`)."""
@@ -185,8 +189,8 @@ class RareSettings:
     def canonical(self) -> dict:
         """Everything that decides the results (the spec hash's part; without ``method`` and
         ``accept`` for ams, so the specs from before subset simulation keep their hashes, and
-        without ``moves``, ``key_moves``, ``latent_noise`` and ``latent_layout`` at their
-        defaults, so do those from before them)."""
+        without ``moves``, ``key_moves``, ``first``, ``latent_noise`` and ``latent_layout`` at
+        their defaults, so do those from before them)."""
         out = dataclasses.asdict(self)
         if self.method == "ams":
             del out["method"], out["accept"]
@@ -204,7 +208,7 @@ class RareSettings:
                                    latent_layout=self.latent_layout)
 
 
-SUBSET_ONLY = ("method", "accept", "moves", "key_moves", "latent_noise", "latent_layout")
+SUBSET_ONLY = ("method", "accept", "moves", "key_moves", "first", "latent_noise", "latent_layout")
 """:class:`RareSettings` keys of subset simulation (past the first two: dropped from the spec hash at
 their defaults)."""
 
@@ -347,7 +351,7 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
               quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
               stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
               lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-              moves: str = "global", key_moves: float = 0.0, latent_noise: str = "hash",
+              moves: str = "global", key_moves: float = 0.0, first: int = 0, latent_noise: str = "hash",
               latent_layout: bool = False, out=None, overrides=None) -> RareCell:
     """The :class:`RareCell` of a cell given by its scenario name, config and params.
 
@@ -359,7 +363,7 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
     rare_settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
                                  max_levels=max_levels, floor=floor, stop_below=stop_below,
                                  mc_episodes=mc_episodes, score=score, method=method, accept=accept,
-                                 moves=moves, key_moves=key_moves, latent_noise=latent_noise,
+                                 moves=moves, key_moves=key_moves, first=first, latent_noise=latent_noise,
                                  latent_layout=latent_layout)
     settings = rare_settings.estimator(seed)
     config = rare_settings.latent_config(config)
@@ -376,7 +380,7 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
          quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
          stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
          lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-         moves: str = "global", key_moves: float = 0.0, latent_noise: str = "hash",
+         moves: str = "global", key_moves: float = 0.0, first: int = 0, latent_noise: str = "hash",
          latent_layout: bool = False, out=None, progress: Callable[[str], None] | None = None,
          **overrides) -> RareReport:
     """The probability that an episode of a cell ends by ``event``, by splitting or subset simulation.
@@ -397,8 +401,9 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     ``repeats`` repeats of ``particles`` samples a level, ``quantile`` the share
     p0 of a level that seeds the next, ``accept`` the target acceptance rate,
     ``moves`` one of :data:`jaxherd.splitting.subset.MOVES` (in time: :mod:`jaxherd.splitting.subset`),
-    ``key_moves`` the share of moves that draw a fresh key, ``latent_noise`` and ``latent_layout``
-    what of the sensing noise and the paper world's layout z holds (:class:`RareSettings`).
+    ``key_moves`` the share of moves that draw a fresh key, ``first`` level 0's samples (0: as many
+    as a level's), ``latent_noise`` and ``latent_layout`` what of the sensing noise and the paper
+    world's layout z holds (:class:`RareSettings`).
 
     Args:
       scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`.
@@ -433,7 +438,7 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     job = rare_cell(resolved.name, config, resolved.params(), event, particles=particles, quantile=quantile,
                     repeats=repeats, max_levels=max_levels, floor=floor, stop_below=stop_below,
                     mc_episodes=mc_episodes, seed=seed, cell=cell, lanes=lanes, score=score, method=method,
-                    accept=accept, moves=moves, key_moves=key_moves, latent_noise=latent_noise,
+                    accept=accept, moves=moves, key_moves=key_moves, first=first, latent_noise=latent_noise,
                     latent_layout=latent_layout, out=out, overrides=resolved.overrides)
     job.claim()
     return job.report(job.run_units(job.units(), progress))

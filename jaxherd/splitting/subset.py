@@ -12,8 +12,10 @@ and the score moves with ``z``.
 
 One repeat, with ``N`` samples a level and ``p0`` (``quantile``), ``Ns = N p0`` seeds:
 
-1. Level 0: ``N`` samples, keys of root ids ``repeat * N .. (repeat + 1) * N - 1``
-   (:meth:`LatentSystem.keys`), ``z`` i.i.d. standard normal.
+1. Level 0: ``N0`` samples (``N`` unless :attr:`SubsetSettings.first`), keys of root ids
+   ``repeat * N0 .. (repeat + 1) * N0 - 1`` (:meth:`LatentSystem.keys`), ``z`` i.i.d. standard
+   normal. Where ``N0 > N`` they are drawn ``N`` at a time and only the lowest ``Ns`` (with
+   ties) kept: its threshold is their ``Ns``-th lowest score and its share ``Ns / N0``.
 2. The threshold ``b`` is the ``Ns``-th smallest score of the level. If
    ``b <= 0`` the repeat ends: ``P = prod_k c_k * (share of the level's samples
    with score <= 0)``. Otherwise the level's conditional probability is
@@ -116,6 +118,19 @@ distinct samples (episodes: samples equal wherever ``z`` is read), or whose samp
 ``stuck``: its shares and their ``delta`` would rest on copies of a few seeds,
 or on a few keys (a root-grouped variance of fewer than 5 groups is no estimate).
 
+**Checked against level 0.** Level 0's ``N0`` scores are plain Monte-Carlo of the score's
+law. Chains that never reach a region of the latent space the level holds (a second well: a
+mode no seed lies in and no move travels to) still report ``p0`` a level, each threshold their
+own quantile, so nothing inside them shows it; but level 0 sees every mode of prior mass above
+about ``1 / N0``. So at every threshold ``b`` the repeat counts level 0's scores ``<= b``
+(``plain_hits``) and stops as ``refuted`` where the 95 % upper bound of its probability of
+reaching ``b`` (below) is under the low end of that plain share's Wilson 99.9 % interval
+(:data:`REFUTE_Z`): its
+later levels would rest on chains that missed mass plain sampling sees. A refuted repeat claims
+no "below"; its ``reach_upper95`` is the larger of that bound and the plain share's Wilson high
+end (the event lies below ``b``). A larger ``N0`` (``first``) puts more modes among the seeds
+and makes the check sharper, at ``N0`` episodes.
+
 **Below P at 95 %.** Before level ``k`` is run, the probability of reaching
 it, ``P_k = prod c`` (its last share from the samples of level ``k - 1``,
 which passed the stuck check), has the one-sided 95 % upper bound
@@ -140,6 +155,7 @@ import numpy as np
 
 from jaxherd.constants import BREACH, TIMEOUT
 from jaxherd.splitting.ams import load_runs, save_run
+from jaxherd.stats import wilson_interval
 from jaxherd.validate import ConfigError
 
 SIGMA0 = 0.6
@@ -164,6 +180,11 @@ their Hastings ratio)."""
 FRESH_IDS = (2**30, 2**31)
 """The root ids a key move draws its fresh key from, uniformly (:meth:`LatentSystem.keys`; level 0's
 ids are below them)."""
+
+REFUTE_Z = 3.29
+"""The normal quantile of the Wilson interval a level's plain share is checked with (two-sided
+99.9 %: a repeat is refuted only where level 0 says so firmly, so a correct repeat of ten levels
+is refuted about once in a thousand times at most, its own 95 % bound aside)."""
 
 FAILURES_KEPT = 20
 """The failing samples a repeat's result keeps (the lowest scores, each once): a sample
@@ -226,6 +247,11 @@ class SubsetSettings:
         gives no ``first_use`` (``local_closest``: or no ``closest``).
       key_moves: the share of moves that propose a fresh key, ``z`` kept (a key move, accepted
         iff the level holds), in [0, 1); 0: none (every chain keeps its seed's key).
+      first: level 0's samples ``N0`` (0: ``N``), an integer 0 or >= ``N``: drawn and evaluated
+        ``N`` at a time, only the ``Ns`` lowest (ties at the threshold too) kept as level 1's
+        seeds, so the first share is ``Ns / N0`` (plain Monte-Carlo) and every mode of prior
+        mass above about ``1 / N0`` is among the seeds; every level is checked against these
+        ``N0`` plain scores (the module's "Checked against level 0").
       seed: root of every draw (level 0's ``z``, the moves, the ties).
     """
 
@@ -238,6 +264,7 @@ class SubsetSettings:
     accept: float = 0.4
     moves: str = "global"
     key_moves: float = 0.0
+    first: int = 0
     seed: int = 0
 
     def __post_init__(self):
@@ -265,14 +292,22 @@ class SubsetSettings:
         if not 0.0 <= self.key_moves < 1.0:
             raise ConfigError(f"key_moves: the share of moves that draw a fresh key must be in [0, 1), "
                               f"got {self.key_moves!r}")
-        if self.key_moves and self.particles * self.repeats > FRESH_IDS[0]:
-            raise ConfigError(f"key_moves: level 0's root ids (particles * repeats = "
-                              f"{self.particles * self.repeats}) must stay below the fresh keys' "
+        if type(self.first) is not int or not (self.first == 0 or self.first >= self.particles):
+            raise ConfigError(f"first: level 0's samples must be 0 (as many as a level's, "
+                              f"{self.particles}) or an integer >= particles, got {self.first!r}")
+        if self.key_moves and self.level0 * self.repeats > FRESH_IDS[0]:
+            raise ConfigError(f"key_moves: level 0's root ids (first or particles, times repeats = "
+                              f"{self.level0 * self.repeats}) must stay below the fresh keys' "
                               f"{FRESH_IDS[0]}")
         reach = self.quantile ** self.max_levels
         if reach > self.floor:
             raise ConfigError(f"max_levels: {self.max_levels} levels of p0 = {self.quantile:g} reach at most "
                               f"{reach:.3g}, above floor {self.floor:g}: the budget cannot reach the event")
+
+    @property
+    def level0(self) -> int:
+        """``N0``: level 0's samples (:attr:`first`, or ``N`` where 0)."""
+        return self.first or self.particles
 
     @property
     def seeds(self) -> int:
@@ -371,6 +406,8 @@ class _Run:
     saved_env_steps: int  # what the moves accepted without simulating would have cost
     key_accept: list = dataclasses.field(default_factory=list)  # per level: key moves' acceptance or None
     stop: str = ""
+    plain: np.ndarray | None = None  # [N0] level 0's scores, all of them (None: a checkpoint from before)
+    plain_hits: list = dataclasses.field(default_factory=list)  # per threshold: level 0's scores <= it
 
 
 def _log_reach(run: _Run) -> float:
@@ -531,7 +568,8 @@ def _upgrade(run: _Run) -> _Run:
     """A checkpoint from before local moves, given what they added: its levels' free, moved and
     distinct unknown (empty), no ``first_use`` or ``closest`` (its moves stay global)."""
     for name, value in dict(steps=np.zeros(len(run.score), np.int64), first_use=None, closest=None, free=[],
-                            moved=[], distinct=[], saved_env_steps=0, key_accept=[]).items():
+                            moved=[], distinct=[], saved_env_steps=0, key_accept=[], plain=None,
+                            plain_hits=[]).items():
         if not hasattr(run, name):
             setattr(run, name, value)
     return run
@@ -555,10 +593,21 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run,
         run.stop = "stalled"  # at least N - Ns + 1 samples tie at the last threshold: no progress
     if run.stop:
         return None
-    indicator = run.score <= threshold
-    run.shares.append(float(indicator.mean()))
-    run.delta2.append(share_delta2(indicator, run.lengths, run.root))
+    if run.level == 0 and run.plain is not None and len(run.plain) > len(run.score):
+        indicator = run.plain <= threshold  # level 0 kept its lowest samples only: its share is N0's
+        run.shares.append(float(indicator.mean()))
+        run.delta2.append(share_delta2(indicator, np.ones(len(indicator), np.int64)))
+    else:
+        indicator = run.score <= threshold
+        run.shares.append(float(indicator.mean()))
+        run.delta2.append(share_delta2(indicator, run.lengths, run.root))
     run.thresholds.append(threshold)
+    if run.plain is not None:
+        hits = int(np.sum(run.plain <= threshold))
+        run.plain_hits.append(hits)
+        if _upper95(run) < float(wilson_interval(hits, len(run.plain), REFUTE_Z)[0]):
+            run.stop = "refuted"  # level 0's plain samples put more below b than the chains found
+            return None
     if settings.stop_below > 0 and _upper95(run) < settings.stop_below:
         run.stop = "below"  # the share rests on samples that passed the stuck check: no level spent
         return None
@@ -629,27 +678,74 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
             seen.add(ident)
             failures.append(Sample(int(run.root[i]), [int(k) for k in run.keys[i]], run.z[i].tolist(),
                                    float(run.score[i]), int(run.outcome[i]))._asdict())
+    reach = _upper95(run)
+    if run.stop == "refuted":  # P(event) <= P(score <= b), which level 0's plain samples bound
+        reach = max(reach, float(wilson_interval(run.plain_hits[-1], len(run.plain))[1]))
     return dict(p_hat=p_hat, levels=run.level, stop=run.stop, final_share=share,
-                reach_upper95=_upper95(run), cov=math.sqrt(delta2), rel_var=delta2,
+                reach_upper95=reach, cov=math.sqrt(delta2), rel_var=delta2,
                 env_steps=run.env_steps, resim_env_steps=run.env_steps, thresholds=run.thresholds,
                 shares=run.shares, delta2=run.delta2, rho=run.rho, accept=run.accept, roots=run.roots,
                 level_env_steps=run.level_env_steps, failures=failures,
                 moves=settings.moves if run.first_use is not None else "global", free=run.free,
                 moved=run.moved, distinct=run.distinct, saved_env_steps=run.saved_env_steps,
-                key_accept=run.key_accept)
+                key_accept=run.key_accept, plain=None if run.plain is None else len(run.plain),
+                plain_hits=run.plain_hits)
+
+
+_POOL = ("root", "keys", "z", "score", "outcome", "steps", "first_use", "closest")
+"""The per-sample arrays of level 0 that :func:`_level0` keeps, in :class:`_Run`'s names."""
+
+
+def _pool(ids, keys, z, ev: Evaluation) -> dict:
+    """A batch of level-0 samples as :data:`_POOL` arrays."""
+    return dict(root=np.array(ids, np.int64), keys=np.array(keys, np.uint32), z=z,
+                score=np.asarray(ev.score, np.float64), outcome=np.asarray(ev.outcome, np.int32),
+                steps=np.asarray(ev.env_steps, np.int64),
+                first_use=None if ev.first_use is None else np.asarray(ev.first_use, np.float64),
+                closest=None if ev.closest is None else np.asarray(ev.closest, np.int64))
+
+
+def _level0(system: LatentSystem, settings: SubsetSettings, repeats: list) -> list[_Run]:
+    """Level 0 of the fresh ``repeats``: ``N0`` samples each (keys of root ids ``repeat * N0 ..
+    (repeat + 1) * N0 - 1``, ``z`` from the stream ``(seed, repeat, 0)``), ``N`` at a time, every
+    repeat's batch in one evaluation. Where ``N0 > N`` a repeat keeps, after each batch, only its
+    samples at or below the ``Ns``-th lowest score so far (every one that can seed level 1), and
+    every score (:attr:`_Run.plain`)."""
+    n, n0, ns = settings.particles, settings.level0, settings.seeds
+    rngs = [np.random.default_rng([settings.seed, r, 0]) for r in repeats]
+    pools, scores, env = [None] * len(repeats), [[] for _ in repeats], [0] * len(repeats)
+    for lo in range(0, n0, n):
+        ids = [r * n0 + np.arange(lo, min(lo + n, n0)) for r in repeats]
+        parts = [(np.asarray(system.keys(x), np.uint32), rng.standard_normal((len(x), system.dim)))
+                 for x, rng in zip(ids, rngs, strict=True)]
+        for j, (x, (k, z), ev) in enumerate(zip(ids, parts, _evaluate_together(system, parts), strict=True)):
+            batch = _pool(x, k, z, ev)
+            scores[j].append(batch["score"])
+            env[j] += int(np.sum(batch["steps"]))
+            if pools[j] is not None:
+                batch = {f: None if batch[f] is None else np.concatenate([pools[j][f], batch[f]])
+                         for f in _POOL}
+            if n0 > n:
+                keep = batch["score"] <= np.sort(batch["score"])[min(ns, len(batch["score"])) - 1]
+                batch = {f: None if a is None else a[keep] for f, a in batch.items()}
+            pools[j] = batch
+    return [_run0(pool, np.concatenate(plain), steps)
+            for pool, plain, steps in zip(pools, scores, env, strict=True)]
+
+
+def _run0(pool: dict, plain: np.ndarray, steps: int) -> _Run:
+    """Level 0 of a repeat: its kept samples (:data:`_POOL` arrays), every score ``plain`` and the
+    env-steps they took."""
+    n0 = len(plain)
+    return _Run(level=0, lengths=np.ones(len(pool["score"]), np.int64), sigma=SIGMA0, thresholds=[],
+                shares=[], delta2=[], rho=[], accept=[], roots=[n0], level_env_steps=[steps],
+                env_steps=steps, free=[], moved=[], distinct=[n0], saved_env_steps=0, plain=plain, **pool)
 
 
 def _start(settings: SubsetSettings, ids, keys, z, ev: Evaluation) -> _Run:
-    n = settings.particles
-    steps = int(np.sum(ev.env_steps))
-    first_use = None if ev.first_use is None else np.asarray(ev.first_use, np.float64)
-    closest = None if ev.closest is None else np.asarray(ev.closest, np.int64)
-    return _Run(level=0, root=np.array(ids, np.int64), keys=np.array(keys, np.uint32), z=z,
-                score=np.asarray(ev.score, np.float64), outcome=np.asarray(ev.outcome, np.int32),
-                lengths=np.ones(n, np.int64), sigma=SIGMA0, thresholds=[], shares=[], delta2=[], rho=[],
-                accept=[], roots=[n], level_env_steps=[steps], env_steps=steps,
-                steps=np.asarray(ev.env_steps, np.int64), first_use=first_use, closest=closest, free=[],
-                moved=[], distinct=[n], saved_env_steps=0)
+    """Level 0 of one evaluated batch of samples, every one kept."""
+    pool = _pool(ids, keys, z, ev)
+    return _run0(pool, pool["score"].copy(), int(np.sum(pool["steps"])))
 
 
 def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, checkpoint: Path | None = None,
@@ -669,10 +765,12 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
     Returns:
       ``{p_hat, levels, stop, final_share, reach_upper95, cov, rel_var, env_steps,
       resim_env_steps, thresholds, shares, delta2, rho, accept, roots, level_env_steps, failures,
-      moves, free, moved, distinct, saved_env_steps}``: ``moves`` those run (``"global"`` where the
-      system gives no ``first_use``), per level ``accept`` the acceptance rate of the moves simulated,
+      moves, free, moved, distinct, saved_env_steps, key_accept, plain, plain_hits}``: ``moves``
+      those run (``"global"`` where the system gives no ``first_use``), per level ``accept`` the
+      acceptance rate of the moves simulated,
       ``free`` the share of moves accepted without simulating, ``moved`` the share accepted with
-      a new score, ``distinct`` the distinct episodes (level 0's ``N`` first);
+      a new score, ``distinct`` the distinct episodes (level 0's ``N0`` first), ``plain`` level 0's
+      samples ``N0`` and ``plain_hits`` how many of them score at or below each threshold;
       ``cov`` the Au-Beck coefficient of variation (``rel_var`` its square; ``delta2`` each
       share's ``delta^2``), ``roots`` the distinct root samples of level 0 (``N``) and of each level,
       ``resim_env_steps`` equal to ``env_steps`` (every move re-simulates its whole
@@ -682,7 +780,8 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
       for the next level before it was run: ``thresholds``, ``shares`` and ``delta2`` then have one
       entry more than ``levels``, the level whose bound ``reach_upper95`` is, while ``p_hat`` and
       ``cov`` are those of the last level run), ``stalled`` (at least ``N - Ns + 1``
-      samples tied at the last threshold) or ``stuck`` (a level's chains accepted no
+      samples tied at the last threshold), ``refuted`` (level 0's plain scores put more below a
+      threshold than the repeat's bound: "Checked against level 0") or ``stuck`` (a level's chains accepted no
       move, it holds fewer than ``Ns`` distinct samples, or they come from fewer than
       :attr:`SubsetSettings.min_roots` root samples: its conditional shares and their
       c.o.v. are not to be trusted, so no "below" is claimed past it).
@@ -709,14 +808,9 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
     runs = [None if run is None else _upgrade(run) for run in load_runs(checkpoints)]
     fresh = [i for i, run in enumerate(runs) if run is None]
     if fresh:
-        n = settings.particles
-        ids = [repeats[i] * n + np.arange(n) for i in fresh]
-        parts = [(np.asarray(system.keys(x), np.uint32),
-                  np.random.default_rng([settings.seed, repeats[i], 0]).standard_normal((n, system.dim)))
-                 for i, x in zip(fresh, ids, strict=True)]
-        for i, x, (k, z), ev in zip(fresh, ids, parts, _evaluate_together(system, parts), strict=True):
-            runs[i] = _start(settings, x, k, z, ev)
-            save_run(checkpoints[i], runs[i])
+        for i, run in zip(fresh, _level0(system, settings, [repeats[i] for i in fresh]), strict=True):
+            runs[i] = run
+            save_run(checkpoints[i], run)
     while True:
         levels = [(i, _plan(settings, repeats[i], run, system.keys))
                   for i, run in enumerate(runs) if not run.stop]
@@ -753,7 +847,7 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     ``p_low, p_high``: the mean of the repeats plus or minus Student's t at
     ``R - 1`` degrees of freedom times their standard error (needs ``R >= 2``;
     the low end floored at 0), the high end at least ``stalled_reach``: the
-    largest 95 % upper bound of the probability of the level a stalled or stuck
+    largest 95 % upper bound of the probability of the level a stalled, stuck or refuted
     repeat reached (its shares come from the levels before the stuck one).
     ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
     ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R`` (0, 0 where the mean is 0; 0, None
@@ -773,7 +867,8 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
         low, high = max(0.0, mean - half), mean + half
     else:
         low, high = math.nan, math.nan
-    stalled = max((r["reach_upper95"] for r in results if r["stop"] in ("stalled", "stuck")), default=0.0)
+    stalled = max((r["reach_upper95"] for r in results if r["stop"] in ("stalled", "stuck", "refuted")),
+                  default=0.0)
     high = max(high, stalled)
     rel = float(np.mean([r["rel_var"] for r in results])) / len(p)
     if mean <= 0:
