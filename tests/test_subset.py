@@ -31,6 +31,8 @@ def test_exact_tail():
     (dict(max_levels=3, floor=1e-7), "cannot reach"), (dict(moves="gibbs"), "moves"),
     (dict(key_moves=1.0), "key_moves"), (dict(key_moves=-0.1), "key_moves"),
     (dict(particles=1000, repeats=2**21, key_moves=0.1), "fresh keys"),
+    (dict(particles=100, first=50), "first"), (dict(particles=100, first=200.0), "first"),
+    (dict(particles=100, first=2**24, repeats=100, key_moves=0.1), "fresh keys"),
 ])
 def test_settings_refused(kwargs, word):
     with pytest.raises(ConfigError, match=word) as err:
@@ -455,6 +457,7 @@ def test_certain_event_stops_at_once():
     (["--latent-layout"], "latent_layout: only"),
     (["--method", "subset", "--latent-noise", "x"], "latent_noise"),
     (["--method", "subset", "--key-moves", "1"], "key_moves"),
+    (["--first", "1000"], "first: only"), (["--method", "subset", "--first", "10"], "first"),
     (["--method", "subset", "--max-levels", "3", "--floor", "1e-7"], "cannot reach"),
 ])
 def test_cli_refuses(argv, word, tmp_path, capsys):
@@ -500,7 +503,11 @@ def test_rare_settings_method():
     config = latent.latent_config(Config())
     assert (config.latent_noise_law, config.latent_layout) == ("normal", True)
     assert RareSettings().latent_config(Config()) == Config()
-    for key, value in (("key_moves", 0.1), ("latent_noise", "normal"), ("latent_layout", True)):
+    first = RareSettings.from_table({"method": "subset", "particles": 1000, "first": 20_000})
+    assert first.estimator().level0 == 20_000 and first.canonical()["first"] == 20_000
+    assert "first" not in sub.canonical() and sub.estimator().level0 == 1000
+    for key, value in (("key_moves", 0.1), ("latent_noise", "normal"), ("latent_layout", True),
+                       ("first", 2000)):
         with pytest.raises(ConfigError, match=f"{key}: only with method = 'subset'"):
             RareSettings.from_table({key: value})
     with pytest.raises(ConfigError, match="latent_noise: must be one of"):
@@ -554,3 +561,81 @@ def test_checkpoint_from_before_local_moves_resumes(tail, tmp_path):
     resumed = subset.run_repeat(tail, settings, 0, path)
     assert resumed["levels"] == unbroken["levels"] == 3
     assert (resumed["p_hat"], resumed["thresholds"]) == (unbroken["p_hat"], unbroken["thresholds"])
+
+
+def test_a_larger_level0_is_its_n0_samples_drawn_n_at_a_time():
+    """first = N0 > N: level 0 draws the N0 samples of one stream N at a time (the same z as one
+    draw of N0 rows) and keys of root ids repeat * N0 + i, keeps only those at or below the Ns-th
+    lowest score (every one that can seed level 1) and every score; its share is Ns / N0 with the
+    binomial delta^2 of N0 samples, and the level's seeds are the Ns lowest of all N0."""
+    toy = subset.GaussianTail(A, T)
+    settings = subset.SubsetSettings(particles=20, quantile=0.1, first=130, seed=3)
+    (run,) = subset._level0(toy, settings, [2])
+    z = np.random.default_rng([3, 2, 0]).standard_normal((130, toy.dim))
+    ids = 2 * 130 + np.arange(130)
+    every = toy.evaluate(toy.keys(ids), z).score
+    np.testing.assert_array_equal(run.plain, every)
+    low = np.argsort(every)[:2]
+    np.testing.assert_array_equal(np.sort(run.root), np.sort(ids[low]))
+    np.testing.assert_array_equal(run.z[np.argsort(run.score)], z[low])
+    assert run.env_steps == 130 and run.roots == [130] and len(run.lengths) == 2
+    level = subset._plan(settings, 2, run)
+    assert level.threshold == np.sort(every)[1]
+    assert run.shares == [2 / 130] and run.delta2 == [pytest.approx((1 - 2 / 130) / 2)]
+    assert run.plain_hits == [2]
+    np.testing.assert_array_equal(np.sort(level.root[0]), np.sort(ids[low]))
+
+
+class _Rare(subset.GaussianTail):
+    """The event ``z0 + z1 >= 4 sqrt 2`` (p = Phi(-4) = 3.17e-5), except for the keys of one root id
+    in five thousand (``id % 5000 == 4999``), whose event is ``z0 + z1 >= 0`` (1/2): p = 0.9998 *
+    3.17e-5 + 1e-4 = 1.32e-4, most of it in a mode no pCN move reaches (the key stays along a
+    chain)."""
+
+    def __init__(self):
+        super().__init__([1.0, 1.0], 4.0 * math.sqrt(2.0), seed=7)
+
+    def evaluate(self, keys, z):
+        ev = super().evaluate(keys, z)
+        special = np.asarray(keys)[:, 1] % 5000 == 4999
+        return ev._replace(score=np.where(special, ev.score - self.t, ev.score))
+
+
+def test_a_mode_of_the_key_is_missed_by_n_and_found_by_first():
+    """Level 0 of N = 500 (root ids below 2000 in 4 repeats) never meets the rare keys' mode: the
+    repeats reach the event and report the ordinary tail, 3.2e-5, whose interval misses p =
+    1.3e-4; with first = 20,000 (four rare keys a repeat) the seeds hold the mode and the 4
+    repeats' interval covers p (and the ordinary tail lies below its low end)."""
+    from scipy import stats
+
+    toy, ordinary = _Rare(), float(stats.norm.sf(4.0))
+    p = 0.9998 * ordinary + 1e-4
+    small, _ = subset.estimate(toy, subset.SubsetSettings(particles=500, quantile=0.1, repeats=4, seed=1))
+    big, reps = subset.estimate(toy, subset.SubsetSettings(particles=500, quantile=0.1, repeats=4, seed=1,
+                                                           first=20_000))
+    assert small["stops"] == ["event"] and small["p_high"] < p
+    assert big["stops"] == ["event"] and ordinary < big["p_low"] <= p <= big["p_high"]
+    assert all(r["plain"] == 20_000 and r["shares"][0] == 50 / 20_000 for r in reps)
+
+
+def test_a_repeat_below_what_level_0_saw_is_refuted():
+    """A repeat whose 95 % bound of reaching a threshold is below the low end of the Wilson 99.9 %
+    interval of level 0's share there stops as refuted before running the level: no "below", and
+    its reach_upper95 is that share's Wilson 95 % high end (the event lies below the threshold)."""
+    from jaxherd.stats import wilson_interval
+
+    toy = subset.GaussianTail(A, T)
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, stop_below=1e-12)
+    ids = np.arange(100)
+    keys, z = toy.keys(ids), np.random.default_rng(0).standard_normal((100, toy.dim))
+    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+    run.shares, run.delta2, run.thresholds = [1e-6], [0.01], [np.inf]  # as if a level had said 1e-6
+    assert subset._plan(settings, 0, run) is None and run.stop == "refuted"
+    assert run.plain_hits == [10]
+    rep = subset._result(run, settings)
+    assert rep["reach_upper95"] == float(wilson_interval(10, 100)[1]) > 0.1
+    combined = subset.combine([rep, rep], settings)
+    assert not combined["below"] and combined["p_high"] == rep["reach_upper95"]
+    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+    run.shares, run.delta2, run.thresholds = [0.5], [0.01], [np.inf]  # within what level 0 saw
+    assert subset._plan(settings, 0, run) is not None and run.stop == ""

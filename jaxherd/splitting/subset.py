@@ -705,12 +705,13 @@ def _pool(ids, keys, z, ev: Evaluation) -> dict:
                 closest=None if ev.closest is None else np.asarray(ev.closest, np.int64))
 
 
-def _level0(system: LatentSystem, settings: SubsetSettings, repeats: list) -> list[_Run]:
+def _level0(system: LatentSystem, settings: SubsetSettings, repeats: list,
+            progress: Callable[[str], None] | None = None) -> list[_Run]:
     """Level 0 of the fresh ``repeats``: ``N0`` samples each (keys of root ids ``repeat * N0 ..
     (repeat + 1) * N0 - 1``, ``z`` from the stream ``(seed, repeat, 0)``), ``N`` at a time, every
     repeat's batch in one evaluation. Where ``N0 > N`` a repeat keeps, after each batch, only its
     samples at or below the ``Ns``-th lowest score so far (every one that can seed level 1), and
-    every score (:attr:`_Run.plain`)."""
+    every score (:attr:`_Run.plain`); ``progress`` gets a line per batch there."""
     n, n0, ns = settings.particles, settings.level0, settings.seeds
     rngs = [np.random.default_rng([settings.seed, r, 0]) for r in repeats]
     pools, scores, env = [None] * len(repeats), [[] for _ in repeats], [0] * len(repeats)
@@ -729,6 +730,9 @@ def _level0(system: LatentSystem, settings: SubsetSettings, repeats: list) -> li
                 keep = batch["score"] <= np.sort(batch["score"])[min(ns, len(batch["score"])) - 1]
                 batch = {f: None if a is None else a[keep] for f, a in batch.items()}
             pools[j] = batch
+            if progress is not None and n0 > n:
+                progress(f"repeat {repeats[j]} level 0: {lo + len(x)} of {n0} samples, "
+                         f"lowest score {batch['score'].min():.4g}")
     return [_run0(pool, np.concatenate(plain), steps)
             for pool, plain, steps in zip(pools, scores, env, strict=True)]
 
@@ -808,7 +812,8 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
     runs = [None if run is None else _upgrade(run) for run in load_runs(checkpoints)]
     fresh = [i for i, run in enumerate(runs) if run is None]
     if fresh:
-        for i, run in zip(fresh, _level0(system, settings, [repeats[i] for i in fresh]), strict=True):
+        started = _level0(system, settings, [repeats[i] for i in fresh], progress)
+        for i, run in zip(fresh, started, strict=True):
             runs[i] = run
             save_run(checkpoints[i], run)
     while True:
