@@ -570,7 +570,7 @@ def test_a_larger_level0_is_its_n0_samples_drawn_n_at_a_time():
     binomial delta^2 of N0 samples, and the level's seeds are the Ns lowest of all N0."""
     toy = subset.GaussianTail(A, T)
     settings = subset.SubsetSettings(particles=20, quantile=0.1, first=130, seed=3)
-    (run,) = subset._level0(toy, settings, [2])
+    (run,) = subset._level0(toy, settings, [2], [None], [None])
     z = np.random.default_rng([3, 2, 0]).standard_normal((130, toy.dim))
     ids = 2 * 130 + np.arange(130)
     every = toy.evaluate(toy.keys(ids), z).score
@@ -639,3 +639,27 @@ def test_a_repeat_below_what_level_0_saw_is_refuted():
     run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
     run.shares, run.delta2, run.thresholds = [0.5], [0.01], [np.inf]  # within what level 0 saw
     assert subset._plan(settings, 0, run) is not None and run.stop == ""
+
+
+def test_level0_resumes_part_way_with_the_same_bits(tail, tmp_path):
+    """first > N: after each of level 0's batches the repeat's checkpoint holds its part-way state,
+    so a run killed between two batches resumes from the next one and gives the uninterrupted
+    run's bits (the z stream's state is saved with it)."""
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=2, first=500, seed=6)
+    whole, _ = subset.estimate(tail, settings)
+
+    class Killed(subset.GaussianTail):
+        calls = 0
+
+        def evaluate(self, keys, z):
+            Killed.calls += 1
+            if Killed.calls == 3:
+                raise KeyboardInterrupt
+            return super().evaluate(keys, z)
+
+    with pytest.raises(KeyboardInterrupt):
+        subset.estimate(Killed(A, T), settings, out=tmp_path)
+    (start,) = {type(r) for r in subset.load_runs([tmp_path / "repeat0000.pkl", tmp_path / "repeat0001.pkl"])}
+    assert start is subset._Start
+    resumed, _ = subset.estimate(tail, settings, out=tmp_path)
+    assert resumed == whole

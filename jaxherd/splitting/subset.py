@@ -705,36 +705,58 @@ def _pool(ids, keys, z, ev: Evaluation) -> dict:
                 closest=None if ev.closest is None else np.asarray(ev.closest, np.int64))
 
 
-def _level0(system: LatentSystem, settings: SubsetSettings, repeats: list,
+@dataclasses.dataclass
+class _Start:
+    """A repeat's level 0 part-way (what its checkpoint holds until level 0 is done, where ``N0 > N``):
+    the samples kept (:data:`_POOL` arrays; None before the first batch), every score so far, their
+    env-steps, the next sample's index and the state of the ``z`` stream."""
+
+    pool: dict | None
+    scores: list
+    env_steps: int
+    next: int
+    rng: dict
+
+
+def _level0(system: LatentSystem, settings: SubsetSettings, repeats: list, starts: list, checkpoints: list,
             progress: Callable[[str], None] | None = None) -> list[_Run]:
     """Level 0 of the fresh ``repeats``: ``N0`` samples each (keys of root ids ``repeat * N0 ..
     (repeat + 1) * N0 - 1``, ``z`` from the stream ``(seed, repeat, 0)``), ``N`` at a time, every
     repeat's batch in one evaluation. Where ``N0 > N`` a repeat keeps, after each batch, only its
     samples at or below the ``Ns``-th lowest score so far (every one that can seed level 1), and
-    every score (:attr:`_Run.plain`); ``progress`` gets a line per batch there."""
+    every score (:attr:`_Run.plain`), and writes a :class:`_Start` to its checkpoint (``starts``:
+    those read back, None where a repeat starts afresh); ``progress`` gets a line per batch there."""
     n, n0, ns = settings.particles, settings.level0, settings.seeds
-    rngs = [np.random.default_rng([settings.seed, r, 0]) for r in repeats]
-    pools, scores, env = [None] * len(repeats), [[] for _ in repeats], [0] * len(repeats)
-    for lo in range(0, n0, n):
-        ids = [r * n0 + np.arange(lo, min(lo + n, n0)) for r in repeats]
-        parts = [(np.asarray(system.keys(x), np.uint32), rng.standard_normal((len(x), system.dim)))
-                 for x, rng in zip(ids, rngs, strict=True)]
-        for j, (x, (k, z), ev) in enumerate(zip(ids, parts, _evaluate_together(system, parts), strict=True)):
-            batch = _pool(x, k, z, ev)
-            scores[j].append(batch["score"])
-            env[j] += int(np.sum(batch["steps"]))
-            if pools[j] is not None:
-                batch = {f: None if batch[f] is None else np.concatenate([pools[j][f], batch[f]])
+    states, rngs = [], []
+    for r, st in zip(repeats, starts, strict=True):
+        rng = np.random.default_rng([settings.seed, r, 0])
+        if st is None:
+            st = _Start(None, [], 0, 0, rng.bit_generator.state)
+        rng.bit_generator.state = st.rng
+        states.append(st)
+        rngs.append(rng)
+    while any(st.next < n0 for st in states):
+        todo = [j for j, st in enumerate(states) if st.next < n0]
+        ids = [repeats[j] * n0 + np.arange(states[j].next, min(states[j].next + n, n0)) for j in todo]
+        parts = [(np.asarray(system.keys(x), np.uint32), rngs[j].standard_normal((len(x), system.dim)))
+                 for j, x in zip(todo, ids, strict=True)]
+        for j, x, (k, z), ev in zip(todo, ids, parts, _evaluate_together(system, parts), strict=True):
+            st, batch = states[j], _pool(x, k, z, ev)
+            st.scores.append(batch["score"])
+            st.env_steps += int(np.sum(batch["steps"]))
+            if st.pool is not None:
+                batch = {f: None if batch[f] is None else np.concatenate([st.pool[f], batch[f]])
                          for f in _POOL}
             if n0 > n:
                 keep = batch["score"] <= np.sort(batch["score"])[min(ns, len(batch["score"])) - 1]
                 batch = {f: None if a is None else a[keep] for f, a in batch.items()}
-            pools[j] = batch
-            if progress is not None and n0 > n:
-                progress(f"repeat {repeats[j]} level 0: {lo + len(x)} of {n0} samples, "
-                         f"lowest score {batch['score'].min():.4g}")
-    return [_run0(pool, np.concatenate(plain), steps)
-            for pool, plain, steps in zip(pools, scores, env, strict=True)]
+            st.pool, st.next, st.rng = batch, st.next + len(x), rngs[j].bit_generator.state
+            if st.next < n0:
+                save_run(checkpoints[j], st)
+                if progress is not None:
+                    progress(f"repeat {repeats[j]} level 0: {st.next} of {n0} samples, "
+                             f"lowest score {batch['score'].min():.4g}")
+    return [_run0(st.pool, np.concatenate(st.scores), st.env_steps) for st in states]
 
 
 def _run0(pool: dict, plain: np.ndarray, steps: int) -> _Run:
@@ -809,10 +831,12 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
     """
     repeats = list(repeats)
     checkpoints = [None] * len(repeats) if checkpoints is None else list(checkpoints)
-    runs = [None if run is None else _upgrade(run) for run in load_runs(checkpoints)]
-    fresh = [i for i, run in enumerate(runs) if run is None]
+    runs = [run if run is None or isinstance(run, _Start) else _upgrade(run)
+            for run in load_runs(checkpoints)]
+    fresh = [i for i, run in enumerate(runs) if run is None or isinstance(run, _Start)]
     if fresh:
-        started = _level0(system, settings, [repeats[i] for i in fresh], progress)
+        started = _level0(system, settings, [repeats[i] for i in fresh], [runs[i] for i in fresh],
+                          [checkpoints[i] for i in fresh], progress)
         for i, run in zip(fresh, started, strict=True):
             runs[i] = run
             save_run(checkpoints[i], run)
