@@ -10,8 +10,9 @@ of the escort: the capture's floor; at the last period: the episode ended there,
 
 Reads the checkpoints (``DIR/checkpoints/*_repeat*.pkl``, written by ``jaxherd rare
 --method subset``, a sweep's rare cells, or ``analysis/rare_subset.py``) and prints one
-line per repeat, the mean periods of a level-0 sample (z i.i.d.: the plain episodes' law) and one
-line per level over the repeats of each directory.
+line per repeat, the mean periods of a level-0 sample (z i.i.d.: the plain episodes' law), how
+many of level 0's plain scores lie at or below each threshold beside the repeat's probability of
+reaching it, and one line per level over the repeats of each directory.
 """
 
 import argparse
@@ -51,8 +52,14 @@ def main():
                 outcomes = ", ".join(f"{n} {OUTCOMES[i]}" for i, n in enumerate(ended) if n)
                 print(f"    last level: {outcomes}; closest approach at period {np.median(closest):.0f} "
                       f"(median), at the episode's last period in {np.mean(closest == r.steps - 1):.2f}")
-        level0 = sum(r.level_env_steps[0] for _, r in runs) / sum(len(r.root) for _, r in runs)
+        level0 = sum(r.level_env_steps[0] for _, r in runs) / sum(r.roots[0] for _, r in runs)
         print(f"  level 0: {level0:.1f} periods a sample (the plain law's episode length, z i.i.d.)")
+        for name, r in runs:
+            hits = getattr(r, "plain_hits", [])
+            if hits:  # each threshold against level 0's N0 plain scores
+                reach = np.exp(np.cumsum(np.log(r.shares)))
+                print(f"  {name}: level 0's {len(r.plain)} plain scores at or below each threshold: "
+                      + ", ".join(f"{h} (P(reach) {q:.2g})" for h, q in zip(hits, reach, strict=False)))
         depth = max(len(r.accept) for _, r in runs)
         for level in range(depth):
             acc = [r.accept[level] for _, r in runs if len(r.accept) > level]
