@@ -33,6 +33,9 @@ def main():
     run = json.loads((Path(args.cell) / "run.json").read_text())
     system = episodes.latent_system(run, "paper")
     n, p0, seed = run["settings"]["particles"], run["settings"]["quantile"], run["settings"]["seed"]
+    if run["settings"].get("first"):
+        raise SystemExit("rare_level0_law.py: a run whose level 0 is larger (first) is checked against "
+                         "its own plain scores (rare_subset_levels.py)")
 
     def scores(ids, z):
         return np.min(np.asarray(system.run(system.keys(ids), z).path), axis=1)

@@ -7,7 +7,8 @@ repeats reached, beside the probability the repeats put on reaching it.
 
 Reads the cell's ``run.json`` (scenario, overrides, config, score, seed, cell, lanes) and its
 checkpoints, draws ``--samples`` samples (keys of root ids from 10**9 on, apart from the
-run's; z standard normal from ``--seed``, :data:`BATCH` samples at a time) through
+run's; z standard normal from the stream ``[--seed, PLAIN_STREAM]``, :data:`BATCH` samples at a
+time) through
 :class:`jaxherd.splitting.episodes.LatentEpisodes` with the run's latent options, and prints,
 per repeat and level, the threshold, the repeat's P(reach) (the product of its shares) and
 the plain share below the threshold with its Wilson 95 % interval, then the plain samples
@@ -29,6 +30,12 @@ from jaxherd.types import OUTCOMES
 BATCH = 500
 """Samples evaluated at a time (z of the normal noise law is 32,562 numbers a sample at dt = 0.05 s)."""
 
+PLAIN_STREAM = 2**31 - 1
+"""The z stream's second word: a repeat index no run uses. (NumPy's seed sequences drop trailing
+zero words, so ``default_rng(0)``, what this script drew before, is ``default_rng([0, 0, 0])``: the
+z of repeat 0's level 0 at seed 0, whose episodes, where the key drives nothing that matters, are
+the same.)"""
+
 LOWEST = 5
 """The lowest-scoring plain samples printed: root id, score, the period it was reached at, outcome."""
 
@@ -49,7 +56,7 @@ def main():
             rep = pickle.load(f)
         if scores is None:
             system = episodes.latent_system(run, strategy)
-            rng, parts = np.random.default_rng(args.seed), []
+            rng, parts = np.random.default_rng([args.seed, PLAIN_STREAM]), []
             for lo in range(0, args.samples, BATCH):  # the episodes' scores only, a batch at a time
                 ids = 10**9 + np.arange(lo, min(lo + BATCH, args.samples))
                 ext = system.run(system.keys(ids), rng.standard_normal((len(ids), system.dim)))
