@@ -11,8 +11,8 @@ of the escort: the capture's floor; at the last period: the episode ended there,
 Reads the checkpoints (``DIR/checkpoints/*_repeat*.pkl``, written by ``jaxherd rare
 --method subset``, a sweep's rare cells, or ``analysis/rare_subset.py``) and prints one
 line per repeat, the mean periods of a level-0 sample (z i.i.d.: the plain episodes' law), how
-many of level 0's plain scores lie at or below each threshold beside the repeat's probability of
-reaching it, and one line per level over the repeats of each directory.
+many of level 0's plain scores (its own, and the other repeats') lie at or below each threshold
+beside the repeat's probability of reaching it, and one line per level over the repeats of each directory.
 """
 
 import argparse
@@ -56,10 +56,14 @@ def main():
         print(f"  level 0: {level0:.1f} periods a sample (the plain law's episode length, z i.i.d.)")
         for name, r in runs:
             hits = getattr(r, "plain_hits", [])
-            if hits:  # each threshold against level 0's N0 plain scores
+            if hits:  # each threshold against level 0's N0 plain scores, its own and the other repeats'
                 reach = np.exp(np.cumsum(np.log(r.shares)))
-                print(f"  {name}: level 0's {len(r.plain)} plain scores at or below each threshold: "
-                      + ", ".join(f"{h} (P(reach) {q:.2g})" for h, q in zip(hits, reach, strict=False)))
+                others = [o.plain for n, o in runs if n != name and getattr(o, "plain", None) is not None]
+                other = np.concatenate(others) if others else np.zeros(0)
+                print(f"  {name}: plain scores at or below each threshold, of its level 0's {len(r.plain)} "
+                      f"and the other repeats' {len(other)}: "
+                      + ", ".join(f"{h} and {int(np.sum(other <= b))} (P(reach) {q:.2g})"
+                                  for h, b, q in zip(hits, r.thresholds, reach, strict=False)))
         depth = max(len(r.accept) for _, r in runs)
         for level in range(depth):
             acc = [r.accept[level] for _, r in runs if len(r.accept) > level]

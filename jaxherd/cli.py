@@ -321,7 +321,8 @@ def _add_rare_parser(sub) -> None:
     p.add_argument("--moves", default="global",
                    help="with --method subset: global (default: pCN on all of z), local (in time: pCN "
                    "on the draws first read at or after a cut period drawn per move), local_own (the cut "
-                   "drawn up to the sample's own last draw) or local_closest (up to its closest approach)")
+                   "drawn up to the sample's own last draw), local_closest (up to its closest approach) "
+                   "or local_near (half of them so, half on the last tenth of the way to it)")
     p.add_argument("--key-moves", type=float, default=0.0,
                    help="with --method subset: the share of moves that propose a fresh episode key, z kept "
                    "(default 0)")

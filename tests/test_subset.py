@@ -119,7 +119,7 @@ class _Timed(subset.GaussianTail):
         return super().evaluate(keys, z)._replace(first_use=first_use, closest=closest)
 
 
-@pytest.mark.parametrize("moves", ["local", "local_own", "local_closest"])
+@pytest.mark.parametrize("moves", ["local", "local_own", "local_closest", "local_near"])
 def test_local_moves_keep_what_is_read_before_the_cut(moves):
     """A local move changes every coordinate first read at or after its cut tau and none before
     (so the episode up to tau is the same, and the set it changes is the same seen from the
@@ -143,7 +143,7 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
         k, proposed = level.proposal(m)
         full, _, simulate, tau = level._pending
         bound = {"local": timed.dim - 1, "local_own": subset._last_read(first_use),
-                 "local_closest": level.closest[-1][on]}[moves]
+                 "local_closest": level.closest[-1][on], "local_near": level.closest[-1][on]}[moves]
         assert np.all(tau <= bound)
         cut = first_use >= tau[:, None]
         np.testing.assert_array_equal(full[~cut], before[~cut])
@@ -155,17 +155,17 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
         level.take(m, timed.evaluate(k, proposed))
         later += int(np.sum(simulate & (tau > old) & (tau <= level.closest[-1][on])))
         taus.extend(tau)
-    assert set(taus) == set(range(timed.dim if moves != "local_closest" else 3))
+    assert set(taus) == set(range(3 if moves in ("local_closest", "local_near") else timed.dim))
     assert level.saved_env_steps == level.free  # one env-step a sample on the toy
     assert (level.free > 0) == (moves == "local")
     assert level.proposed == relevant and level.env_steps + level.free == settings.particles - settings.seeds
-    assert {"local_own": later > 0, "local_closest": later == 0}.get(moves, True)  # (the current sample's t*)
+    assert {"local_own": later > 0, "local_closest": later == 0, "local_near": later == 0}.get(moves, True)
     assert subset._plan(subset.SubsetSettings(particles=100, quantile=0.1, moves="local"), 0,
                         subset._start(settings, ids, keys, z, subset.GaussianTail(A, T).evaluate(keys, z))
                         ).law == "global"
 
 
-@pytest.mark.parametrize("moves", ["local", "local_own", "local_closest"])
+@pytest.mark.parametrize("moves", ["local", "local_own", "local_closest", "local_near"])
 def test_local_moves_within_the_interval(moves):
     """Local moves on the timed tail: the t interval of 10 repeats covers the exact 1e-6, the
     chains keep moving, the moves that change nothing read are free (and not in the env-steps).
@@ -663,3 +663,13 @@ def test_level0_resumes_part_way_with_the_same_bits(tail, tmp_path):
     assert start is subset._Start
     resumed, _ = subset.estimate(tail, settings, out=tmp_path)
     assert resumed == whole
+
+
+def test_near_cut_density_by_hand():
+    """local_near's q(tau | z) for t* = 9: half uniform on 0..9 (0.05 each), half on floor(0.9 * 9) = 8
+    .. 9 (0.25 each); 0 past t*; a law (it sums to 1) for every t*."""
+    tau = np.array([0, 3, 7, 8, 9, 10])
+    np.testing.assert_allclose(subset._near_density(tau, np.full(6, 9)), [0.05, 0.05, 0.05, 0.3, 0.3, 0.0])
+    for reach in (0, 1, 2, 9, 10, 1749):
+        total = subset._near_density(np.arange(reach + 2), np.full(reach + 2, reach)).sum()
+        assert total == pytest.approx(1.0)

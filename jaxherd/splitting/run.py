@@ -99,9 +99,9 @@ class RareSettings:
     over the episodes' latent vector, :class:`jaxherd.splitting.subset.SubsetSettings`:
     ``particles`` is then the samples per level N, ``quantile`` the share p0 of a
     level that seeds the next, ``accept`` the acceptance rate its proposal is
-    adapted toward, ``moves`` its moves: ``"global"``, or ``"local"``, ``"local_own"`` or
-    ``"local_closest"`` in time, :data:`jaxherd.splitting.subset.MOVES`; ``key_moves`` the
-    share of moves that propose a fresh key; ``first`` level 0's samples N0 (0: N; more puts
+    adapted toward, ``moves`` its moves: ``"global"``, or ``"local"``, ``"local_own"``,
+    ``"local_closest"`` or ``"local_near"`` in time, :data:`jaxherd.splitting.subset.MOVES`;
+    ``key_moves`` the share of moves that propose a fresh key; ``first`` level 0's samples N0 (0: N; more puts
     every mode of prior mass above about 1 / N0 among the seeds and checks every level against
     them); ``latent_noise`` how the sensing noise is drawn
     from z, ``Config.latent_noise_law``: ``"hash"``, ``"rotation"`` or ``"normal"``;

@@ -84,7 +84,12 @@ the reverse move could not draw this cut); (ii) and (iii) hold for each
 ``t*(z)``, the period at which the sample's score was reached
 (:class:`Evaluation` ``closest``), in place of ``L(z)``: every cut is at or
 before it, where a change can move the score; the ratio is ``(t*(z) + 1) /
-(t*(z') + 1)``, ``t*(z')`` from the proposal's episode.
+(t*(z') + 1)``, ``t*(z')`` from the proposal's episode. ``moves = "local_near"`` draws, per
+move from the level's stream, half its cuts as ``local_closest`` does and half uniform on the last
+tenth of the way to the closest approach, ``{lo(z), ..., t*(z)}`` with ``lo(z) = floor(0.9
+t*(z))`` (:data:`NEAR`), where a change keeps most of the path and perturbs the approach itself;
+its ``q(tau | z) = 1/2 (t*(z) + 1)^-1 + 1/2 [lo(z) <= tau <= t*(z)] (t*(z) - lo(z) + 1)^-1`` enters
+the same ratio (:func:`_near_density`).
 
 **Key moves** (``key_moves`` > 0): that share of a level's moves, drawn per move from the
 level's stream (so fixed within the level, not a function of the sample), proposes a fresh key,
@@ -171,11 +176,15 @@ MIN_ROOTS = 5
 """The fewest distinct root samples a level's samples may come from (``Ns`` where that is
 fewer) before its repeat stops as ``stuck``."""
 
-MOVES = ("global", "local", "local_own", "local_closest")
+MOVES = ("global", "local", "local_own", "local_closest", "local_near")
 """The moves of a chain: pCN on all of z, or on the coordinates first read at or after a cut
 period (:class:`Evaluation` ``first_use``) uniform up to the level's seeds' last read, up to the
 sample's own, or up to the period of its score (:class:`Evaluation` ``closest``; these two with
-their Hastings ratio)."""
+their Hastings ratio), or half so and half on the last tenth of the way to it (``local_near``)."""
+
+NEAR = 0.9
+"""``local_near``'s near cuts lie on ``{floor(NEAR t*), ..., t*}``, ``t*`` the period of the
+sample's score."""
 
 FRESH_IDS = (2**30, 2**31)
 """The root ids a key move draws its fresh key from, uniformly (:meth:`LatentSystem.keys`; level 0's
@@ -243,8 +252,9 @@ class SubsetSettings:
       moves: ``"global"`` (pCN on all of z), ``"local"`` (pCN on the coordinates first read
         at or after a cut period drawn per move, uniform up to the level's seeds' last read),
         ``"local_own"`` (the cut uniform up to the sample's own last read, with its Hastings ratio)
-        or ``"local_closest"`` (up to the period of its score, ditto); global where the system
-        gives no ``first_use`` (``local_closest``: or no ``closest``).
+        or ``"local_closest"`` (up to the period of its score, ditto), or ``"local_near"`` (half
+        of them so, half on the last tenth of the way to it, ditto); global where the system
+        gives no ``first_use`` (``local_closest``, ``local_near``: or no ``closest``).
       key_moves: the share of moves that propose a fresh key, ``z`` kept (a key move, accepted
         iff the level holds), in [0, 1); 0: none (every chain keeps its seed's key).
       first: level 0's samples ``N0`` (0: ``N``), an integer 0 or >= ``N``: drawn and evaluated
@@ -441,7 +451,7 @@ class _Level:
         self.first_use = [None if run.first_use is None else run.first_use[seeds]]
         self.closest = [None if run.closest is None else run.closest[seeds]]
         self.law = settings.moves
-        if run.first_use is None or (self.law == "local_closest" and run.closest is None):
+        if run.first_use is None or (self.law in ("local_closest", "local_near") and run.closest is None):
             self.law = "global"
         if self.law == "local":  # the cut's law: uniform on the periods up to the seeds' last read
             read = self.first_use[0][np.isfinite(self.first_use[0])]
@@ -449,6 +459,8 @@ class _Level:
             self.tau = rng.integers(0, self.span, (len(self.xi), settings.seeds))
         elif self.law != "global":  # uniform up to the sample's own reach: its quantile, and the
             self.cut_u, self.accept_u = rng.random((2, len(self.xi), settings.seeds))  # Hastings test's
+            if self.law == "local_near":  # which cuts are near ones
+                self.near = rng.random((len(self.xi), settings.seeds)) < 0.5
         self.refresh = np.zeros((len(self.xi), settings.seeds), bool)
         if settings.key_moves and len(self.xi):  # which moves draw a fresh key, and its root id
             self.refresh = rng.random(self.refresh.shape) < settings.key_moves
@@ -482,6 +494,10 @@ class _Level:
             else:
                 reach = self._reach(first_use, None if self.closest[-1] is None else self.closest[-1][on])
                 tau = np.floor(self.cut_u[m, on] * (reach + 1)).astype(np.int64)
+                if self.law == "local_near":
+                    lo = np.floor(NEAR * reach).astype(np.int64)
+                    near = lo + np.floor(self.cut_u[m, on] * (reach - lo + 1)).astype(np.int64)
+                    tau = np.where(self.near[m, on], near, tau)
             cut = first_use >= tau[:, None]
             prop = np.where(cut, prop, z)
             simulate = np.any(cut & np.isfinite(first_use), axis=1)
@@ -512,10 +528,13 @@ class _Level:
         if closest is not None and ev.closest is not None:
             closest[simulate] = np.asarray(ev.closest)
         ok = score <= self.threshold
-        if self.law in ("local_own", "local_closest"):  # Hastings: q(tau | z') / q(tau | z)
+        if self.law in ("local_own", "local_closest", "local_near"):  # Hastings: q(tau | z') / q(tau | z)
             reach = self._reach(self.first_use[-1][on], old_closest)
             new_reach = self._reach(first_use, closest)
-            ratio = np.where(tau <= new_reach, (reach + 1) / (new_reach + 1), 0.0)  # 0: z' cannot cut at tau
+            if self.law == "local_near":
+                ratio = _near_density(tau, new_reach) / _near_density(tau, reach)
+            else:
+                ratio = np.where(tau <= new_reach, (reach + 1) / (new_reach + 1), 0.0)  # 0: no reverse cut
             ok &= fresh | (self.accept_u[m, on] < ratio)
         taken = on[ok]
         nz, ns, no, nt = (a.copy() for a in (self.z[-1], self.score[-1], self.outcome[-1], self.steps[-1]))
@@ -549,7 +568,7 @@ class _Level:
 
     def _reach(self, first_use, closest) -> np.ndarray:
         """``[n]``: the latest cut of each sample's law: its last read (``local_own``) or the period
-        of its score (``local_closest``)."""
+        of its score (``local_closest``, ``local_near``)."""
         return _last_read(first_use) if self.law == "local_own" else np.asarray(closest, np.int64)
 
     def samples(self):
@@ -573,6 +592,13 @@ def _upgrade(run: _Run) -> _Run:
         if not hasattr(run, name):
             setattr(run, name, value)
     return run
+
+
+def _near_density(tau: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """``local_near``'s ``q(tau | z)`` for samples whose score was reached at period ``reach``: half
+    uniform on ``{0, ..., reach}``, half on ``{floor(NEAR reach), ..., reach}`` (0 past ``reach``)."""
+    lo = np.floor(NEAR * reach).astype(np.int64)
+    return np.where(tau <= reach, 0.5 / (reach + 1) + np.where(tau >= lo, 0.5 / (reach - lo + 1), 0.0), 0.0)
 
 
 def _last_read(first_use: np.ndarray) -> np.ndarray:
