@@ -635,7 +635,7 @@ def test_a_repeat_below_what_level_0_saw_is_refuted():
     rep = subset._result(run, settings)
     assert rep["reach_upper95"] == float(wilson_interval(10, 100)[1]) > 0.1
     combined = subset.combine([rep, rep], settings)
-    assert not combined["below"] and combined["p_high"] == rep["reach_upper95"]
+    assert not combined["below"] and combined["p_high"] >= rep["reach_upper95"]
     run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
     run.shares, run.delta2, run.thresholds = [0.5], [0.01], [np.inf]  # within what level 0 saw
     assert subset._plan(settings, 0, run) is not None and run.stop == ""
@@ -673,3 +673,26 @@ def test_near_cut_density_by_hand():
     for reach in (0, 1, 2, 9, 10, 1749):
         total = subset._near_density(np.arange(reach + 2), np.full(reach + 2, reach)).sum()
         assert total == pytest.approx(1.0)
+
+
+def test_a_repeat_below_what_another_repeats_level_0_saw_is_refuted_for_the_cell():
+    """combine checks every repeat against all the repeats' level 0s pooled: a repeat whose own level 0
+    has nothing below its threshold but another's has 30 of 100 there (its 95 % bound 1e-6 under the
+    pooled Wilson 99.9 % low end) is refuted for the cell: no "below", p_high at least the pooled
+    share's Wilson 95 % high end; the other repeat, within it, is not."""
+    from jaxherd.stats import wilson_interval
+
+    toy = subset.GaussianTail(A, T)
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=2, stop_below=1e-12)
+    ids = np.arange(100)
+    keys, z = toy.keys(ids), np.random.default_rng(0).standard_normal((100, toy.dim))
+    runs = [subset._start(settings, ids, keys, z, toy.evaluate(keys, z)) for _ in range(2)]
+    b = float(runs[0].plain.min()) - 1.0  # below all of repeat 0's own level 0
+    runs[1].plain = runs[1].plain - (np.sort(runs[1].plain)[29] - b)  # 30 of repeat 1's at or below b
+    for run, share in zip(runs, (1e-6, 0.5), strict=True):
+        run.shares, run.delta2, run.thresholds, run.stop = [share], [0.01], [b], "below"
+    reps = [subset._result(run, settings) for run in runs]
+    combined = subset.combine(reps, settings)
+    assert combined["refuted_pooled"] == [0] and not combined["below"]
+    assert combined["p_high"] >= float(wilson_interval(30, 200)[1]) > 0.1
+    assert subset.combine([reps[0], reps[0]], settings)["refuted_pooled"] == []  # its own level 0 alone

@@ -38,6 +38,11 @@ class RareReport(NamedTuple):
         below = f"; below {self.run['settings']['stop_below']:g} at 95 % where split" if s["below"] else ""
         out.append(f"{self.run['event']} probability {s['p_hat']:.3g} (95 %: {s['p_low']:.3g} .. "
                    f"{s['p_high']:.3g}), {s['env_steps']} env-steps{below}")
+        for r in self.strata:
+            if r.get("refuted_pooled"):
+                which = ", ".join(map(str, r["refuted_pooled"]))
+                out.append(f"{r['strategy']}: repeats {which} refuted by every repeat's level 0 pooled "
+                           f"(no below; their bound from those plain scores)")
         if s["monte_carlo_strata"]:
             names = ", ".join(s["monte_carlo_strata"])
             why = "z moves nothing" if self.run.get("method") == "subset" else "no randomness after the reset"
@@ -83,7 +88,7 @@ def _claim(out: Path, run: dict) -> None:
 def _split_row(combined: dict, settings) -> dict:
     keys = ("p_hat", "p_low", "p_high", "asym_low", "asym_high", "env_steps", "resim_env_steps", "levels",
             "below", "stops", "repeats", "p_hats", "accept_min", "accept", "rho", "free", "distinct", "roots",
-            "saved_env_steps", "key_accept")
+            "saved_env_steps", "key_accept", "refuted_pooled")
     row = {k: combined[k] for k in keys if k in combined}
     if combined["below"]:
         row["p_high"] = max(row["p_high"], settings.stop_below)

@@ -195,6 +195,10 @@ REFUTE_Z = 3.29
 99.9 %: a repeat is refuted only where level 0 says so firmly, so a correct repeat of ten levels
 is refuted about once in a thousand times at most, its own 95 % bound aside)."""
 
+PLAIN_KEPT = 200
+"""The lowest of level 0's plain scores a repeat's result keeps, for :func:`combine`'s check of
+every repeat against all their level 0s (exact below the lowest repeat's 200th score)."""
+
 FAILURES_KEPT = 20
 """The failing samples a repeat's result keeps (the lowest scores, each once): a sample
 carries its whole ``z``."""
@@ -715,7 +719,8 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
                 moves=settings.moves if run.first_use is not None else "global", free=run.free,
                 moved=run.moved, distinct=run.distinct, saved_env_steps=run.saved_env_steps,
                 key_accept=run.key_accept, plain=None if run.plain is None else len(run.plain),
-                plain_hits=run.plain_hits)
+                plain_hits=run.plain_hits,
+                plain_low=None if run.plain is None else np.sort(run.plain)[:PLAIN_KEPT].tolist())
 
 
 _POOL = ("root", "keys", "z", "score", "outcome", "steps", "first_use", "closest")
@@ -903,7 +908,9 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     ``R - 1`` degrees of freedom times their standard error (needs ``R >= 2``;
     the low end floored at 0), the high end at least ``stalled_reach``: the
     largest 95 % upper bound of the probability of the level a stalled, stuck or refuted
-    repeat reached (its shares come from the levels before the stuck one).
+    repeat reached (its shares come from the levels before the stuck one), and of the bound of a
+    repeat that every repeat's level 0, pooled, refutes (``refuted_pooled``, their indices:
+    :func:`_pooled_refutations`; ``below`` is then false).
     ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
     ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R`` (0, 0 where the mean is 0; 0, None
     where the mean is above 0 and some repeat's ``cov`` is infinite, its last share 0: no upper
@@ -924,6 +931,8 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
         low, high = math.nan, math.nan
     stalled = max((r["reach_upper95"] for r in results if r["stop"] in ("stalled", "stuck", "refuted")),
                   default=0.0)
+    pooled = _pooled_refutations(results)
+    stalled = max([stalled, *pooled.values()])
     high = max(high, stalled)
     rel = float(np.mean([r["rel_var"] for r in results])) / len(p)
     if mean <= 0:
@@ -937,13 +946,37 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
                 levels=float(np.mean([r["levels"] for r in results])),
                 env_steps=int(sum(r["env_steps"] for r in results)),
                 resim_env_steps=int(sum(r["resim_env_steps"] for r in results)),
-                below=all(r["stop"] == "below" for r in results), stalled_reach=stalled,
+                below=not pooled and all(r["stop"] == "below" for r in results), stalled_reach=stalled,
+                refuted_pooled=sorted(pooled),
                 accept_min=min((a for r in results for a in r["accept"]), default=None),
                 accept=[r["accept"] for r in results], rho=[r["rho"] for r in results],
                 free=[r["free"] for r in results], distinct=[r["distinct"] for r in results],
                 roots=[r["roots"] for r in results], key_accept=[r.get("key_accept", []) for r in results],
                 saved_env_steps=int(sum(r["saved_env_steps"] for r in results)),
                 stops=sorted({r["stop"] for r in results}), p_hats=p.tolist())
+
+
+def _pooled_refutations(results: list[dict]) -> dict:
+    """``{repeat index: bound}`` of the repeats that every repeat's level 0, pooled, refutes: at some
+    threshold ``b`` their 95 % bound of reaching it is below the low end of the Wilson 99.9 %
+    interval of the pooled plain share at ``b`` (:data:`REFUTE_Z`); the bound is that share's
+    Wilson 95 % high end (the event lies below ``b``). Empty where a result has no plain scores
+    (a run from before them)."""
+    if not results or any(r.get("plain_low") is None for r in results):
+        return {}
+    plain = np.concatenate([np.asarray(r["plain_low"], np.float64) for r in results])
+    n = sum(r["plain"] for r in results)
+    out = {}
+    for i, r in enumerate(results):
+        if not r["shares"]:
+            continue
+        upper = np.exp(np.cumsum(np.log(r["shares"])) + 1.645 * np.sqrt(np.cumsum(r["delta2"])))
+        for b, up in zip(r["thresholds"], upper, strict=True):
+            hits = int(np.sum(plain <= b))
+            if up < float(wilson_interval(hits, n, REFUTE_Z)[0]):
+                out[i] = float(wilson_interval(hits, n)[1])
+                break
+    return out
 
 
 def estimate(system: LatentSystem, settings: SubsetSettings, out: Path | None = None,
