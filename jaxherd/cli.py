@@ -298,7 +298,7 @@ def cmd_rare(args) -> int:
                   repeats=args.repeats, max_levels=args.max_levels, floor=args.floor,
                   stop_below=args.stop_below, mc_episodes=args.mc_episodes, seed=args.seed, cell=args.cell,
                   lanes=args.lanes, score=args.score, method=args.method, accept=args.accept,
-                  moves=args.moves, key_moves=args.key_moves, first=args.first,
+                  moves=args.moves, key_moves=args.key_moves, first=args.first, others=args.others,
                   latent_noise=args.latent_noise, latent_layout=args.latent_layout, out=args.out,
                   progress=None if args.quiet else stderr_progress)
     if args.json:
@@ -330,6 +330,10 @@ def _add_rare_parser(sub) -> None:
                    help="with --method subset: level 0's samples (default 0: as many as a level's; more puts "
                    "every mode of prior mass above about 1/first among the seeds and checks each level "
                    "against them)")
+    p.add_argument("--others", default="keep",
+                   help="with --method subset: how a sample that ends by another failure (not the event, "
+                   "success or timeout) scores: keep (default: its running minimum) or inf (outside every "
+                   "level)")
     p.add_argument("--latent-noise", default="hash",
                    help="with --method subset: how z draws the sensing noise: hash (default: one coordinate "
                    "per 1 s block, a new value new noise), rotation (the block's noise turned by it) or "

@@ -15,7 +15,7 @@ from jax.scipy.special import ndtr
 
 from jaxherd import attackers, batch, mismatch, numerics, scenarios, sim
 from jaxherd.splitting import episodes
-from jaxherd.types import Config, make_params
+from jaxherd.types import SUCCESS, TIMEOUT, Config, make_params
 from jaxherd.validate import ConfigError
 
 CONFIG = Config(dt=0.2, horizon=400, latent_draws=30, noise=True)  # the fast cell of tests/test_splitting.py
@@ -143,6 +143,21 @@ def test_evaluate_is_pure_and_marks_the_event(system, samples):
     # A lane's result does not depend on the chunk it ran in.
     odd = system.evaluate(keys[3:4], z[3:4])
     assert odd.score[0] == first.score[3] and odd.outcome[0] == first.outcome[3]
+
+
+def test_others_inf_puts_samples_ended_by_another_failure_outside_every_level(system, samples):
+    """others = "inf": a sample that ends by another failure than the event (a contact, here at 3 x
+    the bound) scores inf, every other keeps its running minimum (the same program: no new compile)."""
+    keys, z, _ = samples
+    params = scenarios.Scenario.resolve("paper", OVERRIDES, 0.2).params()
+    other = episodes.LatentEpisodes("paper", CONFIG, params, "breach", seed=1, lanes=LANES, others="inf")
+    kept, cut = system.evaluate(keys, z), other.evaluate(keys, z)
+    ended = ~np.isin(kept.outcome, [SUCCESS, TIMEOUT, episodes.EVENTS["breach"]])
+    assert ended.any() and (~ended).any()
+    np.testing.assert_array_equal(cut.score, np.where(ended, np.inf, kept.score))
+    np.testing.assert_array_equal(cut.outcome, kept.outcome)
+    with pytest.raises(ConfigError, match="others: must be one of keep, inf"):
+        episodes.LatentEpisodes("paper", CONFIG, params, "breach", others="drop")
 
 
 @pytest.mark.slow

@@ -458,6 +458,7 @@ def test_certain_event_stops_at_once():
     (["--method", "subset", "--latent-noise", "x"], "latent_noise"),
     (["--method", "subset", "--key-moves", "1"], "key_moves"),
     (["--first", "1000"], "first: only"), (["--method", "subset", "--first", "10"], "first"),
+    (["--others", "inf"], "others: only"), (["--method", "subset", "--others", "drop"], "others: must be"),
     (["--method", "subset", "--max-levels", "3", "--floor", "1e-7"], "cannot reach"),
 ])
 def test_cli_refuses(argv, word, tmp_path, capsys):
@@ -507,7 +508,7 @@ def test_rare_settings_method():
     assert first.estimator().level0 == 20_000 and first.canonical()["first"] == 20_000
     assert "first" not in sub.canonical() and sub.estimator().level0 == 1000
     for key, value in (("key_moves", 0.1), ("latent_noise", "normal"), ("latent_layout", True),
-                       ("first", 2000)):
+                       ("first", 2000), ("others", "inf")):
         with pytest.raises(ConfigError, match=f"{key}: only with method = 'subset'"):
             RareSettings.from_table({key: value})
     with pytest.raises(ConfigError, match="latent_noise: must be one of"):

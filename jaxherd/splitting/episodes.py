@@ -64,6 +64,8 @@ from jaxherd.types import (
     INTRUSION,
     OUTCOMES,
     STRATEGIES,
+    SUCCESS,
+    TIMEOUT,
     WEIGHT_PARAMS,
     Config,
     Params,
@@ -86,6 +88,12 @@ TINY = 1e-6
 def _rows(mask, a):
     return mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim))
 
+
+OTHERS = ("keep", "inf")
+"""How a latent sample that ends by another failure (an outcome other than the event, success and
+timeout: it can no longer reach the event) scores: ``keep``, its running minimum, or ``inf``, outside
+every level (:class:`LatentEpisodes`; subset simulation's score is a function of the whole episode,
+so it need not be a running minimum, only ``<= 0`` exactly at the event)."""
 
 SCORES = ("distance", "judgment")
 """Breach scores: the inward distance alone, or the judgment function's running minimum
@@ -404,8 +412,10 @@ class LatentEpisodes:
 
     def __init__(self, scenario: str, config: Config, params: Params, event: str, seed: int = 0,
                  cell: int = 0, lanes: int | None = None, score: str = "distance", noise_in_z: bool = True,
-                 noise_law: str | None = None, layout_in_z: bool | None = None):
+                 noise_law: str | None = None, layout_in_z: bool | None = None, others: str = "keep"):
         check_event_and_score(event, score, config)
+        if others not in OTHERS:
+            raise ConfigError(f"others: must be one of {', '.join(OTHERS)}, got {others!r}")
         drawn = latent_strata(params, config)  # raises where z moves nothing
         if len(drawn) != 1:
             raise ConfigError(f"strategy: a latent system is one stratum; this cell draws "
@@ -420,7 +430,7 @@ class LatentEpisodes:
         check_layout(scenario, layout_in_z)
         self.layout = scenarios.PAPER_LAYOUT_DRAWS if layout_in_z else 0
         self.scenario, self.config, self.params, self.event = scenario, config, params, event
-        self.seed, self.cell, self.score = seed, cell, score
+        self.seed, self.cell, self.score, self.others = seed, cell, score, others
         self.lanes = batch.resolve_lanes(lanes)
         self.horizon = config.horizon
         self.draws = config.latent_draws
@@ -454,9 +464,10 @@ class LatentEpisodes:
         parts = [np.repeat(np.where(drawn >= 0, drawn, np.inf), 3, axis=1)[:, :self.draws],
                  np.zeros((len(drawn), len(RESET_DRAWS))), noise_first_use(self.config, ext.final.step),
                  np.zeros((len(drawn), self.layout))]
-        return Evaluation(score=np.min(ext.path, axis=1).astype(np.float64),
-                          env_steps=ext.steps.astype(np.int64),
-                          outcome=np.asarray(ext.final.outcome, np.int32),
+        score, outcome = np.min(ext.path, axis=1).astype(np.float64), np.asarray(ext.final.outcome, np.int32)
+        if self.others == "inf":
+            score = np.where(np.isin(outcome, (SUCCESS, TIMEOUT, EVENTS[self.event])), score, np.inf)
+        return Evaluation(score=score, env_steps=ext.steps.astype(np.int64), outcome=outcome,
                           first_use=np.concatenate(parts, axis=1),
                           closest=np.argmin(ext.path, axis=1).astype(np.int64))
 
@@ -672,7 +683,8 @@ def latent_system(run: dict, strategy: str) -> LatentEpisodes:
     config, resolved = _run_cell(run)
     noise_in_z = run.get("noise") == "latent" or config.latent_noise_blocks > 0
     return LatentEpisodes(resolved.name, config, stratum_params(resolved.params(), strategy), run["event"],
-                          run["seed"], run["cell"], run["lanes"], run.get("score", "distance"), noise_in_z)
+                          run["seed"], run["cell"], run["lanes"], run.get("score", "distance"), noise_in_z,
+                          others=run.get("others", "keep"))
 
 
 def replay(path, index: int = 0):

@@ -51,7 +51,7 @@ class RareReport(NamedTuple):
 
 
 def _identity(scenario: str, overrides, config: Config, event, score, settings, mc_episodes, seed, cell,
-              lanes):
+              lanes, others: str = "keep"):
     config_dict = dataclasses.asdict(config)
     for field in dataclasses.fields(Config):  # at their defaults, the runs before they existed resume
         new = field.name.startswith(("latent_noise_", "latent_layout"))
@@ -62,6 +62,8 @@ def _identity(scenario: str, overrides, config: Config, event, score, settings, 
                cell=cell, lanes=lanes)
     if score != "distance":  # the runs before the option existed stay resumable
         run["score"] = score
+    if others != "keep":  # so do those before this one
+        run["others"] = others
     if isinstance(settings, subset.SubsetSettings):  # so do the splitting runs before subset simulation
         run["method"] = "subset"
         if settings.moves == "global":  # and those before local moves
@@ -106,9 +108,11 @@ class RareSettings:
     level that seeds the next, ``accept`` the acceptance rate its proposal is
     adapted toward, ``moves`` its moves: ``"global"``, or ``"local"``, ``"local_own"``,
     ``"local_closest"`` or ``"local_near"`` in time, :data:`jaxherd.splitting.subset.MOVES`;
-    ``key_moves`` the share of moves that propose a fresh key; ``first`` level 0's samples N0 (0: N; more puts
-    every mode of prior mass above about 1 / N0 among the seeds and checks every level against
-    them); ``latent_noise`` how the sensing noise is drawn
+    ``key_moves`` the share of moves that propose a fresh key; ``first`` level 0's samples N0
+    (0: N; more puts every mode of prior mass above about 1 / N0 among the seeds and checks
+    every level against them); ``others`` how a sample that ends by another failure scores
+    (``"keep"`` its running minimum, ``"inf"`` outside every level:
+    :data:`jaxherd.splitting.episodes.OTHERS`); ``latent_noise`` how the sensing noise is drawn
     from z, ``Config.latent_noise_law``: ``"hash"``, ``"rotation"`` or ``"normal"``;
     ``latent_layout`` the paper world's layout in z, ``Config.latent_layout``).
 
@@ -116,7 +120,7 @@ class RareSettings:
       ConfigError: an unknown event, score or method, particles < 2, a quantile
         outside (0, 1), repeats < 1, a budget that cannot reach the event, subset's
         N p0 not an integer >= 1, accept outside (0, 1), first neither 0 nor >= particles,
-        accept, moves, key_moves, first, latent_noise or latent_layout given for ams, unknown
+        accept, moves, key_moves, first, others, latent_noise or latent_layout given for ams, unknown
         moves or noise law (one line, naming the key).
     """
 
@@ -134,6 +138,7 @@ class RareSettings:
     moves: str = "global"
     key_moves: float = 0.0
     first: int = 0
+    others: str = "keep"
     latent_noise: str = "hash"
     latent_layout: bool = False
 
@@ -151,6 +156,8 @@ class RareSettings:
             if self.method == "ams" and getattr(self, name) != getattr(RareSettings, name):
                 raise ConfigError(f"{name}: only with method = 'subset' (a setting of its moves or latent "
                                   f"vector), got {getattr(self, name)!r} with ams")
+        if self.others not in episodes.OTHERS:
+            raise ConfigError(f"others: must be one of {', '.join(episodes.OTHERS)}, got {self.others!r}")
         if self.latent_noise not in NOISE_LAWS:
             raise ConfigError(f"latent_noise: must be one of {', '.join(NOISE_LAWS)}, "
                               f"got {self.latent_noise!r}")
@@ -194,8 +201,8 @@ class RareSettings:
     def canonical(self) -> dict:
         """Everything that decides the results (the spec hash's part; without ``method`` and
         ``accept`` for ams, so the specs from before subset simulation keep their hashes, and
-        without ``moves``, ``key_moves``, ``first``, ``latent_noise`` and ``latent_layout`` at
-        their defaults, so do those from before them)."""
+        without ``moves``, ``key_moves``, ``first``, ``others``, ``latent_noise`` and
+        ``latent_layout`` at their defaults, so do those from before them)."""
         out = dataclasses.asdict(self)
         if self.method == "ams":
             del out["method"], out["accept"]
@@ -213,7 +220,7 @@ class RareSettings:
                                    latent_layout=self.latent_layout)
 
 
-SUBSET_ONLY = ("method", "accept", "moves", "key_moves", "first", "latent_noise", "latent_layout")
+SUBSET_ONLY = ("method", "accept", "moves", "key_moves", "first", "others", "latent_noise", "latent_layout")
 """:class:`RareSettings` keys of subset simulation (past the first two: dropped from the spec hash at
 their defaults)."""
 
@@ -286,9 +293,11 @@ class RareCell:
             _claim(self.out, self.run)
 
     def _system(self, strategy: str):
-        system = episodes.LatentEpisodes if self.method == "subset" else episodes.Episodes
-        return system(self.scenario, self.config, episodes.stratum_params(self.params, strategy), self.event,
-                      self.seed, self.cell, self.lanes, self.score)
+        args = (self.scenario, self.config, episodes.stratum_params(self.params, strategy), self.event,
+                self.seed, self.cell, self.lanes, self.score)
+        if self.method == "subset":
+            return episodes.LatentEpisodes(*args, others=self.run.get("others", "keep"))
+        return episodes.Episodes(*args)
 
     def run_unit(self, unit: Unit, progress: Callable[[str], None] | None = None) -> dict:
         """One unit, resumed from its checkpoint where there is one (the same bits either way)."""
@@ -356,8 +365,8 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
               quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
               stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
               lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-              moves: str = "global", key_moves: float = 0.0, first: int = 0, latent_noise: str = "hash",
-              latent_layout: bool = False, out=None, overrides=None) -> RareCell:
+              moves: str = "global", key_moves: float = 0.0, first: int = 0, others: str = "keep",
+              latent_noise: str = "hash", latent_layout: bool = False, out=None, overrides=None) -> RareCell:
     """The :class:`RareCell` of a cell given by its scenario name, config and params.
 
     Raises:
@@ -368,15 +377,16 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
     rare_settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
                                  max_levels=max_levels, floor=floor, stop_below=stop_below,
                                  mc_episodes=mc_episodes, score=score, method=method, accept=accept,
-                                 moves=moves, key_moves=key_moves, first=first, latent_noise=latent_noise,
-                                 latent_layout=latent_layout)
+                                 moves=moves, key_moves=key_moves, first=first, others=others,
+                                 latent_noise=latent_noise, latent_layout=latent_layout)
     settings = rare_settings.estimator(seed)
     config = rare_settings.latent_config(config)
     episodes.check_event(event, config)
     episodes.check_layout(scenario, config.latent_layout)
     (episodes.latent_strata if method == "subset" else episodes.strata)(params, config)
     lanes = batch.resolve_lanes(lanes)
-    run = _identity(scenario, overrides, config, event, score, settings, mc_episodes, seed, cell, lanes)
+    run = _identity(scenario, overrides, config, event, score, settings, mc_episodes, seed, cell, lanes,
+                    others)
     return RareCell(scenario, config, params, event, settings, mc_episodes, seed, cell, lanes, score,
                     None if out is None else Path(out), run)
 
@@ -385,9 +395,9 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
          quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
          stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
          lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-         moves: str = "global", key_moves: float = 0.0, first: int = 0, latent_noise: str = "hash",
-         latent_layout: bool = False, out=None, progress: Callable[[str], None] | None = None,
-         **overrides) -> RareReport:
+         moves: str = "global", key_moves: float = 0.0, first: int = 0, others: str = "keep",
+         latent_noise: str = "hash", latent_layout: bool = False, out=None,
+         progress: Callable[[str], None] | None = None, **overrides) -> RareReport:
     """The probability that an episode of a cell ends by ``event``, by splitting or subset simulation.
 
     The cell is stratified by its drawn strategy (weights known): ``paper``,
@@ -407,8 +417,9 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     p0 of a level that seeds the next, ``accept`` the target acceptance rate,
     ``moves`` one of :data:`jaxherd.splitting.subset.MOVES` (in time: :mod:`jaxherd.splitting.subset`),
     ``key_moves`` the share of moves that draw a fresh key, ``first`` level 0's samples (0: as many
-    as a level's), ``latent_noise`` and ``latent_layout`` what of the sensing noise and the paper
-    world's layout z holds (:class:`RareSettings`).
+    as a level's), ``others`` how a sample ended by another failure scores, ``latent_noise`` and
+    ``latent_layout`` what of the sensing noise and the paper world's layout z holds
+    (:class:`RareSettings`).
 
     Args:
       scenario: scenario name, spec path or :class:`jaxherd.scenarios.Scenario`.
@@ -443,7 +454,8 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     job = rare_cell(resolved.name, config, resolved.params(), event, particles=particles, quantile=quantile,
                     repeats=repeats, max_levels=max_levels, floor=floor, stop_below=stop_below,
                     mc_episodes=mc_episodes, seed=seed, cell=cell, lanes=lanes, score=score, method=method,
-                    accept=accept, moves=moves, key_moves=key_moves, first=first, latent_noise=latent_noise,
+                    accept=accept, moves=moves, key_moves=key_moves, first=first, others=others,
+                    latent_noise=latent_noise,
                     latent_layout=latent_layout, out=out, overrides=resolved.overrides)
     job.claim()
     return job.report(job.run_units(job.units(), progress))
