@@ -679,7 +679,7 @@ def test_near_cut_density_by_hand():
 def test_a_repeat_below_what_another_repeats_level_0_saw_is_refuted_for_the_cell():
     """combine checks every repeat against all the repeats' level 0s pooled: a repeat whose own level 0
     has nothing below its threshold but another's has 30 of 100 there (its 95 % bound 1e-6 under the
-    pooled Wilson 99.9 % low end) is refuted for the cell: no "below", p_high at least the pooled
+    pooled Wilson 95 % low end) is refuted for the cell: no "below", p_high at least the pooled
     share's Wilson 95 % high end; the other repeat, within it, is not."""
     from jaxherd.stats import wilson_interval
 

@@ -958,10 +958,11 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
 
 def _pooled_refutations(results: list[dict]) -> dict:
     """``{repeat index: bound}`` of the repeats that every repeat's level 0, pooled, refutes: at some
-    threshold ``b`` their 95 % bound of reaching it is below the low end of the Wilson 99.9 %
-    interval of the pooled plain share at ``b`` (:data:`REFUTE_Z`); the bound is that share's
-    Wilson 95 % high end (the event lies below ``b``). Empty where a result has no plain scores
-    (a run from before them)."""
+    threshold ``b`` their 95 % bound of reaching it is below the low end of the Wilson 95 %
+    interval of the pooled plain share at ``b`` (stricter than a repeat's own stop,
+    :data:`REFUTE_Z`: a false alarm here costs only a looser bound, no level); the bound is that
+    share's Wilson 95 % high end (the event lies below ``b``). Empty where a result has no plain
+    scores (a run from before them)."""
     if not results or any(r.get("plain_low") is None for r in results):
         return {}
     plain = np.concatenate([np.asarray(r["plain_low"], np.float64) for r in results])
@@ -973,8 +974,9 @@ def _pooled_refutations(results: list[dict]) -> dict:
         upper = np.exp(np.cumsum(np.log(r["shares"])) + 1.645 * np.sqrt(np.cumsum(r["delta2"])))
         for b, up in zip(r["thresholds"], upper, strict=True):
             hits = int(np.sum(plain <= b))
-            if up < float(wilson_interval(hits, n, REFUTE_Z)[0]):
-                out[i] = float(wilson_interval(hits, n)[1])
+            low, high = wilson_interval(hits, n)
+            if up < float(low):
+                out[i] = float(high)
                 break
     return out
 
