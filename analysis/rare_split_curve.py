@@ -8,7 +8,8 @@
 Reads each sweep's ``cells.parquet`` and every cell's ``rare/cell-CCCCCC/summary.json``
 and prints one row per cell and split stratum: the plain episodes' breach, contact and
 success shares, the splitting estimate with its 95 % interval, how the repeats stopped
-(their estimates), the env-steps splitting spent and the mean levels of a repeat.
+(their estimates, and the repeats the pooled level 0 refutes: subset simulation), the env-steps
+splitting spent and the mean levels of a repeat.
 ``--plot`` draws log p with its interval against the beacon speed, one line per sweep
 (a stratum of its own where a cell has several, the lines side by side); a cell whose
 estimate is 0 (every repeat extinct or below ``stop_below``) is drawn as its 95 % upper
@@ -39,7 +40,8 @@ def rows_of(sweep: Path) -> list[dict]:
                 success=float(cell["success_rate"]), strategy=st["strategy"], weight=st["weight"],
                 method=st["method"], p_hat=st["p_hat"], p_low=st["p_low"], p_high=st["p_high"],
                 stops=st.get("stops", []), p_hats=st.get("p_hats", []), env_steps=st["env_steps"],
-                levels=st.get("levels", 0.0), below=st.get("below", False)))
+                levels=st.get("levels", 0.0), below=st.get("below", False),
+                refuted=st.get("refuted_pooled", [])))
     return out
 
 
@@ -54,9 +56,10 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         reps = ", ".join(f"{p:.2g}" for p in r["p_hats"])
+        pooled = f"; pooled level 0 refutes {', '.join(map(str, r['refuted']))}" if r["refuted"] else ""
         print(f"| {r['sweep']} | {r['dt']:g} | {r['beacon_speed']:g} | {r['strategy']} ({r['weight']:.2g}) "
               f"| ({r['n']}) {r['breach']:.0%}, {r['contact']:.0%}, {r['success']:.0%} | {r['p_hat']:.2g} "
-              f"| {r['p_low']:.2g} .. {r['p_high']:.2g} | {', '.join(r['stops'])} ({reps}) "
+              f"| {r['p_low']:.2g} .. {r['p_high']:.2g} | {', '.join(r['stops'])} ({reps}){pooled} "
               f"| {r['env_steps']:,} | {r['levels']:.1f} |")
     if args.plot:
         import matplotlib
