@@ -31,6 +31,8 @@ def test_exact_tail():
     (dict(max_levels=3, floor=1e-7), "cannot reach"), (dict(moves="gibbs"), "moves"),
     (dict(key_moves=1.0), "key_moves"), (dict(key_moves=-0.1), "key_moves"),
     (dict(particles=1000, repeats=2**21, key_moves=0.1), "fresh keys"),
+    (dict(particles=100, first=50), "first"), (dict(particles=100, first=200.0), "first"),
+    (dict(particles=100, first=2**24, repeats=100, key_moves=0.1), "fresh keys"),
 ])
 def test_settings_refused(kwargs, word):
     with pytest.raises(ConfigError, match=word) as err:
@@ -117,7 +119,7 @@ class _Timed(subset.GaussianTail):
         return super().evaluate(keys, z)._replace(first_use=first_use, closest=closest)
 
 
-@pytest.mark.parametrize("moves", ["local", "local_own", "local_closest"])
+@pytest.mark.parametrize("moves", ["local", "local_own", "local_closest", "local_near"])
 def test_local_moves_keep_what_is_read_before_the_cut(moves):
     """A local move changes every coordinate first read at or after its cut tau and none before
     (so the episode up to tau is the same, and the set it changes is the same seen from the
@@ -141,7 +143,7 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
         k, proposed = level.proposal(m)
         full, _, simulate, tau = level._pending
         bound = {"local": timed.dim - 1, "local_own": subset._last_read(first_use),
-                 "local_closest": level.closest[-1][on]}[moves]
+                 "local_closest": level.closest[-1][on], "local_near": level.closest[-1][on]}[moves]
         assert np.all(tau <= bound)
         cut = first_use >= tau[:, None]
         np.testing.assert_array_equal(full[~cut], before[~cut])
@@ -153,17 +155,17 @@ def test_local_moves_keep_what_is_read_before_the_cut(moves):
         level.take(m, timed.evaluate(k, proposed))
         later += int(np.sum(simulate & (tau > old) & (tau <= level.closest[-1][on])))
         taus.extend(tau)
-    assert set(taus) == set(range(timed.dim if moves != "local_closest" else 3))
+    assert set(taus) == set(range(3 if moves in ("local_closest", "local_near") else timed.dim))
     assert level.saved_env_steps == level.free  # one env-step a sample on the toy
     assert (level.free > 0) == (moves == "local")
     assert level.proposed == relevant and level.env_steps + level.free == settings.particles - settings.seeds
-    assert {"local_own": later > 0, "local_closest": later == 0}.get(moves, True)  # (the current sample's t*)
+    assert {"local_own": later > 0, "local_closest": later == 0, "local_near": later == 0}.get(moves, True)
     assert subset._plan(subset.SubsetSettings(particles=100, quantile=0.1, moves="local"), 0,
                         subset._start(settings, ids, keys, z, subset.GaussianTail(A, T).evaluate(keys, z))
                         ).law == "global"
 
 
-@pytest.mark.parametrize("moves", ["local", "local_own", "local_closest"])
+@pytest.mark.parametrize("moves", ["local", "local_own", "local_closest", "local_near"])
 def test_local_moves_within_the_interval(moves):
     """Local moves on the timed tail: the t interval of 10 repeats covers the exact 1e-6, the
     chains keep moving, the moves that change nothing read are free (and not in the env-steps).
@@ -455,6 +457,8 @@ def test_certain_event_stops_at_once():
     (["--latent-layout"], "latent_layout: only"),
     (["--method", "subset", "--latent-noise", "x"], "latent_noise"),
     (["--method", "subset", "--key-moves", "1"], "key_moves"),
+    (["--first", "1000"], "first: only"), (["--method", "subset", "--first", "10"], "first"),
+    (["--others", "inf"], "others: only"), (["--method", "subset", "--others", "drop"], "others: must be"),
     (["--method", "subset", "--max-levels", "3", "--floor", "1e-7"], "cannot reach"),
 ])
 def test_cli_refuses(argv, word, tmp_path, capsys):
@@ -500,7 +504,11 @@ def test_rare_settings_method():
     config = latent.latent_config(Config())
     assert (config.latent_noise_law, config.latent_layout) == ("normal", True)
     assert RareSettings().latent_config(Config()) == Config()
-    for key, value in (("key_moves", 0.1), ("latent_noise", "normal"), ("latent_layout", True)):
+    first = RareSettings.from_table({"method": "subset", "particles": 1000, "first": 20_000})
+    assert first.estimator().level0 == 20_000 and first.canonical()["first"] == 20_000
+    assert "first" not in sub.canonical() and sub.estimator().level0 == 1000
+    for key, value in (("key_moves", 0.1), ("latent_noise", "normal"), ("latent_layout", True),
+                       ("first", 2000), ("others", "inf")):
         with pytest.raises(ConfigError, match=f"{key}: only with method = 'subset'"):
             RareSettings.from_table({key: value})
     with pytest.raises(ConfigError, match="latent_noise: must be one of"):
@@ -554,3 +562,138 @@ def test_checkpoint_from_before_local_moves_resumes(tail, tmp_path):
     resumed = subset.run_repeat(tail, settings, 0, path)
     assert resumed["levels"] == unbroken["levels"] == 3
     assert (resumed["p_hat"], resumed["thresholds"]) == (unbroken["p_hat"], unbroken["thresholds"])
+
+
+def test_a_larger_level0_is_its_n0_samples_drawn_n_at_a_time():
+    """first = N0 > N: level 0 draws the N0 samples of one stream N at a time (the same z as one
+    draw of N0 rows) and keys of root ids repeat * N0 + i, keeps only those at or below the Ns-th
+    lowest score (every one that can seed level 1) and every score; its share is Ns / N0 with the
+    binomial delta^2 of N0 samples, and the level's seeds are the Ns lowest of all N0."""
+    toy = subset.GaussianTail(A, T)
+    settings = subset.SubsetSettings(particles=20, quantile=0.1, first=130, seed=3)
+    (run,) = subset._level0(toy, settings, [2], [None], [None])
+    z = np.random.default_rng([3, 2, 0]).standard_normal((130, toy.dim))
+    ids = 2 * 130 + np.arange(130)
+    every = toy.evaluate(toy.keys(ids), z).score
+    np.testing.assert_array_equal(run.plain, every)
+    low = np.argsort(every)[:2]
+    np.testing.assert_array_equal(np.sort(run.root), np.sort(ids[low]))
+    np.testing.assert_array_equal(run.z[np.argsort(run.score)], z[low])
+    assert run.env_steps == 130 and run.roots == [130] and len(run.lengths) == 2
+    level = subset._plan(settings, 2, run)
+    assert level.threshold == np.sort(every)[1]
+    assert run.shares == [2 / 130] and run.delta2 == [pytest.approx((1 - 2 / 130) / 2)]
+    assert run.plain_hits == [2]
+    np.testing.assert_array_equal(np.sort(level.root[0]), np.sort(ids[low]))
+
+
+class _Rare(subset.GaussianTail):
+    """The event ``z0 + z1 >= 4 sqrt 2`` (p = Phi(-4) = 3.17e-5), except for the keys of one root id
+    in five thousand (``id % 5000 == 4999``), whose event is ``z0 + z1 >= 0`` (1/2): p = 0.9998 *
+    3.17e-5 + 1e-4 = 1.32e-4, most of it in a mode no pCN move reaches (the key stays along a
+    chain)."""
+
+    def __init__(self):
+        super().__init__([1.0, 1.0], 4.0 * math.sqrt(2.0), seed=7)
+
+    def evaluate(self, keys, z):
+        ev = super().evaluate(keys, z)
+        special = np.asarray(keys)[:, 1] % 5000 == 4999
+        return ev._replace(score=np.where(special, ev.score - self.t, ev.score))
+
+
+def test_a_mode_of_the_key_is_missed_by_n_and_found_by_first():
+    """Level 0 of N = 500 (root ids below 2000 in 4 repeats) never meets the rare keys' mode: the
+    repeats reach the event and report the ordinary tail, 3.2e-5, whose interval misses p =
+    1.3e-4; with first = 20,000 (four rare keys a repeat) the seeds hold the mode and the 4
+    repeats' interval covers p (and the ordinary tail lies below its low end)."""
+    from scipy import stats
+
+    toy, ordinary = _Rare(), float(stats.norm.sf(4.0))
+    p = 0.9998 * ordinary + 1e-4
+    small, _ = subset.estimate(toy, subset.SubsetSettings(particles=500, quantile=0.1, repeats=4, seed=1))
+    big, reps = subset.estimate(toy, subset.SubsetSettings(particles=500, quantile=0.1, repeats=4, seed=1,
+                                                           first=20_000))
+    assert small["stops"] == ["event"] and small["p_high"] < p
+    assert big["stops"] == ["event"] and ordinary < big["p_low"] <= p <= big["p_high"]
+    assert all(r["plain"] == 20_000 and r["shares"][0] == 50 / 20_000 for r in reps)
+
+
+def test_a_repeat_below_what_level_0_saw_is_refuted():
+    """A repeat whose 95 % bound of reaching a threshold is below the low end of the Wilson 99.9 %
+    interval of level 0's share there stops as refuted before running the level: no "below", and
+    its reach_upper95 is that share's Wilson 95 % high end (the event lies below the threshold)."""
+    from jaxherd.stats import wilson_interval
+
+    toy = subset.GaussianTail(A, T)
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, stop_below=1e-12)
+    ids = np.arange(100)
+    keys, z = toy.keys(ids), np.random.default_rng(0).standard_normal((100, toy.dim))
+    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+    run.shares, run.delta2, run.thresholds = [1e-6], [0.01], [np.inf]  # as if a level had said 1e-6
+    assert subset._plan(settings, 0, run) is None and run.stop == "refuted"
+    assert run.plain_hits == [10]
+    rep = subset._result(run, settings)
+    assert rep["reach_upper95"] == float(wilson_interval(10, 100)[1]) > 0.1
+    combined = subset.combine([rep, rep], settings)
+    assert not combined["below"] and combined["p_high"] >= rep["reach_upper95"]
+    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+    run.shares, run.delta2, run.thresholds = [0.5], [0.01], [np.inf]  # within what level 0 saw
+    assert subset._plan(settings, 0, run) is not None and run.stop == ""
+
+
+def test_level0_resumes_part_way_with_the_same_bits(tail, tmp_path):
+    """first > N: after each of level 0's batches the repeat's checkpoint holds its part-way state,
+    so a run killed between two batches resumes from the next one and gives the uninterrupted
+    run's bits (the z stream's state is saved with it)."""
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=2, first=500, seed=6)
+    whole, _ = subset.estimate(tail, settings)
+
+    class Killed(subset.GaussianTail):
+        calls = 0
+
+        def evaluate(self, keys, z):
+            Killed.calls += 1
+            if Killed.calls == 3:
+                raise KeyboardInterrupt
+            return super().evaluate(keys, z)
+
+    with pytest.raises(KeyboardInterrupt):
+        subset.estimate(Killed(A, T), settings, out=tmp_path)
+    (start,) = {type(r) for r in subset.load_runs([tmp_path / "repeat0000.pkl", tmp_path / "repeat0001.pkl"])}
+    assert start is subset._Start
+    resumed, _ = subset.estimate(tail, settings, out=tmp_path)
+    assert resumed == whole
+
+
+def test_near_cut_density_by_hand():
+    """local_near's q(tau | z) for t* = 9: half uniform on 0..9 (0.05 each), half on floor(0.9 * 9) = 8
+    .. 9 (0.25 each); 0 past t*; a law (it sums to 1) for every t*."""
+    tau = np.array([0, 3, 7, 8, 9, 10])
+    np.testing.assert_allclose(subset._near_density(tau, np.full(6, 9)), [0.05, 0.05, 0.05, 0.3, 0.3, 0.0])
+    for reach in (0, 1, 2, 9, 10, 1749):
+        total = subset._near_density(np.arange(reach + 2), np.full(reach + 2, reach)).sum()
+        assert total == pytest.approx(1.0)
+
+
+def test_a_repeat_below_what_another_repeats_level_0_saw_is_refuted_for_the_cell():
+    """combine checks every repeat against all the repeats' level 0s pooled: a repeat whose own level 0
+    has nothing below its threshold but another's has 30 of 100 there (its 95 % bound 1e-6 under the
+    pooled Wilson 95 % low end) is refuted for the cell: no "below", p_high at least the pooled
+    share's Wilson 95 % high end; the other repeat, within it, is not."""
+    from jaxherd.stats import wilson_interval
+
+    toy = subset.GaussianTail(A, T)
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=2, stop_below=1e-12)
+    ids = np.arange(100)
+    keys, z = toy.keys(ids), np.random.default_rng(0).standard_normal((100, toy.dim))
+    runs = [subset._start(settings, ids, keys, z, toy.evaluate(keys, z)) for _ in range(2)]
+    b = float(runs[0].plain.min()) - 1.0  # below all of repeat 0's own level 0
+    runs[1].plain = runs[1].plain - (np.sort(runs[1].plain)[29] - b)  # 30 of repeat 1's at or below b
+    for run, share in zip(runs, (1e-6, 0.5), strict=True):
+        run.shares, run.delta2, run.thresholds, run.stop = [share], [0.01], [b], "below"
+    reps = [subset._result(run, settings) for run in runs]
+    combined = subset.combine(reps, settings)
+    assert combined["refuted_pooled"] == [0] and not combined["below"]
+    assert combined["p_high"] >= float(wilson_interval(30, 200)[1]) > 0.1
+    assert subset.combine([reps[0], reps[0]], settings)["refuted_pooled"] == []  # its own level 0 alone

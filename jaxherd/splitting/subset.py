@@ -12,8 +12,10 @@ and the score moves with ``z``.
 
 One repeat, with ``N`` samples a level and ``p0`` (``quantile``), ``Ns = N p0`` seeds:
 
-1. Level 0: ``N`` samples, keys of root ids ``repeat * N .. (repeat + 1) * N - 1``
-   (:meth:`LatentSystem.keys`), ``z`` i.i.d. standard normal.
+1. Level 0: ``N0`` samples (``N`` unless :attr:`SubsetSettings.first`), keys of root ids
+   ``repeat * N0 .. (repeat + 1) * N0 - 1`` (:meth:`LatentSystem.keys`), ``z`` i.i.d. standard
+   normal. Where ``N0 > N`` they are drawn ``N`` at a time and only the lowest ``Ns`` (with
+   ties) kept: its threshold is their ``Ns``-th lowest score and its share ``Ns / N0``.
 2. The threshold ``b`` is the ``Ns``-th smallest score of the level. If
    ``b <= 0`` the repeat ends: ``P = prod_k c_k * (share of the level's samples
    with score <= 0)``. Otherwise the level's conditional probability is
@@ -82,7 +84,12 @@ the reverse move could not draw this cut); (ii) and (iii) hold for each
 ``t*(z)``, the period at which the sample's score was reached
 (:class:`Evaluation` ``closest``), in place of ``L(z)``: every cut is at or
 before it, where a change can move the score; the ratio is ``(t*(z) + 1) /
-(t*(z') + 1)``, ``t*(z')`` from the proposal's episode.
+(t*(z') + 1)``, ``t*(z')`` from the proposal's episode. ``moves = "local_near"`` draws, per
+move from the level's stream, half its cuts as ``local_closest`` does and half uniform on the last
+tenth of the way to the closest approach, ``{lo(z), ..., t*(z)}`` with ``lo(z) = floor(0.9
+t*(z))`` (:data:`NEAR`), where a change keeps most of the path and perturbs the approach itself;
+its ``q(tau | z) = 1/2 (t*(z) + 1)^-1 + 1/2 [lo(z) <= tau <= t*(z)] (t*(z) - lo(z) + 1)^-1`` enters
+the same ratio (:func:`_near_density`).
 
 **Key moves** (``key_moves`` > 0): that share of a level's moves, drawn per move from the
 level's stream (so fixed within the level, not a function of the sample), proposes a fresh key,
@@ -116,6 +123,19 @@ distinct samples (episodes: samples equal wherever ``z`` is read), or whose samp
 ``stuck``: its shares and their ``delta`` would rest on copies of a few seeds,
 or on a few keys (a root-grouped variance of fewer than 5 groups is no estimate).
 
+**Checked against level 0.** Level 0's ``N0`` scores are plain Monte-Carlo of the score's
+law. Chains that never reach a region of the latent space the level holds (a second well: a
+mode no seed lies in and no move travels to) still report ``p0`` a level, each threshold their
+own quantile, so nothing inside them shows it; but level 0 sees every mode of prior mass above
+about ``1 / N0``. So at every threshold ``b`` the repeat counts level 0's scores ``<= b``
+(``plain_hits``) and stops as ``refuted`` where the 95 % upper bound of its probability of
+reaching ``b`` (below) is under the low end of that plain share's Wilson 99.9 % interval
+(:data:`REFUTE_Z`): its
+later levels would rest on chains that missed mass plain sampling sees. A refuted repeat claims
+no "below"; its ``reach_upper95`` is the larger of that bound and the plain share's Wilson high
+end (the event lies below ``b``). A larger ``N0`` (``first``) puts more modes among the seeds
+and makes the check sharper, at ``N0`` episodes.
+
 **Below P at 95 %.** Before level ``k`` is run, the probability of reaching
 it, ``P_k = prod c`` (its last share from the samples of level ``k - 1``,
 which passed the stuck check), has the one-sided 95 % upper bound
@@ -140,6 +160,7 @@ import numpy as np
 
 from jaxherd.constants import BREACH, TIMEOUT
 from jaxherd.splitting.ams import load_runs, save_run
+from jaxherd.stats import wilson_interval
 from jaxherd.validate import ConfigError
 
 SIGMA0 = 0.6
@@ -155,15 +176,28 @@ MIN_ROOTS = 5
 """The fewest distinct root samples a level's samples may come from (``Ns`` where that is
 fewer) before its repeat stops as ``stuck``."""
 
-MOVES = ("global", "local", "local_own", "local_closest")
+MOVES = ("global", "local", "local_own", "local_closest", "local_near")
 """The moves of a chain: pCN on all of z, or on the coordinates first read at or after a cut
 period (:class:`Evaluation` ``first_use``) uniform up to the level's seeds' last read, up to the
 sample's own, or up to the period of its score (:class:`Evaluation` ``closest``; these two with
-their Hastings ratio)."""
+their Hastings ratio), or half so and half on the last tenth of the way to it (``local_near``)."""
+
+NEAR = 0.9
+"""``local_near``'s near cuts lie on ``{floor(NEAR t*), ..., t*}``, ``t*`` the period of the
+sample's score."""
 
 FRESH_IDS = (2**30, 2**31)
 """The root ids a key move draws its fresh key from, uniformly (:meth:`LatentSystem.keys`; level 0's
 ids are below them)."""
+
+REFUTE_Z = 3.29
+"""The normal quantile of the Wilson interval a level's plain share is checked with (two-sided
+99.9 %: a repeat is refuted only where level 0 says so firmly, so a correct repeat of ten levels
+is refuted about once in a thousand times at most, its own 95 % bound aside)."""
+
+PLAIN_KEPT = 200
+"""The lowest of level 0's plain scores a repeat's result keeps, for :func:`combine`'s check of
+every repeat against all their level 0s (exact below the lowest repeat's 200th score)."""
 
 FAILURES_KEPT = 20
 """The failing samples a repeat's result keeps (the lowest scores, each once): a sample
@@ -222,10 +256,16 @@ class SubsetSettings:
       moves: ``"global"`` (pCN on all of z), ``"local"`` (pCN on the coordinates first read
         at or after a cut period drawn per move, uniform up to the level's seeds' last read),
         ``"local_own"`` (the cut uniform up to the sample's own last read, with its Hastings ratio)
-        or ``"local_closest"`` (up to the period of its score, ditto); global where the system
-        gives no ``first_use`` (``local_closest``: or no ``closest``).
+        or ``"local_closest"`` (up to the period of its score, ditto), or ``"local_near"`` (half
+        of them so, half on the last tenth of the way to it, ditto); global where the system
+        gives no ``first_use`` (``local_closest``, ``local_near``: or no ``closest``).
       key_moves: the share of moves that propose a fresh key, ``z`` kept (a key move, accepted
         iff the level holds), in [0, 1); 0: none (every chain keeps its seed's key).
+      first: level 0's samples ``N0`` (0: ``N``), an integer 0 or >= ``N``: drawn and evaluated
+        ``N`` at a time, only the ``Ns`` lowest (ties at the threshold too) kept as level 1's
+        seeds, so the first share is ``Ns / N0`` (plain Monte-Carlo) and every mode of prior
+        mass above about ``1 / N0`` is among the seeds; every level is checked against these
+        ``N0`` plain scores (the module's "Checked against level 0").
       seed: root of every draw (level 0's ``z``, the moves, the ties).
     """
 
@@ -238,6 +278,7 @@ class SubsetSettings:
     accept: float = 0.4
     moves: str = "global"
     key_moves: float = 0.0
+    first: int = 0
     seed: int = 0
 
     def __post_init__(self):
@@ -265,14 +306,22 @@ class SubsetSettings:
         if not 0.0 <= self.key_moves < 1.0:
             raise ConfigError(f"key_moves: the share of moves that draw a fresh key must be in [0, 1), "
                               f"got {self.key_moves!r}")
-        if self.key_moves and self.particles * self.repeats > FRESH_IDS[0]:
-            raise ConfigError(f"key_moves: level 0's root ids (particles * repeats = "
-                              f"{self.particles * self.repeats}) must stay below the fresh keys' "
+        if type(self.first) is not int or not (self.first == 0 or self.first >= self.particles):
+            raise ConfigError(f"first: level 0's samples must be 0 (as many as a level's, "
+                              f"{self.particles}) or an integer >= particles, got {self.first!r}")
+        if self.key_moves and self.level0 * self.repeats > FRESH_IDS[0]:
+            raise ConfigError(f"key_moves: level 0's root ids (first or particles, times repeats = "
+                              f"{self.level0 * self.repeats}) must stay below the fresh keys' "
                               f"{FRESH_IDS[0]}")
         reach = self.quantile ** self.max_levels
         if reach > self.floor:
             raise ConfigError(f"max_levels: {self.max_levels} levels of p0 = {self.quantile:g} reach at most "
                               f"{reach:.3g}, above floor {self.floor:g}: the budget cannot reach the event")
+
+    @property
+    def level0(self) -> int:
+        """``N0``: level 0's samples (:attr:`first`, or ``N`` where 0)."""
+        return self.first or self.particles
 
     @property
     def seeds(self) -> int:
@@ -371,6 +420,8 @@ class _Run:
     saved_env_steps: int  # what the moves accepted without simulating would have cost
     key_accept: list = dataclasses.field(default_factory=list)  # per level: key moves' acceptance or None
     stop: str = ""
+    plain: np.ndarray | None = None  # [N0] level 0's scores, all of them (None: a checkpoint from before)
+    plain_hits: list = dataclasses.field(default_factory=list)  # per threshold: level 0's scores <= it
 
 
 def _log_reach(run: _Run) -> float:
@@ -404,7 +455,7 @@ class _Level:
         self.first_use = [None if run.first_use is None else run.first_use[seeds]]
         self.closest = [None if run.closest is None else run.closest[seeds]]
         self.law = settings.moves
-        if run.first_use is None or (self.law == "local_closest" and run.closest is None):
+        if run.first_use is None or (self.law in ("local_closest", "local_near") and run.closest is None):
             self.law = "global"
         if self.law == "local":  # the cut's law: uniform on the periods up to the seeds' last read
             read = self.first_use[0][np.isfinite(self.first_use[0])]
@@ -412,6 +463,8 @@ class _Level:
             self.tau = rng.integers(0, self.span, (len(self.xi), settings.seeds))
         elif self.law != "global":  # uniform up to the sample's own reach: its quantile, and the
             self.cut_u, self.accept_u = rng.random((2, len(self.xi), settings.seeds))  # Hastings test's
+            if self.law == "local_near":  # which cuts are near ones
+                self.near = rng.random((len(self.xi), settings.seeds)) < 0.5
         self.refresh = np.zeros((len(self.xi), settings.seeds), bool)
         if settings.key_moves and len(self.xi):  # which moves draw a fresh key, and its root id
             self.refresh = rng.random(self.refresh.shape) < settings.key_moves
@@ -445,6 +498,10 @@ class _Level:
             else:
                 reach = self._reach(first_use, None if self.closest[-1] is None else self.closest[-1][on])
                 tau = np.floor(self.cut_u[m, on] * (reach + 1)).astype(np.int64)
+                if self.law == "local_near":
+                    lo = np.floor(NEAR * reach).astype(np.int64)
+                    near = lo + np.floor(self.cut_u[m, on] * (reach - lo + 1)).astype(np.int64)
+                    tau = np.where(self.near[m, on], near, tau)
             cut = first_use >= tau[:, None]
             prop = np.where(cut, prop, z)
             simulate = np.any(cut & np.isfinite(first_use), axis=1)
@@ -475,10 +532,13 @@ class _Level:
         if closest is not None and ev.closest is not None:
             closest[simulate] = np.asarray(ev.closest)
         ok = score <= self.threshold
-        if self.law in ("local_own", "local_closest"):  # Hastings: q(tau | z') / q(tau | z)
+        if self.law in ("local_own", "local_closest", "local_near"):  # Hastings: q(tau | z') / q(tau | z)
             reach = self._reach(self.first_use[-1][on], old_closest)
             new_reach = self._reach(first_use, closest)
-            ratio = np.where(tau <= new_reach, (reach + 1) / (new_reach + 1), 0.0)  # 0: z' cannot cut at tau
+            if self.law == "local_near":
+                ratio = _near_density(tau, new_reach) / _near_density(tau, reach)
+            else:
+                ratio = np.where(tau <= new_reach, (reach + 1) / (new_reach + 1), 0.0)  # 0: no reverse cut
             ok &= fresh | (self.accept_u[m, on] < ratio)
         taken = on[ok]
         nz, ns, no, nt = (a.copy() for a in (self.z[-1], self.score[-1], self.outcome[-1], self.steps[-1]))
@@ -512,7 +572,7 @@ class _Level:
 
     def _reach(self, first_use, closest) -> np.ndarray:
         """``[n]``: the latest cut of each sample's law: its last read (``local_own``) or the period
-        of its score (``local_closest``)."""
+        of its score (``local_closest``, ``local_near``)."""
         return _last_read(first_use) if self.law == "local_own" else np.asarray(closest, np.int64)
 
     def samples(self):
@@ -531,10 +591,18 @@ def _upgrade(run: _Run) -> _Run:
     """A checkpoint from before local moves, given what they added: its levels' free, moved and
     distinct unknown (empty), no ``first_use`` or ``closest`` (its moves stay global)."""
     for name, value in dict(steps=np.zeros(len(run.score), np.int64), first_use=None, closest=None, free=[],
-                            moved=[], distinct=[], saved_env_steps=0, key_accept=[]).items():
+                            moved=[], distinct=[], saved_env_steps=0, key_accept=[], plain=None,
+                            plain_hits=[]).items():
         if not hasattr(run, name):
             setattr(run, name, value)
     return run
+
+
+def _near_density(tau: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """``local_near``'s ``q(tau | z)`` for samples whose score was reached at period ``reach``: half
+    uniform on ``{0, ..., reach}``, half on ``{floor(NEAR reach), ..., reach}`` (0 past ``reach``)."""
+    lo = np.floor(NEAR * reach).astype(np.int64)
+    return np.where(tau <= reach, 0.5 / (reach + 1) + np.where(tau >= lo, 0.5 / (reach - lo + 1), 0.0), 0.0)
 
 
 def _last_read(first_use: np.ndarray) -> np.ndarray:
@@ -555,10 +623,21 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run,
         run.stop = "stalled"  # at least N - Ns + 1 samples tie at the last threshold: no progress
     if run.stop:
         return None
-    indicator = run.score <= threshold
-    run.shares.append(float(indicator.mean()))
-    run.delta2.append(share_delta2(indicator, run.lengths, run.root))
+    if run.level == 0 and run.plain is not None and len(run.plain) > len(run.score):
+        indicator = run.plain <= threshold  # level 0 kept its lowest samples only: its share is N0's
+        run.shares.append(float(indicator.mean()))
+        run.delta2.append(share_delta2(indicator, np.ones(len(indicator), np.int64)))
+    else:
+        indicator = run.score <= threshold
+        run.shares.append(float(indicator.mean()))
+        run.delta2.append(share_delta2(indicator, run.lengths, run.root))
     run.thresholds.append(threshold)
+    if run.plain is not None:
+        hits = int(np.sum(run.plain <= threshold))
+        run.plain_hits.append(hits)
+        if _upper95(run) < float(wilson_interval(hits, len(run.plain), REFUTE_Z)[0]):
+            run.stop = "refuted"  # level 0's plain samples put more below b than the chains found
+            return None
     if settings.stop_below > 0 and _upper95(run) < settings.stop_below:
         run.stop = "below"  # the share rests on samples that passed the stuck check: no level spent
         return None
@@ -629,27 +708,101 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
             seen.add(ident)
             failures.append(Sample(int(run.root[i]), [int(k) for k in run.keys[i]], run.z[i].tolist(),
                                    float(run.score[i]), int(run.outcome[i]))._asdict())
+    reach = _upper95(run)
+    if run.stop == "refuted":  # P(event) <= P(score <= b), which level 0's plain samples bound
+        reach = max(reach, float(wilson_interval(run.plain_hits[-1], len(run.plain))[1]))
     return dict(p_hat=p_hat, levels=run.level, stop=run.stop, final_share=share,
-                reach_upper95=_upper95(run), cov=math.sqrt(delta2), rel_var=delta2,
+                reach_upper95=reach, cov=math.sqrt(delta2), rel_var=delta2,
                 env_steps=run.env_steps, resim_env_steps=run.env_steps, thresholds=run.thresholds,
                 shares=run.shares, delta2=run.delta2, rho=run.rho, accept=run.accept, roots=run.roots,
                 level_env_steps=run.level_env_steps, failures=failures,
                 moves=settings.moves if run.first_use is not None else "global", free=run.free,
                 moved=run.moved, distinct=run.distinct, saved_env_steps=run.saved_env_steps,
-                key_accept=run.key_accept)
+                key_accept=run.key_accept, plain=None if run.plain is None else len(run.plain),
+                plain_hits=run.plain_hits,
+                plain_low=None if run.plain is None else np.sort(run.plain)[:PLAIN_KEPT].tolist())
+
+
+_POOL = ("root", "keys", "z", "score", "outcome", "steps", "first_use", "closest")
+"""The per-sample arrays of level 0 that :func:`_level0` keeps, in :class:`_Run`'s names."""
+
+
+def _pool(ids, keys, z, ev: Evaluation) -> dict:
+    """A batch of level-0 samples as :data:`_POOL` arrays."""
+    return dict(root=np.array(ids, np.int64), keys=np.array(keys, np.uint32), z=z,
+                score=np.asarray(ev.score, np.float64), outcome=np.asarray(ev.outcome, np.int32),
+                steps=np.asarray(ev.env_steps, np.int64),
+                first_use=None if ev.first_use is None else np.asarray(ev.first_use, np.float64),
+                closest=None if ev.closest is None else np.asarray(ev.closest, np.int64))
+
+
+@dataclasses.dataclass
+class _Start:
+    """A repeat's level 0 part-way (what its checkpoint holds until level 0 is done, where ``N0 > N``):
+    the samples kept (:data:`_POOL` arrays; None before the first batch), every score so far, their
+    env-steps, the next sample's index and the state of the ``z`` stream."""
+
+    pool: dict | None
+    scores: list
+    env_steps: int
+    next: int
+    rng: dict
+
+
+def _level0(system: LatentSystem, settings: SubsetSettings, repeats: list, starts: list, checkpoints: list,
+            progress: Callable[[str], None] | None = None) -> list[_Run]:
+    """Level 0 of the fresh ``repeats``: ``N0`` samples each (keys of root ids ``repeat * N0 ..
+    (repeat + 1) * N0 - 1``, ``z`` from the stream ``(seed, repeat, 0)``), ``N`` at a time, every
+    repeat's batch in one evaluation. Where ``N0 > N`` a repeat keeps, after each batch, only its
+    samples at or below the ``Ns``-th lowest score so far (every one that can seed level 1), and
+    every score (:attr:`_Run.plain`), and writes a :class:`_Start` to its checkpoint (``starts``:
+    those read back, None where a repeat starts afresh); ``progress`` gets a line per batch there."""
+    n, n0, ns = settings.particles, settings.level0, settings.seeds
+    states, rngs = [], []
+    for r, st in zip(repeats, starts, strict=True):
+        rng = np.random.default_rng([settings.seed, r, 0])
+        if st is None:
+            st = _Start(None, [], 0, 0, rng.bit_generator.state)
+        rng.bit_generator.state = st.rng
+        states.append(st)
+        rngs.append(rng)
+    while any(st.next < n0 for st in states):
+        todo = [j for j, st in enumerate(states) if st.next < n0]
+        ids = [repeats[j] * n0 + np.arange(states[j].next, min(states[j].next + n, n0)) for j in todo]
+        parts = [(np.asarray(system.keys(x), np.uint32), rngs[j].standard_normal((len(x), system.dim)))
+                 for j, x in zip(todo, ids, strict=True)]
+        for j, x, (k, z), ev in zip(todo, ids, parts, _evaluate_together(system, parts), strict=True):
+            st, batch = states[j], _pool(x, k, z, ev)
+            st.scores.append(batch["score"])
+            st.env_steps += int(np.sum(batch["steps"]))
+            if st.pool is not None:
+                batch = {f: None if batch[f] is None else np.concatenate([st.pool[f], batch[f]])
+                         for f in _POOL}
+            if n0 > n:
+                keep = batch["score"] <= np.sort(batch["score"])[min(ns, len(batch["score"])) - 1]
+                batch = {f: None if a is None else a[keep] for f, a in batch.items()}
+            st.pool, st.next, st.rng = batch, st.next + len(x), rngs[j].bit_generator.state
+            if st.next < n0:
+                save_run(checkpoints[j], st)
+                if progress is not None:
+                    progress(f"repeat {repeats[j]} level 0: {st.next} of {n0} samples, "
+                             f"lowest score {batch['score'].min():.4g}")
+    return [_run0(st.pool, np.concatenate(st.scores), st.env_steps) for st in states]
+
+
+def _run0(pool: dict, plain: np.ndarray, steps: int) -> _Run:
+    """Level 0 of a repeat: its kept samples (:data:`_POOL` arrays), every score ``plain`` and the
+    env-steps they took."""
+    n0 = len(plain)
+    return _Run(level=0, lengths=np.ones(len(pool["score"]), np.int64), sigma=SIGMA0, thresholds=[],
+                shares=[], delta2=[], rho=[], accept=[], roots=[n0], level_env_steps=[steps],
+                env_steps=steps, free=[], moved=[], distinct=[n0], saved_env_steps=0, plain=plain, **pool)
 
 
 def _start(settings: SubsetSettings, ids, keys, z, ev: Evaluation) -> _Run:
-    n = settings.particles
-    steps = int(np.sum(ev.env_steps))
-    first_use = None if ev.first_use is None else np.asarray(ev.first_use, np.float64)
-    closest = None if ev.closest is None else np.asarray(ev.closest, np.int64)
-    return _Run(level=0, root=np.array(ids, np.int64), keys=np.array(keys, np.uint32), z=z,
-                score=np.asarray(ev.score, np.float64), outcome=np.asarray(ev.outcome, np.int32),
-                lengths=np.ones(n, np.int64), sigma=SIGMA0, thresholds=[], shares=[], delta2=[], rho=[],
-                accept=[], roots=[n], level_env_steps=[steps], env_steps=steps,
-                steps=np.asarray(ev.env_steps, np.int64), first_use=first_use, closest=closest, free=[],
-                moved=[], distinct=[n], saved_env_steps=0)
+    """Level 0 of one evaluated batch of samples, every one kept."""
+    pool = _pool(ids, keys, z, ev)
+    return _run0(pool, pool["score"].copy(), int(np.sum(pool["steps"])))
 
 
 def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, checkpoint: Path | None = None,
@@ -669,10 +822,12 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
     Returns:
       ``{p_hat, levels, stop, final_share, reach_upper95, cov, rel_var, env_steps,
       resim_env_steps, thresholds, shares, delta2, rho, accept, roots, level_env_steps, failures,
-      moves, free, moved, distinct, saved_env_steps}``: ``moves`` those run (``"global"`` where the
-      system gives no ``first_use``), per level ``accept`` the acceptance rate of the moves simulated,
+      moves, free, moved, distinct, saved_env_steps, key_accept, plain, plain_hits}``: ``moves``
+      those run (``"global"`` where the system gives no ``first_use``), per level ``accept`` the
+      acceptance rate of the moves simulated,
       ``free`` the share of moves accepted without simulating, ``moved`` the share accepted with
-      a new score, ``distinct`` the distinct episodes (level 0's ``N`` first);
+      a new score, ``distinct`` the distinct episodes (level 0's ``N0`` first), ``plain`` level 0's
+      samples ``N0`` and ``plain_hits`` how many of them score at or below each threshold;
       ``cov`` the Au-Beck coefficient of variation (``rel_var`` its square; ``delta2`` each
       share's ``delta^2``), ``roots`` the distinct root samples of level 0 (``N``) and of each level,
       ``resim_env_steps`` equal to ``env_steps`` (every move re-simulates its whole
@@ -682,7 +837,8 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
       for the next level before it was run: ``thresholds``, ``shares`` and ``delta2`` then have one
       entry more than ``levels``, the level whose bound ``reach_upper95`` is, while ``p_hat`` and
       ``cov`` are those of the last level run), ``stalled`` (at least ``N - Ns + 1``
-      samples tied at the last threshold) or ``stuck`` (a level's chains accepted no
+      samples tied at the last threshold), ``refuted`` (level 0's plain scores put more below a
+      threshold than the repeat's bound: "Checked against level 0") or ``stuck`` (a level's chains accepted no
       move, it holds fewer than ``Ns`` distinct samples, or they come from fewer than
       :attr:`SubsetSettings.min_roots` root samples: its conditional shares and their
       c.o.v. are not to be trusted, so no "below" is claimed past it).
@@ -706,17 +862,15 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
     """
     repeats = list(repeats)
     checkpoints = [None] * len(repeats) if checkpoints is None else list(checkpoints)
-    runs = [None if run is None else _upgrade(run) for run in load_runs(checkpoints)]
-    fresh = [i for i, run in enumerate(runs) if run is None]
+    runs = [run if run is None or isinstance(run, _Start) else _upgrade(run)
+            for run in load_runs(checkpoints)]
+    fresh = [i for i, run in enumerate(runs) if run is None or isinstance(run, _Start)]
     if fresh:
-        n = settings.particles
-        ids = [repeats[i] * n + np.arange(n) for i in fresh]
-        parts = [(np.asarray(system.keys(x), np.uint32),
-                  np.random.default_rng([settings.seed, repeats[i], 0]).standard_normal((n, system.dim)))
-                 for i, x in zip(fresh, ids, strict=True)]
-        for i, x, (k, z), ev in zip(fresh, ids, parts, _evaluate_together(system, parts), strict=True):
-            runs[i] = _start(settings, x, k, z, ev)
-            save_run(checkpoints[i], runs[i])
+        started = _level0(system, settings, [repeats[i] for i in fresh], [runs[i] for i in fresh],
+                          [checkpoints[i] for i in fresh], progress)
+        for i, run in zip(fresh, started, strict=True):
+            runs[i] = run
+            save_run(checkpoints[i], run)
     while True:
         levels = [(i, _plan(settings, repeats[i], run, system.keys))
                   for i, run in enumerate(runs) if not run.stop]
@@ -753,8 +907,10 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     ``p_low, p_high``: the mean of the repeats plus or minus Student's t at
     ``R - 1`` degrees of freedom times their standard error (needs ``R >= 2``;
     the low end floored at 0), the high end at least ``stalled_reach``: the
-    largest 95 % upper bound of the probability of the level a stalled or stuck
-    repeat reached (its shares come from the levels before the stuck one).
+    largest 95 % upper bound of the probability of the level a stalled, stuck or refuted
+    repeat reached (its shares come from the levels before the stuck one), and of the bound of a
+    repeat that every repeat's level 0, pooled, refutes (``refuted_pooled``, their indices:
+    :func:`_pooled_refutations`; ``below`` is then false).
     ``asym_low, asym_high``: the mean times ``exp(-+ 1.96 delta)``,
     ``delta^2`` the repeats' mean Au-Beck ``cov^2`` over ``R`` (0, 0 where the mean is 0; 0, None
     where the mean is above 0 and some repeat's ``cov`` is infinite, its last share 0: no upper
@@ -773,7 +929,10 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
         low, high = max(0.0, mean - half), mean + half
     else:
         low, high = math.nan, math.nan
-    stalled = max((r["reach_upper95"] for r in results if r["stop"] in ("stalled", "stuck")), default=0.0)
+    stalled = max((r["reach_upper95"] for r in results if r["stop"] in ("stalled", "stuck", "refuted")),
+                  default=0.0)
+    pooled = _pooled_refutations(results)
+    stalled = max([stalled, *pooled.values()])
     high = max(high, stalled)
     rel = float(np.mean([r["rel_var"] for r in results])) / len(p)
     if mean <= 0:
@@ -787,13 +946,39 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
                 levels=float(np.mean([r["levels"] for r in results])),
                 env_steps=int(sum(r["env_steps"] for r in results)),
                 resim_env_steps=int(sum(r["resim_env_steps"] for r in results)),
-                below=all(r["stop"] == "below" for r in results), stalled_reach=stalled,
+                below=not pooled and all(r["stop"] == "below" for r in results), stalled_reach=stalled,
+                refuted_pooled=sorted(pooled),
                 accept_min=min((a for r in results for a in r["accept"]), default=None),
                 accept=[r["accept"] for r in results], rho=[r["rho"] for r in results],
                 free=[r["free"] for r in results], distinct=[r["distinct"] for r in results],
                 roots=[r["roots"] for r in results], key_accept=[r.get("key_accept", []) for r in results],
                 saved_env_steps=int(sum(r["saved_env_steps"] for r in results)),
                 stops=sorted({r["stop"] for r in results}), p_hats=p.tolist())
+
+
+def _pooled_refutations(results: list[dict]) -> dict:
+    """``{repeat index: bound}`` of the repeats that every repeat's level 0, pooled, refutes: at some
+    threshold ``b`` their 95 % bound of reaching it is below the low end of the Wilson 95 %
+    interval of the pooled plain share at ``b`` (stricter than a repeat's own stop,
+    :data:`REFUTE_Z`: a false alarm here costs only a looser bound, no level); the bound is that
+    share's Wilson 95 % high end (the event lies below ``b``). Empty where a result has no plain
+    scores (a run from before them)."""
+    if not results or any(r.get("plain_low") is None for r in results):
+        return {}
+    plain = np.concatenate([np.asarray(r["plain_low"], np.float64) for r in results])
+    n = sum(r["plain"] for r in results)
+    out = {}
+    for i, r in enumerate(results):
+        if not r["shares"]:
+            continue
+        upper = np.exp(np.cumsum(np.log(r["shares"])) + 1.645 * np.sqrt(np.cumsum(r["delta2"])))
+        for b, up in zip(r["thresholds"], upper, strict=True):
+            hits = int(np.sum(plain <= b))
+            low, high = wilson_interval(hits, n)
+            if up < float(low):
+                out[i] = float(high)
+                break
+    return out
 
 
 def estimate(system: LatentSystem, settings: SubsetSettings, out: Path | None = None,
