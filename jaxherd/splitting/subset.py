@@ -130,11 +130,11 @@ own quantile, so nothing inside them shows it; but level 0 sees every mode of pr
 about ``1 / N0``. So at every threshold ``b`` the repeat counts level 0's scores ``<= b``
 (``plain_hits``) and stops as ``refuted`` where the 95 % upper bound of its probability of
 reaching ``b`` (below) is under the low end of that plain share's Wilson 99.9 % interval
-(:data:`REFUTE_Z`): its
-later levels would rest on chains that missed mass plain sampling sees. A refuted repeat claims
-no "below"; its ``reach_upper95`` is the larger of that bound and the plain share's Wilson high
-end (the event lies below ``b``). A larger ``N0`` (``first``) puts more modes among the seeds
-and makes the check sharper, at ``N0`` episodes.
+(:data:`REFUTE_Z`): its later levels would rest on chains that missed mass plain sampling
+sees. A refuted repeat claims no "below"; its ``reach_upper95`` is the larger of that bound
+and the plain share's Wilson high end (the event lies below ``b``). A larger ``N0``
+(``first``) puts more modes among the seeds and makes the check sharper, at ``N0`` episodes.
+:func:`combine` checks every repeat against all the repeats' level 0s, pooled, too.
 
 **Below P at 95 %.** Before level ``k`` is run, the probability of reaching
 it, ``P_k = prod c`` (its last share from the samples of level ``k - 1``,
@@ -192,8 +192,8 @@ ids are below them)."""
 
 REFUTE_Z = 3.29
 """The normal quantile of the Wilson interval a level's plain share is checked with (two-sided
-99.9 %: a repeat is refuted only where level 0 says so firmly, so a correct repeat of ten levels
-is refuted about once in a thousand times at most, its own 95 % bound aside)."""
+99.9 %: its low end lies above the true probability in about 0.05 % of level 0s, so a repeat is
+refuted, but for that, only where its own 95 % bound is below the truth)."""
 
 PLAIN_KEPT = 200
 """The lowest of level 0's plain scores a repeat's result keeps, for :func:`combine`'s check of
