@@ -145,6 +145,7 @@ def test_evaluate_is_pure_and_marks_the_event(system, samples):
     assert odd.score[0] == first.score[3] and odd.outcome[0] == first.outcome[3]
 
 
+@pytest.mark.slow  # the module's latent episodes (compiled for the slow tests beside it)
 def test_others_inf_puts_samples_ended_by_another_failure_outside_every_level(system, samples):
     """others = "inf": a sample that ends by another failure than the event (a contact, here at 3 x
     the bound) scores inf, every other keeps its running minimum (the same program: no new compile)."""
