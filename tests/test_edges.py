@@ -6,6 +6,7 @@ import socket
 import subprocess
 import sys
 import time
+import tracemalloc
 
 import pytest
 
@@ -19,9 +20,12 @@ def test_a_dry_run_of_10_12_episodes_answers_at_once_with_a_warning(tmp_path, mo
     spec = tmp_path / "huge.toml"
     spec.write_text("[sweep]\nepisodes_per_cell = 1000000000\n"
                     "[axes]\nK_p = {start = 1.1, stop = 3, num = 1000}\n")
-    t0 = time.perf_counter()
-    assert cli.main(["sweep", str(spec), "--dry-run", "--chunk-size", "512"]) == 0
-    wall = time.perf_counter() - t0
+    tracemalloc.start()  # planning in O(cells): no object per chunk (2e9 of them) or per episode
+    try:
+        assert cli.main(["sweep", str(spec), "--dry-run", "--chunk-size", "512"]) == 0
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
     out = capsys.readouterr().out
     chunks = -(-10**12 // 512)
     assert "1000 cells x 1000000000 episodes = 1000000000000 episodes" in out
@@ -30,7 +34,7 @@ def test_a_dry_run_of_10_12_episodes_answers_at_once_with_a_warning(tmp_path, mo
     days = (10.0 + chunks * 4.0) / 86400
     assert f"estimated time: {int(days)} d" in out
     assert "warning: the estimate exceeds a week" in out
-    assert wall < 10, f"planning took {wall:.1f} s"
+    assert peak < 64e6, f"planning allocated {peak / 1e6:.0f} MB at its peak"
 
 
 def test_a_short_dry_run_has_no_warning(tmp_path, monkeypatch, capsys):
