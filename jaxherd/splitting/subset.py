@@ -428,10 +428,15 @@ def _log_reach(run: _Run) -> float:
     return float(sum(math.log(c) for c in run.shares))
 
 
+def _bound95(shares, delta2) -> float:
+    """One-sided 95 % upper bound of the probability of reaching the level that ``shares`` lead to
+    (log-normal, their Au-Beck ``delta2`` summed)."""
+    return min(1.0, math.exp(float(sum(math.log(c) for c in shares)) + 1.645 * math.sqrt(sum(delta2))))
+
+
 def _upper95(run: _Run) -> float:
-    """One-sided 95 % upper bound of the probability of reaching the current level (log-normal,
-    the levels' Au-Beck delta^2 summed)."""
-    return min(1.0, math.exp(_log_reach(run) + 1.645 * math.sqrt(sum(run.delta2))))
+    """:func:`_bound95` of the repeat's current level."""
+    return _bound95(run.shares, run.delta2)
 
 
 class _Level:
@@ -969,13 +974,10 @@ def _pooled_refutations(results: list[dict]) -> dict:
     n = sum(r["plain"] for r in results)
     out = {}
     for i, r in enumerate(results):
-        if not r["shares"]:
-            continue
-        upper = np.exp(np.cumsum(np.log(r["shares"])) + 1.645 * np.sqrt(np.cumsum(r["delta2"])))
-        for b, up in zip(r["thresholds"], upper, strict=True):
+        for k, b in enumerate(r["thresholds"]):
             hits = int(np.sum(plain <= b))
             low, high = wilson_interval(hits, n)
-            if up < float(low):
+            if _bound95(r["shares"][:k + 1], r["delta2"][:k + 1]) < float(low):
                 out[i] = float(high)
                 break
     return out
