@@ -95,6 +95,16 @@ timeout: it can no longer reach the event) scores: ``keep``, its running minimum
 every level (:class:`LatentEpisodes`; subset simulation's score is a function of the whole episode,
 so it need not be a running minimum, only ``<= 0`` exactly at the event)."""
 
+def check_others(others: str) -> None:
+    """Refuse an ``others`` not in :data:`OTHERS`.
+
+    Raises:
+      ConfigError: one line.
+    """
+    if others not in OTHERS:
+        raise ConfigError(f"others: must be one of {', '.join(OTHERS)}, got {others!r}")
+
+
 SCORES = ("distance", "judgment")
 """Breach scores: the inward distance alone, or the judgment function's running minimum
 above 0 plus the inward distance (:func:`period_score`)."""
@@ -414,8 +424,7 @@ class LatentEpisodes:
                  cell: int = 0, lanes: int | None = None, score: str = "distance", noise_in_z: bool = True,
                  noise_law: str | None = None, layout_in_z: bool | None = None, others: str = "keep"):
         check_event_and_score(event, score, config)
-        if others not in OTHERS:
-            raise ConfigError(f"others: must be one of {', '.join(OTHERS)}, got {others!r}")
+        check_others(others)
         drawn = latent_strata(params, config)  # raises where z moves nothing
         if len(drawn) != 1:
             raise ConfigError(f"strategy: a latent system is one stratum; this cell draws "
@@ -725,9 +734,9 @@ def replay(path, index: int = 0):
     return _replayed(ext, final, frames, config, params), config
 
 
-__all__ = ["EVENTS", "HEADING_STRATEGIES", "LATENT_DRAWS", "NOISE_BLOCK_SECONDS", "RESET_DRAWS", "SCORES",
-           "SPLITTABLE", "Episodes", "LatentEpisodes", "Stratum", "check_event", "check_layout",
-           "extend_lanes", "latent_moves", "latent_state", "latent_strata", "latent_system",
+__all__ = ["EVENTS", "HEADING_STRATEGIES", "LATENT_DRAWS", "NOISE_BLOCK_SECONDS", "OTHERS", "RESET_DRAWS",
+           "SCORES", "SPLITTABLE", "Episodes", "LatentEpisodes", "Stratum", "check_event", "check_layout",
+           "check_others", "extend_lanes", "latent_moves", "latent_state", "latent_strata", "latent_system",
            "load_failures", "monte_carlo", "noise_blocks", "noise_first_use", "noise_width", "noisy",
            "period_score", "replay", "replay_keys", "replay_sample", "replay_state", "set_inner_distance",
            "strata", "stratum_params", "without_last_segment"]

@@ -156,8 +156,7 @@ class RareSettings:
             if self.method == "ams" and getattr(self, name) != getattr(RareSettings, name):
                 raise ConfigError(f"{name}: only with method = 'subset' (a setting of its moves or latent "
                                   f"vector), got {getattr(self, name)!r} with ams")
-        if self.others not in episodes.OTHERS:
-            raise ConfigError(f"others: must be one of {', '.join(episodes.OTHERS)}, got {self.others!r}")
+        episodes.check_others(self.others)
         if self.latent_noise not in NOISE_LAWS:
             raise ConfigError(f"latent_noise: must be one of {', '.join(NOISE_LAWS)}, "
                               f"got {self.latent_noise!r}")
