@@ -55,8 +55,8 @@ def main():
         level0 = sum(r.level_env_steps[0] for _, r in runs) / sum(r.roots[0] for _, r in runs)
         print(f"  level 0: {level0:.1f} periods a sample (the plain law's episode length, z i.i.d.)")
         for name, r in runs:
-            hits = getattr(r, "plain_hits", [])
-            if hits:  # each threshold against level 0's N0 plain scores, its own and the other repeats'
+            if getattr(r, "plain", None) is not None:  # each threshold against level 0's plain scores,
+                hits = [int(np.sum(r.plain <= b)) for b in r.thresholds]  # its own and the other repeats'
                 reach = np.exp(np.cumsum(np.log(r.shares)))
                 others = [o.plain for n, o in runs if n != name and getattr(o, "plain", None) is not None]
                 other = np.concatenate(others) if others else np.zeros(0)

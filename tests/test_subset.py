@@ -583,7 +583,7 @@ def test_a_larger_level0_is_its_n0_samples_drawn_n_at_a_time():
     level = subset._plan(settings, 2, run)
     assert level.threshold == np.sort(every)[1]
     assert run.shares == [2 / 130] and run.delta2 == [pytest.approx((1 - 2 / 130) / 2)]
-    assert run.plain_hits == [2]
+    assert subset._plain_hits(run) == [2]
     np.testing.assert_array_equal(np.sort(level.root[0]), np.sort(ids[low]))
 
 
@@ -632,7 +632,7 @@ def test_a_repeat_below_what_level_0_saw_is_refuted():
     run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
     run.shares, run.delta2, run.thresholds = [1e-6], [0.01], [np.inf]  # as if a level had said 1e-6
     assert subset._plan(settings, 0, run) is None and run.stop == "refuted"
-    assert run.plain_hits == [10]
+    assert subset._plain_hits(run) == [100, 10]  # the faked threshold inf holds all 100
     rep = subset._result(run, settings)
     assert rep["reach_upper95"] == float(wilson_interval(10, 100)[1]) > 0.1
     combined = subset.combine([rep, rep], settings)

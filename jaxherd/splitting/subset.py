@@ -421,7 +421,6 @@ class _Run:
     key_accept: list = dataclasses.field(default_factory=list)  # per level: key moves' acceptance or None
     stop: str = ""
     plain: np.ndarray | None = None  # [N0] level 0's scores, all of them (None: a checkpoint from before)
-    plain_hits: list = dataclasses.field(default_factory=list)  # per threshold: level 0's scores <= it
 
 
 def _log_reach(run: _Run) -> float:
@@ -596,8 +595,7 @@ def _upgrade(run: _Run) -> _Run:
     """A checkpoint from before local moves, given what they added: its levels' free, moved and
     distinct unknown (empty), no ``first_use`` or ``closest`` (its moves stay global)."""
     for name, value in dict(steps=np.zeros(len(run.score), np.int64), first_use=None, closest=None, free=[],
-                            moved=[], distinct=[], saved_env_steps=0, key_accept=[], plain=None,
-                            plain_hits=[]).items():
+                            moved=[], distinct=[], saved_env_steps=0, key_accept=[], plain=None).items():
         if not hasattr(run, name):
             setattr(run, name, value)
     return run
@@ -608,6 +606,12 @@ def _near_density(tau: np.ndarray, reach: np.ndarray) -> np.ndarray:
     uniform on ``{0, ..., reach}``, half on ``{floor(NEAR reach), ..., reach}`` (0 past ``reach``)."""
     lo = np.floor(NEAR * reach).astype(np.int64)
     return np.where(tau <= reach, 0.5 / (reach + 1) + np.where(tau >= lo, 0.5 / (reach - lo + 1), 0.0), 0.0)
+
+
+def _plain_hits(run: _Run) -> list:
+    """How many of level 0's plain scores lie at or below each of the repeat's thresholds (none
+    without them: a checkpoint from before)."""
+    return [] if run.plain is None else [int(np.sum(run.plain <= b)) for b in run.thresholds]
 
 
 def _last_read(first_use: np.ndarray) -> np.ndarray:
@@ -639,7 +643,6 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run,
     run.thresholds.append(threshold)
     if run.plain is not None:
         hits = int(np.sum(run.plain <= threshold))
-        run.plain_hits.append(hits)
         if _upper95(run) < float(wilson_interval(hits, len(run.plain), REFUTE_Z)[0]):
             run.stop = "refuted"  # level 0's plain samples put more below b than the chains found
             return None
@@ -715,7 +718,7 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
                                    float(run.score[i]), int(run.outcome[i]))._asdict())
     reach = _upper95(run)
     if run.stop == "refuted":  # P(event) <= P(score <= b), which level 0's plain samples bound
-        reach = max(reach, float(wilson_interval(run.plain_hits[-1], len(run.plain))[1]))
+        reach = max(reach, float(wilson_interval(_plain_hits(run)[-1], len(run.plain))[1]))
     return dict(p_hat=p_hat, levels=run.level, stop=run.stop, final_share=share,
                 reach_upper95=reach, cov=math.sqrt(delta2), rel_var=delta2,
                 env_steps=run.env_steps, resim_env_steps=run.env_steps, thresholds=run.thresholds,
@@ -724,7 +727,7 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
                 moves=settings.moves if run.first_use is not None else "global", free=run.free,
                 moved=run.moved, distinct=run.distinct, saved_env_steps=run.saved_env_steps,
                 key_accept=run.key_accept, plain=None if run.plain is None else len(run.plain),
-                plain_hits=run.plain_hits,
+                plain_hits=_plain_hits(run),
                 plain_low=None if run.plain is None else np.sort(run.plain)[:PLAIN_KEPT].tolist())
 
 
