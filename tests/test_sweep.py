@@ -303,8 +303,10 @@ def test_a_foreign_directory_is_refused_even_with_overwrite(spec_path, tmp_path,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
 
+# Specialised to paper and vertex in chunks of 12 as the specialised sweep below: one program for both.
 LANES_SPEC = {"sweep": {"name": "lanes", "episodes_per_cell": 3, "seed": 7, "horizon": 300, "lanes": 8},
-              "axes": {"alpha_hat": [0.65, 0.8], "beacon_speed": [1.0, 4.0]}, "fixed": {"eps_P": 0.5}}
+              "axes": {"alpha_hat": [0.65, 0.8], "beacon_speed": [1.0, 4.0]},
+              "fixed": {"eps_P": 0.5, "w_vertex": 1.0}}
 
 
 @pytest.mark.slow
@@ -314,14 +316,15 @@ def test_lanes_are_recorded_bit_identical_and_a_resume_must_use_them(tmp_path, c
     with_lanes.write_text(to_toml(LANES_SPEC))
     without.write_text(to_toml({**LANES_SPEC, "sweep": {k: v for k, v in LANES_SPEC["sweep"].items()
                                                          if k != "lanes"}}))
-    report = sweep.run_sweep(with_lanes, tmp_path / "a", chunk_size=12)
-    assert report.lanes == 8 and report.lines()[1].endswith("1 chunks of 12 on 1 x cpu, 8 lanes per device")
+    report = sweep.run_sweep(with_lanes, tmp_path / "a", chunk_size=12, specialise=True)
+    assert report.lanes == 8 and report.lines()[1].endswith("1 chunks of 12 on 1 x cpu, 8 lanes per device, "
+                                                            "specialised step")
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
     assert manifest["lanes"] == 8 and manifest["spec_hash"] == load_spec(without).hash  # how, not what
 
     # The same lane count from the command line: the same program (no compile) and the same bits.
     before = run_batch._cache_size()
-    assert cli.main(sweep_argv(without, tmp_path / "b", 12, "--lanes", "8")) == 0
+    assert cli.main(sweep_argv(without, tmp_path / "b", 12, "--lanes", "8", "--specialise")) == 0
     assert run_batch._cache_size() == before
     assert json.loads((tmp_path / "b" / "manifest.json").read_text())["lanes"] == 8
     for x, y in zip(tables(tmp_path / "a"), tables(tmp_path / "b"), strict=True):
@@ -330,13 +333,13 @@ def test_lanes_are_recorded_bit_identical_and_a_resume_must_use_them(tmp_path, c
 
     # Resuming with another lane count (here the default, 64) would mix two programs' bits: refused.
     capsys.readouterr()
-    assert cli.main(sweep_argv(without, tmp_path / "a", 12)) == 2
+    assert cli.main(sweep_argv(without, tmp_path / "a", 12, "--specialise")) == 2
     err = capsys.readouterr().err
     assert err == (f"jaxherd: error: --out {tmp_path / 'a'}: was run with 8 lanes, this run uses 64; "
                    "resume with --lanes 8 or pass --overwrite\n")
 
 
-SPECIALISED_SPEC = {"sweep": {"name": "special", "episodes_per_cell": 4, "seed": 3, "horizon": 300,
+SPECIALISED_SPEC = {"sweep": {"name": "special", "episodes_per_cell": 6, "seed": 3, "horizon": 300,
                               "lanes": 8},
                    "axes": {"alpha_hat": [0.65, 0.8]}, "fixed": {"w_vertex": 1.0}}  # with w_paper = 1
 
@@ -353,7 +356,7 @@ def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_pa
 
     path = tmp_path / "special.toml"
     path.write_text(to_toml(SPECIALISED_SPEC))
-    report = sweep.run_sweep(path, tmp_path / "a", chunk_size=8, specialise=True)
+    report = sweep.run_sweep(path, tmp_path / "a", chunk_size=12, specialise=True)  # the lanes test's program
     assert report.lines()[1].endswith("8 lanes per device, specialised step")
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
     assert manifest["specialised"] is True and manifest["spec_hash"] == load_spec(path).hash  # how, not what
@@ -381,7 +384,7 @@ def test_a_specialised_sweep_splits_groups_records_it_and_replays_bitwise(tmp_pa
 
     # Resuming with the general step would mix two programs' bits: refused.
     capsys.readouterr()
-    assert cli.main(sweep_argv(path, tmp_path / "a", 8, "--no-specialise")) == 2
+    assert cli.main(sweep_argv(path, tmp_path / "a", 12, "--no-specialise")) == 2
     assert capsys.readouterr().err == (
         f"jaxherd: error: --out {tmp_path / 'a'}: was run with the specialised step, "
         "this run uses the other; resume with --specialise or pass --overwrite\n")
