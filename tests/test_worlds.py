@@ -251,18 +251,17 @@ def test_strategy_frequencies_of_10000_worlds_match_the_weights(sampled, random_
 
 
 @pytest.mark.slow
-def test_a_mixed_batch_is_one_compiled_call_and_new_weights_do_not_recompile(random_params):
+def test_a_mixed_batch_is_one_compiled_call_and_new_weights_do_not_recompile(sampled, random_params):
     cfg = Config(horizon=25)  # one block of run_batch's lanes: the batch's draws and its one program
-    keys = keys_for(4096, seed=9)
+    keys = keys_for(4096, seed=5, cell=3)  # the sampled fixture's first 4,096 worlds
     params = batch.broadcast_params(random_params, 4096)
     first = batch.run_batch(keys, cfg, params, "random")
     size = batch.run_batch._cache_size()
     counts = np.bincount(np.asarray(first.strategy), minlength=len(STRATEGIES))
     assert np.all(counts[:-1] > 500) and counts[-1] == 0, counts  # all six (not wander) in the one call
-    states = _sample(keys, cfg, random_params)
-    kinds = np.asarray(states.obstacles.kind)[np.asarray(states.obstacles.mask)]
+    kinds = sampled.obstacles.kind[:4096][sampled.obstacles.mask[:4096]]
     assert set(kinds.tolist()) == set(range(len(OBSTACLE_KINDS)))
-    np.testing.assert_array_equal(np.asarray(first.strategy), np.asarray(states.strategy))
+    np.testing.assert_array_equal(np.asarray(first.strategy), sampled.strategy[:4096])
     heavier = random_params._replace(weights=random_params.weights.at[STRATEGIES.index("goal")].set(10.0)
                                      .at[STRATEGIES.index("paper")].set(0.0))
     second = batch.run_batch(keys, cfg, batch.broadcast_params(heavier, 4096), "random")
