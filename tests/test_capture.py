@@ -106,5 +106,5 @@ def test_reassign_under_vmap_is_the_per_lane_assignment():
         np.testing.assert_array_equal(gathered(event, x_D, targets, V_D, slot),
                                       every_lane(event, x_D, targets, V_D, slot))
     assert 9 > capture.REASSIGN_LANES
-    np.testing.assert_array_equal(capture.reassign(config, True, x_D[1], targets[1], V_D[1], slot[1]),
-                                  fresh[1])
+    one = jax.jit(lambda *a: capture.reassign(config, *a))  # one lane, unbatched; jitted (eager: op by op)
+    np.testing.assert_array_equal(one(True, x_D[1], targets[1], V_D[1], slot[1]), fresh[1])
