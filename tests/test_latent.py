@@ -361,20 +361,20 @@ def test_replay_of_a_sample_is_its_episode(system, samples, tmp_path):
 
 @pytest.mark.slow
 def test_latent_draws_from_the_hash_step_as_without():
-    """latent_draws > 0 with State.latent started from the hash steps a few episodes to the
-    bits of latent_draws = 0 (the splitting program, segments drawn)."""
-    params = scenarios.Scenario.resolve("paper", OVERRIDES, 0.2).params()
-    keys = batch.episode_keys(1, 0, np.arange(4))
-    raw = jnp.asarray(jax.random.key_data(keys))
+    """latent_draws > 0 with State.latent started from the hash steps the episodes to the bits
+    of latent_draws = 0 (the splitting program, segments drawn). Without latent draws, the
+    episodes of tests/test_splitting.py's breachy cell (dt 0.2, 400 periods, 16 lanes, seed 1):
+    its program, not compiled again where that file ran first (the process's jit cache or the
+    run's persistent compilation cache)."""
+    params = scenarios.Scenario.resolve("paper", dict(beacon_speed=3.0), 0.2).params()
     out = []
-    for config in (Config(dt=0.2, horizon=120), Config(dt=0.2, horizon=120, latent_draws=30)):
-        states = episodes._reset(keys, config, params, "paper")
-        cut = jnp.full(4, config.horizon, jnp.int32)
-        out.append(jax.tree.map(np.asarray, episodes.extend_lanes(states, raw, cut, raw, params, config,
-                                                                  "breach")))
-    (_, path0, steps0, final0, _), (_, path1, steps1, final1, _) = out
-    assert np.any(final0.att_count > 0)
-    np.testing.assert_array_equal(path0, path1)
-    np.testing.assert_array_equal(steps0, steps1)
+    for config in (Config(dt=0.2, horizon=400), Config(dt=0.2, horizon=400, latent_draws=30)):
+        system = episodes.Episodes("paper", config, params, "breach", seed=1, lanes=16)
+        states, keys = system.roots(np.arange(16))
+        out.append(system.extend(states, keys, np.zeros(16, np.int32), keys))
+    without, with_latent = out
+    assert np.any(without.final.att_count > 0)
+    np.testing.assert_array_equal(without.path, with_latent.path)
+    np.testing.assert_array_equal(without.steps, with_latent.steps)
     for name in ("x_A", "x_D", "outcome", "att_count", "att_angle", "min_J"):
-        np.testing.assert_array_equal(getattr(final0, name), getattr(final1, name))
+        np.testing.assert_array_equal(getattr(without.final, name), getattr(with_latent.final, name))
