@@ -6,10 +6,12 @@
         --plot docs/figures/rare_split_curve.png
 
 Reads each sweep's ``cells.parquet`` and every cell's ``rare/cell-CCCCCC/summary.json``
-and prints one row per cell and split stratum: the plain episodes' breach, contact and
-success shares, the splitting estimate with its 95 % interval, how the repeats stopped
-(their estimates, and the repeats the pooled level 0 refutes: subset simulation), the env-steps
-splitting spent and the mean levels of a repeat.
+(or a ``jaxherd rare --out DIR`` directory's ``run.json`` and ``summary.json``: one cell, its
+beacon speed from its ``--set beacon_speed``, its line named by its particles and level 0,
+no plain episodes of its own) and prints one row per cell and split stratum: the plain
+episodes' breach, contact and success shares, the splitting estimate with its 95 % interval,
+how the repeats stopped (their estimates, and the repeats the pooled level 0 refutes: subset
+simulation), the env-steps splitting spent and the mean levels of a repeat.
 ``--plot`` draws log p with its interval against the beacon speed, one line per sweep
 (a stratum of its own where a cell has several, the lines side by side); a cell whose
 estimate is 0 (every repeat extinct or below ``stop_below``) is drawn as its 95 % upper
@@ -26,7 +28,29 @@ import numpy as np
 import pandas as pd
 
 
+def _stratum(st: dict) -> dict:
+    return dict(strategy=st["strategy"], weight=st["weight"], method=st["method"], p_hat=st["p_hat"],
+                p_low=st["p_low"], p_high=st["p_high"], stops=st.get("stops", []),
+                p_hats=st.get("p_hats", []), env_steps=st["env_steps"], levels=st.get("levels", 0.0),
+                below=st.get("below", False), refuted=st.get("refuted_pooled", []))
+
+
+def rows_of_run(out: Path) -> list[dict]:
+    """The rows of one ``jaxherd rare`` directory (its cell's beacon speed must be set)."""
+    run = json.loads((out / "run.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    if "beacon_speed" not in run["overrides"]:
+        raise SystemExit(f"{out}: a run without --set beacon_speed has no place on the curve")
+    settings = run["settings"]
+    line = f"rare N = {settings['particles']}, first = {settings.get('first', 0) or settings['particles']}"
+    return [dict(sweep=line, dt=float(run["config"]["dt"]), scenario=run["scenario"],
+                 beacon_speed=float(run["overrides"]["beacon_speed"]), n=0, breach=np.nan, contact=np.nan,
+                 success=np.nan, **_stratum(st)) for st in summary["strata"]]
+
+
 def rows_of(sweep: Path) -> list[dict]:
+    if not (sweep / "cells.parquet").exists():
+        return rows_of_run(sweep)
     table = pd.read_parquet(sweep / "cells.parquet")
     spec = json.loads((sweep / "manifest.json").read_text())["spec_name"]
     out = []
@@ -37,11 +61,7 @@ def rows_of(sweep: Path) -> list[dict]:
                 sweep=spec, dt=float(cell["dt"]), scenario=cell["scenario"],
                 beacon_speed=float(cell["beacon_speed"]), n=int(cell["n"]), breach=float(cell["breach_rate"]),
                 contact=float(cell["contact_rate"]),
-                success=float(cell["success_rate"]), strategy=st["strategy"], weight=st["weight"],
-                method=st["method"], p_hat=st["p_hat"], p_low=st["p_low"], p_high=st["p_high"],
-                stops=st.get("stops", []), p_hats=st.get("p_hats", []), env_steps=st["env_steps"],
-                levels=st.get("levels", 0.0), below=st.get("below", False),
-                refuted=st.get("refuted_pooled", [])))
+                success=float(cell["success_rate"]), **_stratum(st)))
     return out
 
 
@@ -57,8 +77,9 @@ def main():
     for r in rows:
         reps = ", ".join(f"{p:.2g}" for p in r["p_hats"])
         pooled = f"; pooled level 0 refutes {', '.join(map(str, r['refuted']))}" if r["refuted"] else ""
+        plain = f"({r['n']}) {r['breach']:.0%}, {r['contact']:.0%}, {r['success']:.0%}" if r["n"] else "–"
         print(f"| {r['sweep']} | {r['dt']:g} | {r['beacon_speed']:g} | {r['strategy']} ({r['weight']:.2g}) "
-              f"| ({r['n']}) {r['breach']:.0%}, {r['contact']:.0%}, {r['success']:.0%} | {r['p_hat']:.2g} "
+              f"| {plain} | {r['p_hat']:.2g} "
               f"| {r['p_low']:.2g} .. {r['p_high']:.2g} | {', '.join(r['stops'])} ({reps}){pooled} "
               f"| {r['env_steps']:,} | {r['levels']:.1f} |")
     if args.plot:
