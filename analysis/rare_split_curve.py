@@ -89,7 +89,7 @@ def main():
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(6.4, 4.0))
-        floor = 1e-8
+        floor = min([1e-8, *(0.3 * r["p_hat"] for r in rows if r["p_hat"] > 0)])  # below every dot
         lines = list(dict.fromkeys((r["sweep"], r["dt"], r["scenario"], r["strategy"]) for r in rows))
         for i, (sweep, dt, scenario, strategy) in enumerate(lines):
             mine = sorted((r for r in rows if (r["sweep"], r["dt"], r["scenario"], r["strategy"]) ==
@@ -97,7 +97,7 @@ def main():
             v, p, low, high = (np.array([r[k] for r in mine])
                                for k in ("beacon_speed", "p_hat", "p_low", "p_high"))
             seen = (p > 0) & ~np.array([r["below"] for r in mine])
-            label = f"{scenario}, {strategy}, dt = {dt:g} s"
+            label = f"{sweep}: {scenario}, {strategy}, dt = {dt:g} s"
             color = f"C{i}"
             shift = 0.02 * (i - (len(lines) - 1) / 2)  # the lines side by side
             if np.any(seen):
