@@ -70,9 +70,9 @@ SLOW_FIXTURES = {
 every test that uses one is in the slow tier (``-m slow``), since the first of them pays for it."""
 
 
-HEAVY_FIRST = ("test_sim", "test_sweep", "test_splitting", "test_worlds", "test_adversary", "test_ray",
-               "test_reference", "test_compare", "test_controllers", "test_rare_sweep", "test_latent",
-               "test_adaptive", "test_cli", "test_attack_cells", "test_attackers", "test_subset")
+HEAVY_FIRST = ("test_sim", "test_sweep", "test_ray", "test_splitting", "test_rare_sweep", "test_compare",
+               "test_latent", "test_subset", "test_controllers", "test_worlds", "test_adversary",
+               "test_mismatch")
 """The modules that take longest, longest first (measured: docs/testing.md): collected first, so
 that ``--dist loadfile`` hands them out before the short ones and no worker is left with a long
 file at the end (the order of the tests within a module stays as written)."""
