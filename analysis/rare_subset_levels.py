@@ -22,6 +22,7 @@ import pickle
 
 import numpy as np
 
+from jaxherd.splitting import subset
 from jaxherd.types import OUTCOMES
 
 
@@ -56,7 +57,7 @@ def main():
         print(f"  level 0: {level0:.1f} periods a sample (the plain law's episode length, z i.i.d.)")
         for name, r in runs:
             if getattr(r, "plain", None) is not None:  # each threshold against level 0's plain scores,
-                hits = [int(np.sum(r.plain <= b)) for b in r.thresholds]  # its own and the other repeats'
+                hits = subset._plain_hits(r)  # its own and the other repeats'
                 reach = np.exp(np.cumsum(np.log(r.shares)))
                 others = [o.plain for n, o in runs if n != name and getattr(o, "plain", None) is not None]
                 other = np.concatenate(others) if others else np.zeros(0)
