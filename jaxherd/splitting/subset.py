@@ -423,14 +423,15 @@ class _Run:
     plain: np.ndarray | None = None  # [N0] level 0's scores, all of them (None: a checkpoint from before)
 
 
-def _log_reach(run: _Run) -> float:
-    return float(sum(math.log(c) for c in run.shares))
+def _log_reach(shares) -> float:
+    """The log of the probability of reaching the level that ``shares`` lead to (their product)."""
+    return float(sum(math.log(c) for c in shares))
 
 
 def _bound95(shares, delta2) -> float:
     """One-sided 95 % upper bound of the probability of reaching the level that ``shares`` lead to
     (log-normal, their Au-Beck ``delta2`` summed)."""
-    return min(1.0, math.exp(float(sum(math.log(c) for c in shares)) + 1.645 * math.sqrt(sum(delta2))))
+    return min(1.0, math.exp(_log_reach(shares) + 1.645 * math.sqrt(sum(delta2))))
 
 
 def _upper95(run: _Run) -> float:
@@ -707,7 +708,7 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
     hit = run.score <= 0
     share = float(hit.mean())
     done = run.level  # "below": the share of a level not run follows (its bound, not the estimate's)
-    p_hat = math.exp(sum(math.log(c) for c in run.shares[:done])) * share
+    p_hat = math.exp(_log_reach(run.shares[:done])) * share
     delta2 = sum(run.delta2[:done]) + share_delta2(hit, run.lengths, run.root)
     seen, failures = set(), []
     for i in np.flatnonzero(hit)[np.argsort(run.score[hit], kind="stable")]:  # the lowest scores first
@@ -901,7 +902,7 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
                     free += f", key moves accepted {run.key_accept[-1]:.2f}"
                 progress(f"repeat {repeats[i]} level {run.level}: b = {run.thresholds[-1]:.4g}, "
                          f"share {run.shares[-1]:.3g}, rho {run.rho[-1]:.3f}, accepted {run.accept[-1]:.2f}"
-                         f"{free}, roots {run.roots[-1]}, P(reach) = {math.exp(_log_reach(run)):.3g}, "
+                         f"{free}, roots {run.roots[-1]}, P(reach) = {math.exp(_log_reach(run.shares)):.3g}, "
                          f"env-steps {run.env_steps}")
     for run, checkpoint in zip(runs, checkpoints, strict=True):
         save_run(checkpoint, run)
