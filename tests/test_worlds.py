@@ -52,11 +52,15 @@ def random_params():
     return scenarios.scenario_params("random")
 
 
+def _sampled_keys(n: int):
+    """The episode keys of the first ``n`` of :func:`sampled`'s worlds."""
+    return keys_for(n, seed=5, cell=3)
+
+
 @pytest.fixture(scope="module")
 def sampled(random_params):
     """10,000 random worlds (one vmapped, jitted call) as NumPy arrays."""
-    keys = keys_for(WORLDS, seed=5, cell=3)
-    states = _sample(keys, Config(), random_params)
+    states = _sample(_sampled_keys(WORLDS), Config(), random_params)
     return jax.tree.map(np.asarray, states)
 
 
@@ -253,7 +257,7 @@ def test_strategy_frequencies_of_10000_worlds_match_the_weights(sampled, random_
 @pytest.mark.slow
 def test_a_mixed_batch_is_one_compiled_call_and_new_weights_do_not_recompile(sampled, random_params):
     cfg = Config(horizon=25)  # one block of run_batch's lanes: the batch's draws and its one program
-    keys = keys_for(4096, seed=5, cell=3)  # the sampled fixture's first 4,096 worlds
+    keys = _sampled_keys(4096)  # the sampled fixture's first 4,096 worlds
     params = batch.broadcast_params(random_params, 4096)
     first = batch.run_batch(keys, cfg, params, "random")
     size = batch.run_batch._cache_size()
