@@ -1,6 +1,7 @@
 """Subset simulation (jaxherd.splitting.subset): the estimator on a Gaussian tail with an exact
 answer, its settings, ties, the Au-Beck c.o.v., checkpoints and bits."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -340,6 +341,34 @@ def test_key_moves_draw_fresh_keys_and_keep_z():
     assert 0 < level.key_accepted < level.key_proposed
 
 
+def test_lineages_follow_the_seeds_through_key_moves():
+    """Each sample's lineage is the level-0 sample its chain's seed descends from: after one level
+    (half its moves fresh keys) every sample of chain c has seed c's level-0 root id as its lineage,
+    though accepted key moves gave some other roots; over a repeat the lineages never grow (a level's
+    seeds are some of the last's samples) and stay at most the roots; without key moves they are
+    the roots."""
+    toy = _Keyed(4.0)
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, key_moves=0.5, seed=4)
+    ids = np.arange(100)
+    keys, z = toy.keys(ids), np.random.default_rng(0).standard_normal((100, toy.dim))
+    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+    level = subset._plan(settings, 0, run, toy.keys)
+    seed_roots = level.root[0].copy()
+    for m in range(level.moves):
+        level.take(m, toy.evaluate(*level.proposal(m)))
+    subset._apply(settings, run, level)
+    np.testing.assert_array_equal(run.lineage, np.repeat(seed_roots, level.lengths))
+    assert np.any(run.root != run.lineage) and run.lineages == [100, len(np.unique(seed_roots))]
+    deep = dataclasses.replace(settings, particles=200, repeats=2, key_moves=0.3)
+    for r in subset.estimate(_Keyed(6.5), deep)[1]:
+        lin = r["lineages"]
+        assert lin[0] == 200 and len(lin) == len(r["roots"]) == r["levels"] + 1
+        assert np.all(np.diff(lin) <= 0) and np.all(np.array(lin) <= np.array(r["roots"]))
+        assert lin[-1] < r["roots"][-1]
+    for r in subset.estimate(_Keyed(6.5), dataclasses.replace(deep, key_moves=0.0))[1]:
+        assert r["lineages"] == r["roots"]
+
+
 def test_key_moves_within_the_interval():
     """On the keyed toy (p = Phi(-6.5 / sqrt 5) = 1.83e-3, most of its spread in the key) with one
     move in three a fresh key, 10 repeats reach the event and their t interval covers p; the key
@@ -546,7 +575,6 @@ def test_rare_by_subset_on_latent_episodes(tmp_path):
 def test_checkpoint_from_before_local_moves_resumes(tail, tmp_path):
     """A checkpoint without what local moves added (each sample's env-steps, first_use, closest, the
     per-level free, moved and distinct) resumes with global moves to the bits of an unbroken repeat."""
-    import dataclasses
     import pickle
 
     settings = subset.SubsetSettings(particles=100, quantile=0.1, repeats=1, seed=5)
@@ -556,11 +584,13 @@ def test_checkpoint_from_before_local_moves_resumes(tail, tmp_path):
     subset.run_repeat(tail, two_levels, 0, path)
     run = pickle.loads(path.read_bytes())
     run.stop = ""
-    for name in ("steps", "first_use", "closest", "free", "moved", "distinct", "saved_env_steps"):
+    for name in ("steps", "first_use", "closest", "free", "moved", "distinct", "saved_env_steps", "lineage",
+                 "lineages"):
         delattr(run, name)
     path.write_bytes(pickle.dumps(run))
     resumed = subset.run_repeat(tail, settings, 0, path)
     assert resumed["levels"] == unbroken["levels"] == 3
+    assert resumed["lineages"] == [] and len(unbroken["lineages"]) == 4
     assert (resumed["p_hat"], resumed["thresholds"]) == (unbroken["p_hat"], unbroken["thresholds"])
 
 

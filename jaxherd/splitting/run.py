@@ -90,7 +90,7 @@ def _claim(out: Path, run: dict) -> None:
 def _split_row(combined: dict, settings) -> dict:
     keys = ("p_hat", "p_low", "p_high", "asym_low", "asym_high", "env_steps", "resim_env_steps", "levels",
             "below", "stops", "repeats", "p_hats", "accept_min", "accept", "rho", "free", "distinct", "roots",
-            "saved_env_steps", "key_accept", "refuted_pooled")
+            "lineages", "saved_env_steps", "key_accept", "refuted_pooled")
     row = {k: combined[k] for k in keys if k in combined}
     if combined["below"]:
         row["p_high"] = max(row["p_high"], settings.stop_below)

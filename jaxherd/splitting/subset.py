@@ -421,6 +421,8 @@ class _Run:
     key_accept: list = dataclasses.field(default_factory=list)  # per level: key moves' acceptance or None
     stop: str = ""
     plain: np.ndarray | None = None  # [N0] level 0's scores, all of them (None: a checkpoint from before)
+    lineage: np.ndarray | None = None  # [N] the level-0 sample each descends from (None: from before)
+    lineages: list = dataclasses.field(default_factory=list)  # level 0's N0, then each level's distinct
 
 
 def _log_reach(shares) -> float:
@@ -455,6 +457,7 @@ class _Level:
         self.xi = rng.standard_normal((int(self.lengths.max()) - 1, settings.seeds, run.z.shape[1]))
         self._active = [np.flatnonzero(self.lengths - 1 > m) for m in range(len(self.xi))]
         self.root, self.keys = [run.root[seeds]], [run.keys[seeds]]
+        self.lineage = None if run.lineage is None else run.lineage[seeds]  # a chain's: its seed's
         z, score, outcome = run.z[seeds], run.score[seeds], run.outcome[seeds]
         self.z, self.score, self.outcome, self.steps = [z], [score], [outcome], [run.steps[seeds]]
         self.first_use = [None if run.first_use is None else run.first_use[seeds]]
@@ -581,22 +584,24 @@ class _Level:
         return _last_read(first_use) if self.law == "local_own" else np.asarray(closest, np.int64)
 
     def samples(self):
-        """The level's samples, chain after chain (each from its seed on)."""
+        """The level's samples, chain after chain (each from its seed on), and their lineages."""
         mask = np.arange(self.moves + 1)[None] < self.lengths[:, None]  # [Ns, moves + 1]
 
         def flat(rows):
             return np.swapaxes(np.stack(rows), 0, 1)[mask]
         first_use = None if self.first_use[0] is None else flat(self.first_use)
         closest = None if self.closest[0] is None else flat(self.closest)
+        lineage = None if self.lineage is None else np.repeat(self.lineage, self.lengths)
         return (flat(self.root), flat(self.keys), flat(self.z), flat(self.score), flat(self.outcome),
-                flat(self.steps), first_use, closest)
+                flat(self.steps), first_use, closest), lineage
 
 
 def _upgrade(run: _Run) -> _Run:
     """A checkpoint from before local moves, given what they added: its levels' free, moved and
     distinct unknown (empty), no ``first_use`` or ``closest`` (its moves stay global)."""
     for name, value in dict(steps=np.zeros(len(run.score), np.int64), first_use=None, closest=None, free=[],
-                            moved=[], distinct=[], saved_env_steps=0, key_accept=[], plain=None).items():
+                            moved=[], distinct=[], saved_env_steps=0, key_accept=[], plain=None,
+                            lineage=None, lineages=[]).items():
         if not hasattr(run, name):
             setattr(run, name, value)
     return run
@@ -655,7 +660,8 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run,
 
 def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     """Level ``level``'s samples become the repeat's; ``run.stop`` is set where it stops there."""
-    run.root, run.keys, run.z, run.score, run.outcome, run.steps, run.first_use, run.closest = level.samples()
+    samples, run.lineage = level.samples()
+    run.root, run.keys, run.z, run.score, run.outcome, run.steps, run.first_use, run.closest = samples
     run.lengths = level.lengths
     acc = level.accepted / max(level.proposed, 1)  # of the moves simulated
     run.rho.append(level.rho)
@@ -670,6 +676,8 @@ def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     run.env_steps += level.env_steps
     run.level += 1
     run.roots.append(len(np.unique(run.root)))
+    if run.lineage is not None:
+        run.lineages.append(len(np.unique(run.lineage)))
     run.distinct.append(_distinct(run))
     if acc == 0 or run.distinct[-1] < settings.seeds or run.roots[-1] < settings.min_roots:
         run.stop = "stuck"  # copies of a few seeds or keys: the level's shares and their delta mean nothing
@@ -724,6 +732,7 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
                 reach_upper95=reach, cov=math.sqrt(delta2), rel_var=delta2,
                 env_steps=run.env_steps, resim_env_steps=run.env_steps, thresholds=run.thresholds,
                 shares=run.shares, delta2=run.delta2, rho=run.rho, accept=run.accept, roots=run.roots,
+                lineages=run.lineages,
                 level_env_steps=run.level_env_steps, failures=failures,
                 moves=settings.moves if run.first_use is not None else "global", free=run.free,
                 moved=run.moved, distinct=run.distinct, saved_env_steps=run.saved_env_steps,
@@ -805,7 +814,8 @@ def _run0(pool: dict, plain: np.ndarray, steps: int) -> _Run:
     n0 = len(plain)
     return _Run(level=0, lengths=np.ones(len(pool["score"]), np.int64), sigma=SIGMA0, thresholds=[],
                 shares=[], delta2=[], rho=[], accept=[], roots=[n0], level_env_steps=[steps],
-                env_steps=steps, free=[], moved=[], distinct=[n0], saved_env_steps=0, plain=plain, **pool)
+                env_steps=steps, free=[], moved=[], distinct=[n0], saved_env_steps=0, plain=plain,
+                lineage=pool["root"].copy(), lineages=[n0], **pool)
 
 
 def _start(settings: SubsetSettings, ids, keys, z, ev: Evaluation) -> _Run:
@@ -830,7 +840,7 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
 
     Returns:
       ``{p_hat, levels, stop, final_share, reach_upper95, cov, rel_var, env_steps,
-      resim_env_steps, thresholds, shares, delta2, rho, accept, roots, level_env_steps, failures,
+      resim_env_steps, thresholds, shares, delta2, rho, accept, roots, lineages, level_env_steps, failures,
       moves, free, moved, distinct, saved_env_steps, key_accept, plain, plain_hits}``: ``moves``
       those run (``"global"`` where the system gives no ``first_use``), per level ``accept`` the
       acceptance rate of the moves simulated,
@@ -839,6 +849,9 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
       samples ``N0`` and ``plain_hits`` how many of them score at or below each threshold;
       ``cov`` the Au-Beck coefficient of variation (``rel_var`` its square; ``delta2`` each
       share's ``delta^2``), ``roots`` the distinct root samples of level 0 (``N``) and of each level,
+      ``lineages`` the distinct level-0 samples that each level's samples descend from (level 0's
+      ``N0`` first; a key move gives a sample a new root but keeps its lineage, so this counts the
+      wells of level 0 a level still follows; empty for a repeat resumed from before it),
       ``resim_env_steps`` equal to ``env_steps`` (every move re-simulates its whole
       episode), ``failures`` the distinct samples of the last level at the event
       (:class:`Sample`; the :data:`FAILURES_KEPT` lowest scores); ``stop`` is ``event``
@@ -900,9 +913,11 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
                 free = f" (+{run.free[-1]:.2f} free)" if run.free[-1] else ""
                 if run.key_accept[-1] is not None:
                     free += f", key moves accepted {run.key_accept[-1]:.2f}"
+                lineages = f" (lineages {run.lineages[-1]})" if run.lineages else ""
                 progress(f"repeat {repeats[i]} level {run.level}: b = {run.thresholds[-1]:.4g}, "
                          f"share {run.shares[-1]:.3g}, rho {run.rho[-1]:.3f}, accepted {run.accept[-1]:.2f}"
-                         f"{free}, roots {run.roots[-1]}, P(reach) = {math.exp(_log_reach(run.shares)):.3g}, "
+                         f"{free}, roots {run.roots[-1]}{lineages}, "
+                         f"P(reach) = {math.exp(_log_reach(run.shares)):.3g}, "
                          f"env-steps {run.env_steps}")
     for run, checkpoint in zip(runs, checkpoints, strict=True):
         save_run(checkpoint, run)
@@ -926,7 +941,8 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
     bound, written null in JSON). ``below``:
     every repeat stopped by :attr:`SubsetSettings.stop_below`. ``accept_min``:
     the least acceptance rate of any level (0: some level's chains never moved; None: no level);
-    ``accept``, ``rho``, ``free``, ``distinct``, ``roots``: each repeat's per level (:func:`run_repeat`);
+    ``accept``, ``rho``, ``free``, ``distinct``, ``roots``, ``lineages``: each repeat's per level
+    (:func:`run_repeat`);
     ``saved_env_steps``: the repeats' sum.
     """
     from scipy import stats
@@ -960,7 +976,8 @@ def combine(results: list[dict], settings: SubsetSettings) -> dict:
                 accept_min=min((a for r in results for a in r["accept"]), default=None),
                 accept=[r["accept"] for r in results], rho=[r["rho"] for r in results],
                 free=[r["free"] for r in results], distinct=[r["distinct"] for r in results],
-                roots=[r["roots"] for r in results], key_accept=[r.get("key_accept", []) for r in results],
+                roots=[r["roots"] for r in results], lineages=[r.get("lineages", []) for r in results],
+                key_accept=[r.get("key_accept", []) for r in results],
                 saved_env_steps=int(sum(r["saved_env_steps"] for r in results)),
                 stops=sorted({r["stop"] for r in results}), p_hats=p.tolist())
 
