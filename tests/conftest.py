@@ -10,6 +10,15 @@ from jaxherd.types import Config, make_params
 
 PAPER = Config()
 
+# The breach-heavy cell (coarse dt, beacons at 3 x the bound) of tests/test_splitting.py's
+# `breachy` fixture, which tests/test_latent.py's hash-step test and tests/test_rare_sweep.py's
+# spec run too, so that they share its programs (one lane count, one config).
+BREACHY = dict(beacon_speed=3.0)
+BREACHY_DT = 0.2
+BREACHY_CONFIG = Config(dt=BREACHY_DT, horizon=400)
+BREACHY_LANES = 16
+BREACHY_SEED = 1
+
 
 @pytest.fixture(scope="session", autouse=True)
 def compilation_cache(tmp_path_factory):

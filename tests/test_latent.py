@@ -18,6 +18,8 @@ from jaxherd.splitting import episodes
 from jaxherd.types import SUCCESS, TIMEOUT, Config, make_params
 from jaxherd.validate import ConfigError
 
+from conftest import BREACHY, BREACHY_CONFIG, BREACHY_DT, BREACHY_LANES, BREACHY_SEED
+
 CONFIG = Config(dt=0.2, horizon=400, latent_draws=30, noise=True)  # the fast cell of tests/test_splitting.py
 OVERRIDES = dict(beacon_speed=3.0, sense_sigma=0.01)  # under noise: 80 blocks of 5 periods (1 s)
 LANES = 8
@@ -363,15 +365,15 @@ def test_replay_of_a_sample_is_its_episode(system, samples, tmp_path):
 def test_latent_draws_from_the_hash_step_as_without():
     """latent_draws > 0 with State.latent started from the hash steps the episodes to the bits
     of latent_draws = 0 (the splitting program, segments drawn). Without latent draws, the
-    episodes of tests/test_splitting.py's breachy cell (dt 0.2, 400 periods, 16 lanes, seed 1):
-    its program, not compiled again where that file ran first (the process's jit cache or the
-    run's persistent compilation cache)."""
-    params = scenarios.Scenario.resolve("paper", dict(beacon_speed=3.0), 0.2).params()
+    episodes of conftest's breachy cell (tests/test_splitting.py's fixture): its program, not
+    compiled again where that file ran first (the process's jit cache or the run's persistent
+    compilation cache)."""
+    params = scenarios.Scenario.resolve("paper", BREACHY, BREACHY_DT).params()
     out = []
-    for config in (Config(dt=0.2, horizon=400), Config(dt=0.2, horizon=400, latent_draws=30)):
-        system = episodes.Episodes("paper", config, params, "breach", seed=1, lanes=16)
-        states, keys = system.roots(np.arange(16))
-        out.append(system.extend(states, keys, np.zeros(16, np.int32), keys))
+    for config in (BREACHY_CONFIG, dataclasses.replace(BREACHY_CONFIG, latent_draws=30)):
+        system = episodes.Episodes("paper", config, params, "breach", seed=BREACHY_SEED, lanes=BREACHY_LANES)
+        states, keys = system.roots(np.arange(BREACHY_LANES))
+        out.append(system.extend(states, keys, np.zeros(BREACHY_LANES, np.int32), keys))
     without, with_latent = out
     assert np.any(without.final.att_count > 0)
     np.testing.assert_array_equal(without.path, with_latent.path)

@@ -19,8 +19,8 @@ from jaxherd.validate import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# The cell of tests/test_splitting.py's breachy fixture (dt 0.2, 400 periods, beacons at 3 x the
-# bound, seed 1, 16 lanes), so the programs are the ones that file compiles.
+# conftest's BREACHY cell (tests/test_splitting.py's breachy fixture: dt 0.2, 400 periods, beacons at
+# 3 x the bound, seed 1, 16 lanes) written as a spec, so the programs are the ones that file compiles.
 RARE = {"event": "breach", "particles": 16, "quantile": 0.1, "repeats": 2}
 SPEC = """[sweep]
 name = "rare-tiny"

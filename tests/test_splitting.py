@@ -11,6 +11,9 @@ from jaxherd.splitting import ams, episodes, toy
 from jaxherd.types import BREACH, CONTACT, Config
 from jaxherd.validate import ConfigError
 
+from conftest import BREACHY, BREACHY_CONFIG, BREACHY_DT, BREACHY_SEED
+from conftest import BREACHY_LANES as LANES
+
 T, A = 60, 18  # exact probability 2.04e-2
 
 
@@ -178,12 +181,8 @@ def test_toy_coverage(walk):
     assert np.mean(means) == pytest.approx(p, rel=0.1)
 
 
-# Episodes: a breach-heavy cell (coarse dt, fast beacons) keeps these small; every program
-# below is compiled once for the session (one lane count, one particle count).
-
-BREACHY = dict(beacon_speed=3.0)
-BREACHY_CONFIG = Config(dt=0.2, horizon=400)
-LANES = 16
+# Episodes: a breach-heavy cell (coarse dt, fast beacons: conftest's BREACHY) keeps these small;
+# every program below is compiled once for the session (one lane count, one particle count).
 
 
 @pytest.fixture(scope="session")
@@ -191,10 +190,11 @@ def breachy():
     """The cell's systems by name and their first LANES root episodes, each run to its end."""
     from jaxherd import scenarios
 
-    params = scenarios.Scenario.resolve("paper", BREACHY, 0.2).params()
-    systems = {event: episodes.Episodes("paper", BREACHY_CONFIG, params, event, seed=1, lanes=LANES)
-               for event in ("breach", "contact")}
-    systems["judgment"] = episodes.Episodes("paper", BREACHY_CONFIG, params, "breach", seed=1, lanes=LANES,
+    params = scenarios.Scenario.resolve("paper", BREACHY, BREACHY_DT).params()
+    systems = {event: episodes.Episodes("paper", BREACHY_CONFIG, params, event, seed=BREACHY_SEED,
+                                        lanes=LANES) for event in ("breach", "contact")}
+    systems["judgment"] = episodes.Episodes("paper", BREACHY_CONFIG, params, "breach", seed=BREACHY_SEED,
+                                            lanes=LANES,
                                             score="judgment")
     states, keys = systems["breach"].roots(np.arange(LANES))
     zero = np.zeros(LANES, np.int32)
@@ -221,7 +221,7 @@ def test_episode_scores_mark_their_event(breachy):
         # segment does), that of one that ended by it a finite value <= 0.
         last = ext.path[np.arange(n), ext.steps - 1]
         np.testing.assert_array_equal(np.isinf(last), outcome != code)
-    ref = batch.run_batch(batch.episode_keys(1, 0, np.arange(n)), BREACHY_CONFIG,
+    ref = batch.run_batch(batch.episode_keys(BREACHY_SEED, 0, np.arange(n)), BREACHY_CONFIG,
                           batch.broadcast_params(systems["breach"].params, n), "paper", lanes=LANES)
     np.testing.assert_array_equal(np.asarray(ref.outcome), outcome)
     np.testing.assert_array_equal(np.asarray(ref.steps), ext.final.step)
