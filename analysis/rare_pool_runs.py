@@ -5,7 +5,8 @@ within one run (``subset._pooled_refutations``, here on every level 0 whole: a r
 bound of reaching a threshold is below the low end of the pooled plain share's Wilson 95 %
 interval there is refuted), and at each repeat's thresholds what the other repeats put there
 (their probability of reaching their shallowest threshold at or below it: a low estimate of
-theirs at the same point, since reach only falls as the threshold does).
+theirs at the same point, since reach only falls as the threshold does), and, for runs that
+count them, how many of its level 0's samples each level still descends from (``lineages``).
 
     python analysis/rare_pool_runs.py runs/big_1x runs/big_1x_s1
 
@@ -47,7 +48,9 @@ def main():
     print(f"{len(runs)} repeats, {len(plain)} plain level-0 scores pooled")
     for i, (name, res) in enumerate(zip(names, results, strict=True)):
         verdict = f"refuted (bound {refuted[i]:.2g})" if i in refuted else "not refuted"
-        print(f"{name}: stop {runs[i].stop}, {verdict}")
+        lineages = getattr(runs[i], "lineages", [])  # empty: a run from before lineages
+        follows = f", lineages {' '.join(map(str, lineages[1:]))}" if lineages else ""
+        print(f"{name}: stop {runs[i].stop}, {verdict}{follows}")
         for k, b in enumerate(res["thresholds"]):
             hits = int(np.sum(plain <= b))
             bound = subset._bound95(res["shares"][:k + 1], res["delta2"][:k + 1])
