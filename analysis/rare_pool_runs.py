@@ -8,7 +8,10 @@ interval there is refuted), and at each repeat's thresholds what the other repea
 theirs at the same point, since reach only falls as the threshold does), and, for runs that
 count them, how many of its level 0's samples each level still descends from (``lineages``).
 
-    python analysis/rare_pool_runs.py runs/big_1x runs/big_1x_s1
+    python analysis/rare_pool_runs.py runs/big_1x runs/big_1x_s1 --plot docs/figures/rare_reach_1x.png
+
+``--plot`` draws each repeat's probability of reaching its thresholds against the threshold, over
+the pooled plain scores' empirical share at or below it with its Wilson 95 % band.
 
 Reads the checkpoints (``DIR/checkpoints/*_repeat*.pkl``) of runs of the same cell and settings.
 """
@@ -16,6 +19,7 @@ Reads the checkpoints (``DIR/checkpoints/*_repeat*.pkl``) of runs of the same ce
 import argparse
 import glob
 import pickle
+from pathlib import Path
 
 import numpy as np
 
@@ -29,16 +33,44 @@ def _reach_at(b: float, thresholds, reach) -> str:
     return f"{max(deeper):.2g}" if deeper else "-"
 
 
+def _plot(path: str, names, runs, reach, refuted, plain) -> None:
+    """The figure of ``--plot``: every repeat's reach at its thresholds (dashed where the pooled plain
+    scores refute it) over the pooled plain share at or below each score, with its Wilson band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = np.sort(plain)
+    k = np.arange(1, len(s) + 1)
+    low, high = wilson_interval(k, len(s))
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    ax.fill_between(s, low, high, step="post", color="0.85", label=f"plain, {len(s):,} pooled (Wilson 95 %)")
+    ax.step(s, k / len(s), where="post", color="k", lw=1.0)
+    for i, (name, r) in enumerate(zip(names, runs, strict=True)):
+        ax.plot(r.thresholds[:len(r.shares)], reach[i], "o-" if i not in refuted else "o--", ms=3, lw=1.0,
+                label=f"{name} ({r.stop}{', refuted' if i in refuted else ''})")
+    ax.set_yscale("log")
+    ax.set_xlim(0.0, max(max(r.thresholds) for r in runs) * 1.05)
+    ax.set_ylim(min(min(q) for q in reach) / 3, 0.05)
+    ax.set_xlabel("score threshold b [m] (the attacker's inward distance to the fence)")
+    ax.set_ylabel("P(score <= b)")
+    ax.legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dirs", nargs="+")
+    ap.add_argument("--plot", help="a PNG of every repeat's reach over the pooled plain scores' share")
     args = ap.parse_args()
     names, runs = [], []
     for d in args.dirs:
         for path in sorted(glob.glob(f"{d}/checkpoints/*_repeat*.pkl")):
             with open(path, "rb") as f:
                 runs.append(pickle.load(f))
-            names.append(f"{d}:{path.rsplit('_', 1)[-1][:-4]}")
+            names.append(f"{Path(d).name}:{path.rsplit('_', 1)[-1][:-4]}")
     # combine's pooled check, every run's level 0 whole (a result keeps only its lowest scores)
     results = [dict(thresholds=r.thresholds[:len(r.shares)], shares=r.shares, delta2=r.delta2,
                     plain_low=np.sort(r.plain).tolist(), plain=len(r.plain)) for r in runs]
@@ -60,6 +92,8 @@ def main():
     print("(each threshold: the repeat's reach and its 95 % bound, the pooled plain scores at or below it,"
           " each other repeat's reach at its shallowest threshold at or below it; refuted where a bound"
           " is below the Wilson low end)")
+    if args.plot:
+        _plot(args.plot, names, runs, reach, refuted, plain)
 
 
 if __name__ == "__main__":
