@@ -124,8 +124,8 @@ def _placeholder(x):
     return jnp.zeros(x.shape, x.dtype)
 
 
-def _drain(start, advance, finished, store, total: int, lanes: int):
-    """Run ``total`` episodes through ``lanes`` lanes fed from a queue.
+def _drain(start, advance, finished, store, total: int, lanes: int, count=None):
+    """Run ``total`` episodes (``count`` of them) through ``lanes`` lanes fed from a queue.
 
     A lane holds one episode at a time; after every :data:`BLOCK` control
     periods (``advance``) the lanes whose episode is ``finished`` write
@@ -138,32 +138,35 @@ def _drain(start, advance, finished, store, total: int, lanes: int):
       advance: lane carry -> lane carry after ``BLOCK`` periods.
       finished: lane carry -> ``[lanes]`` bool.
       store: lane carry -> the pytree kept of each finished episode.
+      count: a traced episode count: episodes ``0 .. count - 1`` are run and the rest of the
+        ``total`` rows left zero (one program for any count up to ``total``); None: all ``total``.
 
     Returns:
       ``store``'s pytree for every episode, ``[total, ...]``.
     """
+    n = total if count is None else count
     lane_ep = jnp.arange(lanes)
     lane0 = jax.tree.map(_placeholder, jax.eval_shape(start, lane_ep))
     empty = jax.eval_shape(store, lane0)
     out = jax.tree.map(lambda x: jnp.zeros((total,) + x.shape[1:], x.dtype), empty)
 
     def cond(c):
-        return jnp.any(c[0] < total)
+        return jnp.any(c[0] < n)
 
     def body(c):
         lane_ep, next_ep, fresh, lane, out = c
 
         def refill(lane):  # the only call of start: a reset is compiled once
             pick = lambda a, b: jnp.where(fresh.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-            return jax.tree.map(pick, start(jnp.minimum(lane_ep, total - 1)), lane)
+            return jax.tree.map(pick, start(jnp.minimum(lane_ep, n - 1)), lane)
 
         lane = jax.lax.cond(jnp.any(fresh), refill, lambda lane: lane, lane)
         lane = advance(lane)
-        done = finished(lane) & (lane_ep < total)
+        done = finished(lane) & (lane_ep < n)
         slot = jnp.where(done, lane_ep, total)  # out of range: dropped
         out = jax.tree.map(lambda o, v: o.at[slot].set(v, mode="drop"), out, store(lane))
         new_ep = next_ep + jnp.cumsum(done) - 1
-        lane_ep = jnp.where(done, jnp.where(new_ep < total, new_ep, total), lane_ep)
+        lane_ep = jnp.where(done, jnp.where(new_ep < n, new_ep, n), lane_ep)
         next_ep = next_ep + jnp.sum(done)
         return lane_ep, next_ep, done, lane, out
 

@@ -142,9 +142,31 @@ def test_evaluate_is_pure_and_marks_the_event(system, samples):
     np.testing.assert_array_equal(first.score <= 0, first.outcome == episodes.EVENTS["breach"])
     np.testing.assert_array_equal(first.env_steps, ext.final.step)
     np.testing.assert_array_equal(first.score, ext.path.min(axis=1))
+    np.testing.assert_array_equal(first.closest, ext.path.argmin(axis=1))
+    np.testing.assert_array_equal(first.outcome, ext.final.outcome)
     # A lane's result does not depend on the chunk it ran in.
     odd = system.evaluate(keys[3:4], z[3:4])
     assert odd.score[0] == first.score[3] and odd.outcome[0] == first.outcome[3]
+
+
+@pytest.mark.slow  # the module's programs: run's (the samples fixture's) and evaluate's queue
+def test_queue_gives_each_sample_runs_bits_in_any_company(system):
+    """evaluate's queue (a lane takes the next sample as its episode ends, QUEUE * LANES samples a
+    call) gives every sample the bits run's chunks give it: with more samples than a call holds
+    (three calls) and in another order (other lane-mates, other calls). LANES is a multiple of the
+    CPU's vector width: a lane count that is not (50) puts the last lanes in the vector loop's
+    remainder, whose last bits differ (docs/rare.md)."""
+    n = 2 * episodes.QUEUE * LANES + 5
+    rng = np.random.default_rng(7)
+    keys, z = system.keys(np.arange(100, 100 + n)), rng.standard_normal((n, system.dim))
+    ext, queued = system.run(keys, z), system.queued(keys, z)
+    for got, want in zip(queued, (ext.path.min(axis=1), ext.path.argmin(axis=1), ext.steps, ext.final.outcome,
+                                  ext.final.latent_at), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert len(np.unique(queued.steps)) > 5  # episodes of many lengths: lanes refilled out of step
+    perm = rng.permutation(n)
+    for got, want in zip(system.queued(keys[perm], z[perm]), queued, strict=True):
+        np.testing.assert_array_equal(got, want[perm])
 
 
 @pytest.mark.slow  # the module's latent episodes (compiled for the slow tests beside it)

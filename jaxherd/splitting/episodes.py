@@ -81,6 +81,10 @@ SPLITTABLE = ("paper", "feint", "wander")
 """The strategies with randomness after the reset without sensing noise (their heading
 segments; ``wander``'s also while it evades). Under sensing noise every strategy has some."""
 
+QUEUE = 32
+"""The samples a lane takes at most in one call of :meth:`LatentEpisodes.evaluate`'s program (its
+capacity is ``QUEUE * lanes``; more samples take more calls)."""
+
 TINY = 1e-6
 """The least score of a period that does not end the episode by the event [m]."""
 
@@ -465,20 +469,35 @@ class LatentEpisodes:
             parts.append(jax.tree.map(lambda a, m=m: np.asarray(a)[:m], out))
         return ams.Extension(*jax.tree.map(lambda *a: np.concatenate(a), *parts))
 
+    def queued(self, keys, z) -> Queued:
+        """The samples' whole episodes as :meth:`run` steps them, kept as :class:`Queued` (NumPy
+        ``[n]``), on lanes fed from a queue (:func:`_latent_queue`, :data:`QUEUE` samples a lane
+        at most per call: one program whatever ``n``)."""
+        keys, z = np.asarray(keys, np.uint32), np.asarray(z, np.float64)
+        if keys.shape != (len(keys), 2) or z.shape != (len(keys), self.dim):
+            raise ValueError(f"keys must be [n, 2] and z [n, {self.dim}], got {keys.shape} and {z.shape}")
+        capacity, parts = QUEUE * self.lanes, []
+        for lo in range(0, len(keys), capacity):
+            m = min(capacity, len(keys) - lo)
+            idx = lo + np.minimum(np.arange(capacity), m - 1)  # rows past m are never run
+            out = _latent_queue(jnp.asarray(keys[idx]), jnp.asarray(z[idx], self.params.V_A.dtype), m,
+                                self.params, self.config, self.scenario, self.event, self.score, self.lanes)
+            parts.append(jax.tree.map(lambda a, m=m: np.asarray(a)[:m], out))
+        return Queued(*jax.tree.map(lambda *a: np.concatenate(a), *parts))
+
     def evaluate(self, keys, z):
         from jaxherd.splitting.subset import Evaluation
 
-        ext = self.run(keys, z)
-        drawn = np.asarray(ext.final.latent_at)
+        ep = self.queued(keys, z)
+        drawn = np.asarray(ep.latent_at)
         parts = [np.repeat(np.where(drawn >= 0, drawn, np.inf), 3, axis=1)[:, :self.draws],
-                 np.zeros((len(drawn), len(RESET_DRAWS))), noise_first_use(self.config, ext.final.step),
+                 np.zeros((len(drawn), len(RESET_DRAWS))), noise_first_use(self.config, ep.steps),
                  np.zeros((len(drawn), self.layout))]
-        score, outcome = np.min(ext.path, axis=1).astype(np.float64), np.asarray(ext.final.outcome, np.int32)
+        score, outcome = ep.score.astype(np.float64), np.asarray(ep.outcome, np.int32)
         if self.others == "inf":
             score = np.where(np.isin(outcome, (SUCCESS, TIMEOUT, EVENTS[self.event])), score, np.inf)
-        return Evaluation(score=score, env_steps=ext.steps.astype(np.int64), outcome=outcome,
-                          first_use=np.concatenate(parts, axis=1),
-                          closest=np.argmin(ext.path, axis=1).astype(np.int64))
+        return Evaluation(score=score, env_steps=ep.steps.astype(np.int64), outcome=outcome,
+                          first_use=np.concatenate(parts, axis=1), closest=ep.closest.astype(np.int64))
 
 
 def check_layout(scenario: str, layout_in_z: bool) -> None:
@@ -539,18 +558,78 @@ def latent_state(state: State, z, config: Config, params: Params) -> State:
         headings=2 * jnp.pi * u[draws + 2:draws + 4])
 
 
-@partial(jax.jit, static_argnames=("config", "scenario", "event", "score"))
-def _latent_run(keys, z, params: Params, config: Config, scenario: str, event: str, score: str):
+def _latent_resets(keys, z, params: Params, config: Config, scenario: str) -> State:
+    """The reset states of the samples ``(keys [n, 2], z [n, dim])`` (:func:`latent_state`; under
+    ``config.latent_layout`` the paper world's obstacles from z's last coordinates)."""
     def reset(k, x):
-        if config.latent_layout:  # the paper world's obstacles from z's last coordinates
+        if config.latent_layout:
             layout = jax.scipy.special.ndtr(x[-scenarios.PAPER_LAYOUT_DRAWS:])
             world = scenarios.paper_state(k, config, params, layout)
         else:
             world = scenarios.scenario_state(scenario, k, config, params)
         return latent_state(world, x, config, params)
-    states = jax.vmap(reset)(jax.random.wrap_key_data(keys), z)
+    return jax.vmap(reset)(jax.random.wrap_key_data(keys), z)
+
+
+@partial(jax.jit, static_argnames=("config", "scenario", "event", "score"))
+def _latent_run(keys, z, params: Params, config: Config, scenario: str, event: str, score: str):
+    states = _latent_resets(keys, z, params, config, scenario)
     return extend_lanes(states, keys, jnp.full(keys.shape[0], config.horizon, jnp.int32), keys, params,
                         config, event, score, whole=True)
+
+
+class Queued(NamedTuple):
+    """What :func:`_latent_queue` keeps of each sample's whole episode."""
+
+    score: jax.Array  # [C] the running minimum of period_score over the episode
+    closest: jax.Array  # [C] the first period at which it was reached
+    steps: jax.Array  # [C] the periods the episode lasted
+    outcome: jax.Array  # [C]
+    latent_at: jax.Array  # [C, segments] State.latent_at at the end
+
+
+@partial(jax.jit, static_argnames=("config", "scenario", "event", "score", "lanes"))
+def _latent_queue(keys, z, count, params: Params, config: Config, scenario: str, event: str, score: str,
+                  lanes: int) -> Queued:
+    """Samples ``0 .. count - 1`` (traced) of ``keys [C, 2]`` and ``z [C, dim]`` to their ends, as
+    :func:`_latent_run` steps each (the whole step while it captures, then the escort-only one; the
+    same period scores, kept as their running minimum and its first period instead of a path), on
+    ``lanes`` lanes fed from a queue (:func:`jaxherd.batch._drain`): a lane whose episode has ended
+    takes the next sample, where :func:`_latent_run`'s lanes wait for the longest episode of theirs.
+    Rows from ``count`` on are zero."""
+    capacity = keys.shape[0]
+    vscore = jax.vmap(lambda a, b, r: period_score(event, a, b, r, config, params, score))
+
+    def start(ep):
+        s = _latent_resets(keys[ep], z[ep], params, config, scenario)
+        return keys[ep], s, jnp.full(ep.shape, jnp.inf, s.x_A.dtype), jnp.zeros(ep.shape, jnp.int32)
+
+    def blocks(escort_only: bool, capture_only: bool):
+        vstep = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params, escort_only=escort_only))
+
+        def one(_, lane):
+            k, s, best, at = lane
+            active = s.alive & (s.stage == CAPTURE) if capture_only else s.alive
+            stepped, frame = vstep(k, s)
+            s1 = jax.tree.map(lambda a, b: jnp.where(_rows(active, a), a, b), stepped, s)
+            value = vscore(s, s1, frame.report)
+            lower = active & (value < best)  # strictly: the first period of the minimum
+            return k, s1, jnp.where(lower, value, best), jnp.where(lower, s.step, at)
+        return lambda lane: jax.lax.fori_loop(0, batch.BLOCK, one, lane)
+
+    def ended(lane):
+        return ~lane[1].alive
+
+    def kept(lane):
+        _, s, best, at = lane
+        return Queued(best, at, s.step, s.outcome, s.latent_at)
+
+    if not batch.two_queues(config):
+        return batch._drain(start, blocks(False, False), ended, kept, capacity, lanes, count)
+    escorting = batch._drain(start, blocks(False, True), lambda lane: ended(lane) | (lane[1].stage == ESCORT),
+                             lambda lane: lane, capacity, lanes, count)
+    return batch._drain(lambda ep: jax.tree.map(lambda x: x[ep], escorting), blocks(True, False), ended, kept,
+                        capacity, lanes, count)
 
 
 def stratum_params(params: Params, strategy: str) -> Params:
