@@ -7,8 +7,9 @@ The samples of the curve's cell (the paper scenario at ``--beacon-speed`` times 
 the layout in z) run to their ends twice a round, alternated: by :meth:`LatentEpisodes.run`
 (chunks of ``--lanes`` lanes, each chunk until its longest episode ends) and by
 :meth:`LatentEpisodes.queued` (what ``evaluate`` runs: a lane takes the next sample as its episode
-ends). Prints each one's wall time and env-steps per second and whether the two gave every sample
-the same score, closest period, length and outcome. Compilation is done before the clock starts.
+ends). Prints each one's wall time and env-steps per second and how many samples the two gave
+another score, closest period, length or outcome (the two put a sample in other lanes: none where
+``--lanes`` is a multiple of the CPU's vector width). Compilation is done before the clock starts.
 """
 
 import argparse
@@ -45,12 +46,14 @@ def main():
         queued = system.queued(keys, z)
         queue = time.perf_counter() - t
         steps = int(np.sum(queued.steps))
-        same = all(np.array_equal(a, b) for a, b in zip(
-            (queued.score, queued.closest, queued.steps, queued.outcome),
-            (ext.path.min(axis=1), ext.path.argmin(axis=1), ext.steps, ext.final.outcome), strict=True))
+        chunked = (ext.path.min(axis=1), ext.path.argmin(axis=1), ext.steps, ext.final.outcome)
+        differ = np.zeros(args.samples, bool)
+        for a, b in zip((queued.score, queued.closest, queued.steps, queued.outcome), chunked, strict=True):
+            differ |= a != b
         print(f"round {r}: {args.samples} samples, {steps} env-steps, {args.lanes} lanes: run's chunks "
               f"{chunks:.1f} s ({steps / chunks:,.0f} env-steps/s), the queue {queue:.1f} s "
-              f"({steps / queue:,.0f}), {chunks / queue:.2f}x; same bits: {same}", flush=True)
+              f"({steps / queue:,.0f}), {chunks / queue:.2f}x; samples whose bits differ: "
+              f"{int(differ.sum())}", flush=True)
 
 
 if __name__ == "__main__":
