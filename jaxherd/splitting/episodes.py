@@ -406,7 +406,12 @@ class LatentEpisodes:
     that drew it, ``State.latent_at``, inf where none did; the reset's: 0; a
     noise block's: its first period, :func:`noise_first_use`), which subset
     simulation's local moves cut at, and its ``closest`` the first period at
-    which the running minimum was reached. ``noise_in_z`` False draws the
+    which the running minimum was reached. :meth:`evaluate` runs the samples
+    through a lane queue (:meth:`queued`), :meth:`run` (replays) in chunks of
+    ``lanes`` with the whole path: the same bits where ``lanes`` is a multiple of
+    the CPU's vector width (16 covers AVX2 and AVX-512); at another lane count a
+    sample in the vector loop's remainder lanes rounds otherwise, so its bits
+    depend on where it ran. ``noise_in_z`` False draws the
     noise from the key alone, fixed along a chain (the system before the noise
     blocks: it replays the failures of runs from then, :func:`replay`). ``noise_law``
     (``Config.latent_noise_law``; None: ``config``'s): ``"hash"``, a new value of a block's coordinate

@@ -875,8 +875,10 @@ def run_repeats(system: LatentSystem, settings: SubsetSettings, repeats, checkpo
     Each move of every running repeat's chains is one :meth:`LatentSystem.evaluate`
     call (and level 0 of the fresh repeats one), so a level's few chains share a
     lane batch with the other repeats'. A sample's evaluation does not depend on
-    the samples beside it, and each repeat draws from ``(seed, repeat, level)``
-    alone, so a repeat's bits stay a function of its index.
+    the samples beside it (on episodes: where the lane count is a multiple of the
+    CPU's vector width, :meth:`jaxherd.splitting.episodes.LatentEpisodes.queued`),
+    and each repeat draws from ``(seed, repeat, level)`` alone, so a repeat's bits
+    stay a function of its index.
 
     Args:
       repeats: the repeats' indices.
