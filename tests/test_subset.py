@@ -309,16 +309,22 @@ class _Keyed(subset.GaussianTail):
         return ev._replace(score=ev.score - self.C * self.g(keys))
 
 
-def test_key_moves_draw_fresh_keys_and_keep_z():
-    """A key move proposes the fresh key of a root id drawn from FRESH_IDS with the sample's z, and is
-    accepted iff the level holds; an accepted one gives the sample that key and root id, a rejected
-    one (or a pCN move) keeps both; the pCN acceptance rate counts pCN moves only."""
+def _keyed_level():
+    """The keyed toy (C = 4), level 0 of 100 samples and the plan of level 1 with half its moves
+    fresh keys: ``(toy, settings, run, level)``."""
     toy = _Keyed(4.0)
     settings = subset.SubsetSettings(particles=100, quantile=0.1, key_moves=0.5, seed=4)
     ids = np.arange(100)
     keys, z = toy.keys(ids), np.random.default_rng(0).standard_normal((100, toy.dim))
     run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
-    level = subset._plan(settings, 0, run, toy.keys)
+    return toy, settings, run, subset._plan(settings, 0, run, toy.keys)
+
+
+def test_key_moves_draw_fresh_keys_and_keep_z():
+    """A key move proposes the fresh key of a root id drawn from FRESH_IDS with the sample's z, and is
+    accepted iff the level holds; an accepted one gives the sample that key and root id, a rejected
+    one (or a pCN move) keeps both; the pCN acceptance rate counts pCN moves only."""
+    toy, settings, run, level = _keyed_level()
     pcn = 0
     for m in range(level.moves):
         on, fresh = level.active(m), level.refresh[m, level.active(m)]
@@ -347,12 +353,7 @@ def test_lineages_follow_the_seeds_through_key_moves():
     though accepted key moves gave some other roots; over a repeat the lineages never grow (a level's
     seeds are some of the last's samples) and stay at most the roots; without key moves they are
     the roots."""
-    toy = _Keyed(4.0)
-    settings = subset.SubsetSettings(particles=100, quantile=0.1, key_moves=0.5, seed=4)
-    ids = np.arange(100)
-    keys, z = toy.keys(ids), np.random.default_rng(0).standard_normal((100, toy.dim))
-    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
-    level = subset._plan(settings, 0, run, toy.keys)
+    toy, settings, run, level = _keyed_level()
     seed_roots = level.root[0].copy()
     for m in range(level.moves):
         level.take(m, toy.evaluate(*level.proposal(m)))
