@@ -364,7 +364,9 @@ def _add_rare_parser(sub) -> None:
     p.add_argument("--dt", type=float, default=0.05, help="control period [s] (default 0.05)")
     p.add_argument("--N", type=int, default=3, help="number of defenders")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="any parameter, repeatable")
-    p.add_argument("--lanes", type=int, default=None, help="episodes stepped together (default 64 on a CPU)")
+    p.add_argument("--lanes", type=int, default=None,
+                   help="episodes stepped together (default 64 on a CPU; keep it a multiple of 16, or an "
+                   "episode's last bits depend on its lane: docs/sweeps.md)")
     p.add_argument("--out", metavar="DIR", help="results and checkpoints (rerun to resume)")
     p.add_argument("--replay", metavar="FILE", help="replay a failing particle of DIR/failures.json instead")
     p.add_argument("--particle", type=int, default=0, help="with --replay: which particle (default 0)")
@@ -484,7 +486,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"episodes per compiled batch (default {DEFAULT_CHUNK_SIZE})")
     p.add_argument("--lanes", type=int, default=None,
                    help="episodes stepped together on each device (default: the spec's [sweep] lanes, "
-                   "else 64 on a CPU, 8192 on a GPU); a resume must use the same")
+                   "else 64 on a CPU, 8192 on a GPU; keep it a multiple of 16: docs/sweeps.md); a resume "
+                   "must use the same")
     _add_specialise_flag(p, "the spec's [sweep] specialise, else off on a CPU, on elsewhere; "
                          "a resume must use the same")
     p.add_argument("--overwrite", action="store_true", help="replace a sweep directory with another spec")
