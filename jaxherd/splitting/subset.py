@@ -584,16 +584,15 @@ class _Level:
         return _last_read(first_use) if self.law == "local_own" else np.asarray(closest, np.int64)
 
     def samples(self):
-        """The level's samples, chain after chain (each from its seed on), and their lineages."""
+        """The level's samples, chain after chain (each from its seed on)."""
         mask = np.arange(self.moves + 1)[None] < self.lengths[:, None]  # [Ns, moves + 1]
 
         def flat(rows):
             return np.swapaxes(np.stack(rows), 0, 1)[mask]
         first_use = None if self.first_use[0] is None else flat(self.first_use)
         closest = None if self.closest[0] is None else flat(self.closest)
-        lineage = None if self.lineage is None else np.repeat(self.lineage, self.lengths)
         return (flat(self.root), flat(self.keys), flat(self.z), flat(self.score), flat(self.outcome),
-                flat(self.steps), first_use, closest), lineage
+                flat(self.steps), first_use, closest)
 
 
 def _upgrade(run: _Run) -> _Run:
@@ -660,8 +659,8 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run,
 
 def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     """Level ``level``'s samples become the repeat's; ``run.stop`` is set where it stops there."""
-    samples, run.lineage = level.samples()
-    run.root, run.keys, run.z, run.score, run.outcome, run.steps, run.first_use, run.closest = samples
+    run.root, run.keys, run.z, run.score, run.outcome, run.steps, run.first_use, run.closest = level.samples()
+    run.lineage = None if level.lineage is None else np.repeat(level.lineage, level.lengths)
     run.lengths = level.lengths
     acc = level.accepted / max(level.proposed, 1)  # of the moves simulated
     run.rho.append(level.rho)
