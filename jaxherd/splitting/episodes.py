@@ -185,6 +185,24 @@ def check_event_and_score(event: str, score: str, config: Config) -> None:
     check_event(event, config)
 
 
+def _active(s: State, capture_only: bool):
+    """``[n]``: the lanes a period steps: those alive (and still capturing where ``capture_only``)."""
+    return s.alive & (s.stage == CAPTURE) if capture_only else s.alive
+
+
+def _period(keys, s: State, config: Config, params: Params, escort_only: bool, capture_only: bool):
+    """One period of ``n`` lanes as the splitting programs step them: the :func:`_active` lanes take
+    the step (its escort-only form where ``escort_only``), the others keep their state.
+
+    Returns:
+      ``(active [n], s1, frame)``.
+    """
+    active = _active(s, capture_only)
+    step = jax.vmap(lambda k, x: sim.step_frame(k, x, config, params, escort_only=escort_only))
+    stepped, frame = step(keys, s)
+    return active, jax.tree.map(lambda a, b: jnp.where(_rows(active, a), a, b), stepped, s), frame
+
+
 @partial(jax.jit, static_argnames=("config", "event", "score", "whole"))
 def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Config, event: str,
                  score: str = "distance", whole: bool = False):
@@ -215,19 +233,13 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
     lanes = jnp.arange(n)
     every = (params.sense_sigma > 0) if config.noise else False  # every period a branch point
 
+    vscore = jax.vmap(lambda a, b, r: period_score(event, a, b, r, config, params, score))
+
     def phase(carry, escort_only: bool, capture_only: bool):
-        vstep = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params, escort_only=escort_only))
-        vscore = jax.vmap(lambda a, b, r: period_score(event, a, b, r, config, params, score))
-
-        def active_of(s):
-            return s.alive & (s.stage == CAPTURE) if capture_only else s.alive
-
         def one(_, c):
             s, saved, path, fresh, steps = c
             k = jnp.where((s.step < cut)[:, None], keys, new_keys)
-            active = active_of(s)
-            stepped, frame = vstep(k, s)
-            s1 = jax.tree.map(lambda a, b: jnp.where(_rows(active, a), a, b), stepped, s)
+            active, s1, frame = _period(k, s, config, params, escort_only, capture_only)
             at = (lanes, jnp.where(active, s.step, horizon))
             path = path.at[at].set(vscore(s, s1, frame.report), mode="drop")
             fresh = fresh.at[at].set((s1.att_timer <= 0) | ~s1.alive | every, mode="drop")
@@ -235,7 +247,7 @@ def extend_lanes(states: State, keys, cut, new_keys, params: Params, config: Con
             saved = jax.tree.map(lambda a, b: jnp.where(_rows(hit, a), a, b), s1, saved)
             return s1, saved, path, fresh, steps + active.astype(jnp.int32)
 
-        return jax.lax.while_loop(lambda c: jnp.any(active_of(c[0])),
+        return jax.lax.while_loop(lambda c: jnp.any(_active(c[0], capture_only)),
                                   lambda c: jax.lax.fori_loop(0, batch.BLOCK, one, c), carry)
 
     carry = (states, states, path0, fresh0, jnp.zeros(n, jnp.int32))
@@ -458,12 +470,21 @@ class LatentEpisodes:
         return np.asarray(jax.random.key_data(batch.episode_keys(self.seed, self.cell, np.asarray(ids))),
                           np.uint32)
 
-    def run(self, keys, z) -> ams.Extension:
-        """The samples' whole episodes (:func:`extend_lanes`'s, ``whole``), in chunks of ``lanes``
-        (the last padded by repeating its first sample)."""
+    def _samples(self, keys, z):
+        """``(keys [n, 2] uint32, z [n, dim] float64)``, checked.
+
+        Raises:
+          ValueError: other shapes.
+        """
         keys, z = np.asarray(keys, np.uint32), np.asarray(z, np.float64)
         if keys.shape != (len(keys), 2) or z.shape != (len(keys), self.dim):
             raise ValueError(f"keys must be [n, 2] and z [n, {self.dim}], got {keys.shape} and {z.shape}")
+        return keys, z
+
+    def run(self, keys, z) -> ams.Extension:
+        """The samples' whole episodes (:func:`extend_lanes`'s, ``whole``), in chunks of ``lanes``
+        (the last padded by repeating its first sample)."""
+        keys, z = self._samples(keys, z)
         parts = []
         for lo in range(0, len(keys), self.lanes):
             idx = np.arange(lo, lo + self.lanes)
@@ -478,9 +499,7 @@ class LatentEpisodes:
         """The samples' whole episodes as :meth:`run` steps them, kept as :class:`Queued` (NumPy
         ``[n]``), on lanes fed from a queue (:func:`_latent_queue`, :data:`QUEUE` samples a lane
         at most per call: one program whatever ``n``)."""
-        keys, z = np.asarray(keys, np.uint32), np.asarray(z, np.float64)
-        if keys.shape != (len(keys), 2) or z.shape != (len(keys), self.dim):
-            raise ValueError(f"keys must be [n, 2] and z [n, {self.dim}], got {keys.shape} and {z.shape}")
+        keys, z = self._samples(keys, z)
         capacity, parts = QUEUE * self.lanes, []
         for lo in range(0, len(keys), capacity):
             m = min(capacity, len(keys) - lo)
@@ -610,13 +629,9 @@ def _latent_queue(keys, z, count, params: Params, config: Config, scenario: str,
         return keys[ep], s, jnp.full(ep.shape, jnp.inf, s.x_A.dtype), jnp.zeros(ep.shape, jnp.int32)
 
     def blocks(escort_only: bool, capture_only: bool):
-        vstep = jax.vmap(lambda k, s: sim.step_frame(k, s, config, params, escort_only=escort_only))
-
         def one(_, lane):
             k, s, best, at = lane
-            active = s.alive & (s.stage == CAPTURE) if capture_only else s.alive
-            stepped, frame = vstep(k, s)
-            s1 = jax.tree.map(lambda a, b: jnp.where(_rows(active, a), a, b), stepped, s)
+            active, s1, frame = _period(k, s, config, params, escort_only, capture_only)
             value = vscore(s, s1, frame.report)
             lower = active & (value < best)  # strictly: the first period of the minimum
             return k, s1, jnp.where(lower, value, best), jnp.where(lower, s.step, at)
