@@ -283,6 +283,7 @@ def cmd_rare(args) -> int:
         raise UsageError("rare: give a SCENARIO_OR_SPEC (or --replay FILE)")
     if args.out is None:
         raise UsageError("rare: --out DIR is required")
+    from jaxherd.splitting import subset
     from jaxherd.splitting.run import rare, stderr_progress
 
     validate.check_N(args.N)
@@ -298,7 +299,9 @@ def cmd_rare(args) -> int:
                   repeats=args.repeats, max_levels=args.max_levels, floor=args.floor,
                   stop_below=args.stop_below, mc_episodes=args.mc_episodes, seed=args.seed, cell=args.cell,
                   lanes=args.lanes, score=args.score, method=args.method, accept=args.accept,
-                  moves=args.moves, key_moves=args.key_moves, first=args.first, others=args.others,
+                  moves=args.moves, key_moves=args.key_moves, first=args.first,
+                  min_lineages=subset.MIN_ROOTS if args.min_lineages is None else args.min_lineages,
+                  others=args.others,
                   latent_noise=args.latent_noise, latent_layout=args.latent_layout, out=args.out,
                   progress=None if args.quiet else stderr_progress)
     if args.json:
@@ -330,6 +333,10 @@ def _add_rare_parser(sub) -> None:
                    help="with --method subset: level 0's samples (default 0: as many as a level's; more puts "
                    "every mode of prior mass above about 1/first among the seeds and checks each level "
                    "against them)")
+    p.add_argument("--min-lineages", type=int, default=None,
+                   help="with --method subset: the fewest of level 0's samples a level's samples may "
+                   "descend from before a repeat stops as stuck (default: subset.MIN_ROOTS, 5; docs/rare.md "
+                   "uses 10 on episodes, whose levels can hold wells no move travels between)")
     p.add_argument("--others", default="keep",
                    help="with --method subset: how a sample that ends by another failure (not the event, "
                    "success or timeout) scores: keep (default: its running minimum) or inf (outside every "

@@ -13,7 +13,7 @@ import pytest
 
 from jaxherd import cli, faults
 from jaxherd.spec import SpecError, parse_spec
-from jaxherd.splitting.run import RareSettings
+from jaxherd.splitting.run import RareReport, RareSettings
 from jaxherd.sweep.rare import RARE_COLUMNS
 from jaxherd.validate import ConfigError
 
@@ -42,6 +42,8 @@ beacon_speed = [3.0]
     ({"quantile": 0.0}, "quantile"), ({"repeats": 0}, "repeats"),
     ({"max_levels": 5, "floor": 1e-7}, "cannot reach the event"), ({"mc_episodes": 0}, "mc_episodes"),
     ({"event": "contact", "score": "judgment"}, "score"), ({"particle": 100}, "particle: unknown key"),
+    ({"method": "subset", "min_lineages": 0}, "min_lineages: the fewest"),
+    ({"min_lineages": 10}, "min_lineages: only with method = 'subset'"),
 ])
 def test_rare_settings_refused(table, word):
     with pytest.raises(ConfigError, match=word):
@@ -62,6 +64,21 @@ def test_rare_in_a_spec():
         parse_spec(_spec({"quantile": 2.0}))
     with pytest.raises(SpecError, match="rare and adaptive"):
         parse_spec(_spec(RARE, adaptive={"threshold": 0.9}))
+    sub = {**RARE, "method": "subset", "particles": 20}  # min_lineages at its default: the old hash
+    assert "min_lineages" not in parse_spec(_spec(sub)).canonical()["rare"]
+    thin = parse_spec(_spec({**sub, "min_lineages": 10}))
+    assert thin.rare.subset().least_lineages == 2 and thin.hash != parse_spec(_spec(sub)).hash
+
+
+def test_the_report_says_where_a_repeat_stopped_stuck():
+    stratum = dict(strategy="paper", weight=1.0, method="subset", p_hat=1e-6, p_low=0.0, p_high=2e-5,
+                   env_steps=10, levels=3.0, stops=["event", "stuck"], lineages=[[100, 20, 8], [100, 9, 2]])
+    summary = dict(p_hat=1e-6, p_low=0.0, p_high=2e-5, env_steps=10, below=False, monte_carlo_strata=[])
+    report = RareReport(summary, [stratum], [], dict(event="breach", method="subset"))
+    assert report.lines()[-1] == ("paper: a repeat stopped stuck (the repeats' last levels descend from 8, 2 "
+                                  "of level 0's samples): no below; the high end is at least its bound of "
+                                  "reaching the level it stopped at")
+    assert len(RareReport(summary, [dict(stratum, stops=["event"])], [], report.run).lines()) == 3
 
 
 @pytest.mark.parametrize("rare, word", [('{event = "landing"}', "event"), ("{particles = 1}", "particles"),

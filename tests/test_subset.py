@@ -370,6 +370,49 @@ def test_lineages_follow_the_seeds_through_key_moves():
         assert r["lineages"] == r["roots"]
 
 
+def _keyed_deep(min_lineages: int, levels: int):
+    """The keyed toy (C = 6.5), 100 samples a level, half the moves fresh keys, run level by level
+    for up to ``levels`` levels: ``(settings, run)``."""
+    toy = _Keyed(6.5)
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, key_moves=0.5, seed=1,
+                                     min_lineages=min_lineages)
+    ids = np.arange(100)
+    keys, z = toy.keys(ids), np.random.default_rng(1).standard_normal((100, toy.dim))
+    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+    for _ in range(levels):
+        level = subset._plan(settings, 0, run, toy.keys)
+        if level is None:
+            break
+        for m in range(level.moves):
+            level.take(m, toy.evaluate(*level.proposal(m)))
+        subset._apply(settings, run, level)
+    return settings, run
+
+
+def test_lineages_group_the_variance_and_stop_a_thin_level():
+    """Under key moves a share's grouped gamma counts the samples' lineages, not their roots (a
+    fresh key is no fresh ancestry in z): after level 1 the 10 chains hold more roots than
+    lineages, and the next share's delta^2 is the lineage-grouped one, which differs from the
+    root-grouped one there. A level whose samples descend from fewer than ``min_lineages`` level-0
+    samples stops its repeat as stuck though it has roots enough (level 2: 11 roots, 4 lineages):
+    at the default 5, not at 1."""
+    settings, run = _keyed_deep(5, 1)
+    assert run.roots[-1] > run.lineages[-1] == 10 and not run.stop
+    subset._plan(settings, 0, run, _Keyed(6.5).keys)
+    ind = run.score <= run.thresholds[-1]
+    by_lineage = subset.share_delta2(ind, run.lengths, run.lineage)
+    assert run.delta2[-1] == by_lineage != subset.share_delta2(ind, run.lengths, run.root)
+    _, run = _keyed_deep(5, 2)
+    assert (run.level, run.stop, run.roots[-1], run.lineages[-1]) == (2, "stuck", 11, 4)
+    assert run.roots[-1] >= settings.min_roots and run.distinct[-1] >= settings.seeds and run.accept[-1] > 0
+    _, run = _keyed_deep(1, 2)
+    assert (run.level, run.stop, run.lineages[-1]) == (2, "", 4)
+    assert subset.SubsetSettings(particles=100, quantile=0.1).least_lineages == subset.MIN_ROOTS == 5
+    assert subset.SubsetSettings(particles=100, quantile=0.1, min_lineages=50).least_lineages == 10
+    with pytest.raises(ConfigError, match="min_lineages"):
+        subset.SubsetSettings(min_lineages=0)
+
+
 def test_key_moves_within_the_interval():
     """On the keyed toy (p = Phi(-6.5 / sqrt 5) = 1.83e-3, most of its spread in the key) with one
     move in three a fresh key, 10 repeats reach the event and their t interval covers p; the key

@@ -43,6 +43,12 @@ class RareReport(NamedTuple):
                 which = ", ".join(map(str, r["refuted_pooled"]))
                 out.append(f"{r['strategy']}: repeats {which} refuted by every repeat's level 0 pooled "
                            f"(no below; their bound from those plain scores)")
+        for r in self.strata:
+            if "stuck" in r.get("stops", ()):
+                last = ", ".join(str(lin[-1]) for lin in r.get("lineages", []) if lin)
+                seen = f" (the repeats' last levels descend from {last} of level 0's samples)" if last else ""
+                out.append(f"{r['strategy']}: a repeat stopped stuck{seen}: no below; the high end is at "
+                           f"least its bound of reaching the level it stopped at")
         if s["monte_carlo_strata"]:
             names = ", ".join(s["monte_carlo_strata"])
             why = "z moves nothing" if self.run.get("method") == "subset" else "no randomness after the reset"
@@ -68,6 +74,10 @@ def _identity(scenario: str, overrides, config: Config, event, score, settings, 
         run["method"] = "subset"
         if settings.moves == "global":  # and those before local moves
             del run["settings"]["moves"]
+        if settings.min_lineages == subset.MIN_ROOTS:  # and those before min_lineages
+            del run["settings"]["min_lineages"]
+        if settings.key_moves:  # the runs whose grouped gamma counted roots under key moves are not
+            run["groups"] = "lineage"  # resumed under lineages (without key moves they are its roots)
         if config.noise:  # the runs before the sensing noise was in z are not resumed
             run["noise"] = "latent"
     # The runs before a last segment ending otherwise scored +inf are not resumed under it.
@@ -110,7 +120,9 @@ class RareSettings:
     ``"local_closest"`` or ``"local_near"`` in time, :data:`jaxherd.splitting.subset.MOVES`;
     ``key_moves`` the share of moves that propose a fresh key; ``first`` level 0's samples N0
     (0: N; more puts every mode of prior mass above about 1 / N0 among the seeds and checks
-    every level against them); ``others`` how a sample that ends by another failure scores
+    every level against them); ``min_lineages`` the fewest of level 0's samples a level's samples
+    may descend from before a repeat stops as stuck; ``others`` how a sample that ends by another
+    failure scores
     (``"keep"`` its running minimum, ``"inf"`` outside every level:
     :data:`jaxherd.splitting.episodes.OTHERS`); ``latent_noise`` how the sensing noise is drawn
     from z, ``Config.latent_noise_law``: ``"hash"``, ``"rotation"`` or ``"normal"``;
@@ -120,7 +132,8 @@ class RareSettings:
       ConfigError: an unknown event, score or method, particles < 2, a quantile
         outside (0, 1), repeats < 1, a budget that cannot reach the event, subset's
         N p0 not an integer >= 1, accept outside (0, 1), first neither 0 nor >= particles,
-        accept, moves, key_moves, first, others, latent_noise or latent_layout given for ams, unknown
+        min_lineages below 1, accept, moves, key_moves, first, min_lineages, others, latent_noise or
+        latent_layout given for ams, unknown
         moves or noise law (one line, naming the key).
     """
 
@@ -138,6 +151,7 @@ class RareSettings:
     moves: str = "global"
     key_moves: float = 0.0
     first: int = 0
+    min_lineages: int = subset.MIN_ROOTS
     others: str = "keep"
     latent_noise: str = "hash"
     latent_layout: bool = False
@@ -174,7 +188,7 @@ class RareSettings:
         return subset.SubsetSettings(particles=self.particles, quantile=self.quantile, repeats=self.repeats,
                                      max_levels=self.max_levels, floor=self.floor, stop_below=self.stop_below,
                                      accept=self.accept, moves=self.moves, key_moves=self.key_moves,
-                                     first=self.first, seed=seed)
+                                     first=self.first, min_lineages=self.min_lineages, seed=seed)
 
     def ams(self, seed: int = 0) -> ams.AMSSettings:
         """The splitting settings of each repeat (checked: :class:`jaxherd.splitting.ams.AMSSettings`)."""
@@ -200,8 +214,8 @@ class RareSettings:
     def canonical(self) -> dict:
         """Everything that decides the results (the spec hash's part; without ``method`` and
         ``accept`` for ams, so the specs from before subset simulation keep their hashes, and
-        without ``moves``, ``key_moves``, ``first``, ``others``, ``latent_noise`` and
-        ``latent_layout`` at their defaults, so do those from before them)."""
+        without ``moves``, ``key_moves``, ``first``, ``min_lineages``, ``others``, ``latent_noise``
+        and ``latent_layout`` at their defaults, so do those from before them)."""
         out = dataclasses.asdict(self)
         if self.method == "ams":
             del out["method"], out["accept"]
@@ -219,7 +233,8 @@ class RareSettings:
                                    latent_layout=self.latent_layout)
 
 
-SUBSET_ONLY = ("method", "accept", "moves", "key_moves", "first", "others", "latent_noise", "latent_layout")
+SUBSET_ONLY = ("method", "accept", "moves", "key_moves", "first", "min_lineages", "others", "latent_noise",
+               "latent_layout")
 """:class:`RareSettings` keys of subset simulation (past the first two: dropped from the spec hash at
 their defaults)."""
 
@@ -364,8 +379,9 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
               quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
               stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
               lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-              moves: str = "global", key_moves: float = 0.0, first: int = 0, others: str = "keep",
-              latent_noise: str = "hash", latent_layout: bool = False, out=None, overrides=None) -> RareCell:
+              moves: str = "global", key_moves: float = 0.0, first: int = 0,
+              min_lineages: int = subset.MIN_ROOTS, others: str = "keep", latent_noise: str = "hash",
+              latent_layout: bool = False, out=None, overrides=None) -> RareCell:
     """The :class:`RareCell` of a cell given by its scenario name, config and params.
 
     Raises:
@@ -376,8 +392,8 @@ def rare_cell(scenario: str, config: Config, params, event: str = "breach", *, p
     rare_settings = RareSettings(event=event, particles=particles, quantile=quantile, repeats=repeats,
                                  max_levels=max_levels, floor=floor, stop_below=stop_below,
                                  mc_episodes=mc_episodes, score=score, method=method, accept=accept,
-                                 moves=moves, key_moves=key_moves, first=first, others=others,
-                                 latent_noise=latent_noise, latent_layout=latent_layout)
+                                 moves=moves, key_moves=key_moves, first=first, min_lineages=min_lineages,
+                                 others=others, latent_noise=latent_noise, latent_layout=latent_layout)
     settings = rare_settings.estimator(seed)
     config = rare_settings.latent_config(config)
     episodes.check_event(event, config)
@@ -394,9 +410,10 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
          quantile: float = 0.1, repeats: int = 10, max_levels: int = 2000, floor: float = 1e-9,
          stop_below: float = 0.0, mc_episodes: int = 10_000, seed: int = 0, cell: int = 0,
          lanes: int | None = None, score: str = "distance", method: str = "ams", accept: float = 0.4,
-         moves: str = "global", key_moves: float = 0.0, first: int = 0, others: str = "keep",
-         latent_noise: str = "hash", latent_layout: bool = False, out=None,
-         progress: Callable[[str], None] | None = None, **overrides) -> RareReport:
+         moves: str = "global", key_moves: float = 0.0, first: int = 0,
+         min_lineages: int = subset.MIN_ROOTS, others: str = "keep", latent_noise: str = "hash",
+         latent_layout: bool = False, out=None, progress: Callable[[str], None] | None = None,
+         **overrides) -> RareReport:
     """The probability that an episode of a cell ends by ``event``, by splitting or subset simulation.
 
     The cell is stratified by its drawn strategy (weights known): ``paper``,
@@ -416,7 +433,9 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     p0 of a level that seeds the next, ``accept`` the target acceptance rate,
     ``moves`` one of :data:`jaxherd.splitting.subset.MOVES` (in time: :mod:`jaxherd.splitting.subset`),
     ``key_moves`` the share of moves that draw a fresh key, ``first`` level 0's samples (0: as many
-    as a level's), ``others`` how a sample ended by another failure scores, ``latent_noise`` and
+    as a level's), ``min_lineages`` the fewest of level 0's samples a level may descend from
+    before a repeat stops as stuck, ``others`` how a sample ended by another failure scores,
+    ``latent_noise`` and
     ``latent_layout`` what of the sensing noise and the paper world's layout z holds
     (:class:`RareSettings`).
 
@@ -453,8 +472,8 @@ def rare(scenario="paper", event: str = "breach", *, config: Config | None = Non
     job = rare_cell(resolved.name, config, resolved.params(), event, particles=particles, quantile=quantile,
                     repeats=repeats, max_levels=max_levels, floor=floor, stop_below=stop_below,
                     mc_episodes=mc_episodes, seed=seed, cell=cell, lanes=lanes, score=score, method=method,
-                    accept=accept, moves=moves, key_moves=key_moves, first=first, others=others,
-                    latent_noise=latent_noise,
+                    accept=accept, moves=moves, key_moves=key_moves, first=first,
+                    min_lineages=min_lineages, others=others, latent_noise=latent_noise,
                     latent_layout=latent_layout, out=out, overrides=resolved.overrides)
     job.claim()
     return job.report(job.run_units(job.units(), progress))

@@ -96,9 +96,12 @@ level's stream (so fixed within the level, not a function of the sample), propos
 that of a root id uniform on :data:`FRESH_IDS`, with the sample's ``z``, accepted iff its score is
 ``<= b``: an independence proposal from the key's prior, so reversible for the law given the
 level, and the mixture with the pCN moves is too. An accepted key move gives the sample that
-root id, so ``root`` is then the id of a sample's key (the root-grouped ``gamma`` and the root
-rule below count keys); their acceptance is reported per level (``key_accept``) and kept out of
-the rate that adapts ``sigma``.
+root id, so ``root`` is then the id of a sample's key; a sample's **lineage** (the level-0
+sample its chain's seed descends from) is kept through key moves, and the grouped ``gamma`` and
+the stuck rule below count lineages (a fresh key is not a fresh ancestry in ``z``: chains of one
+lineage share their seed's past, so they cluster whatever their keys; without key moves a
+sample's lineage is its root). Their acceptance is reported per level (``key_accept``) and kept
+out of the rate that adapts ``sigma``.
 
 **Its coefficient of variation** (Au & Beck, eqs. 19-25): each share ``c`` of
 a level has ``delta^2 = (1 - c) / (N c) (1 + gamma)``. Au & Beck's ``gamma =
@@ -110,8 +113,9 @@ sample share its key (everything the key drives) and an ancestry in ``z``, and
 a level's samples come from fewer and fewer roots (about half as many a level
 on the toy). So ``gamma`` here is the larger of Au & Beck's and the
 root-grouped one, ``sum_g (S_g - n_g c)^2 / (N c (1 - c)) - 1`` over the groups
-``g`` of samples with one root (``n_g`` samples, ``S_g`` of them ``<= b``: the
-cluster-robust variance of the share, 0 for level 0's i.i.d. samples)
+``g`` of samples with one lineage (``n_g`` samples, ``S_g`` of them ``<= b``: the
+cluster-robust variance of the share, 0 for level 0's i.i.d. samples; the lineage is the root
+without key moves, and a run resumed from before lineages groups by root)
 (:func:`share_delta2`). The correlation between levels is not included (the
 estimate's ``delta^2`` is the sum over levels, which Au & Beck note understates
 it where levels are correlated). The interval a report leads with is the
@@ -119,9 +123,14 @@ Student-t interval across independent repeats (:func:`combine`).
 
 **Stuck.** A level whose chains accepted no move (simulated), that holds fewer than ``Ns``
 distinct samples (episodes: samples equal wherever ``z`` is read), or whose samples come from fewer than
-:attr:`SubsetSettings.min_roots` root samples (``min(Ns, MIN_ROOTS)``, 5) ends its repeat as
-``stuck``: its shares and their ``delta`` would rest on copies of a few seeds,
-or on a few keys (a root-grouped variance of fewer than 5 groups is no estimate).
+:attr:`SubsetSettings.min_roots` root samples (``min(Ns, MIN_ROOTS)``, 5) or descend from fewer
+than :attr:`SubsetSettings.least_lineages` level-0 samples (``min(Ns, min_lineages)``, 5 unless set)
+ends its repeat as ``stuck``: its shares and their ``delta`` would rest on copies of a few seeds,
+or on a few keys or ancestries (a grouped variance of fewer than 5 groups is no estimate). Where
+the law given a level has several wells that no move travels between, a level's share averages
+over the wells its lineages follow and misses those none does, which no variance of its samples
+shows: a larger ``min_lineages`` stops a repeat before its shares rest on so few of level 0's
+samples (docs/rare.md measures where that began on episodes).
 
 **Checked against level 0.** Level 0's ``N0`` scores are plain Monte-Carlo of the score's
 law. Chains that never reach a region of the latent space the level holds (a second well: a
@@ -174,7 +183,7 @@ SIGMA_MIN = 1e-3
 
 MIN_ROOTS = 5
 """The fewest distinct root samples a level's samples may come from (``Ns`` where that is
-fewer) before its repeat stops as ``stuck``."""
+fewer) before its repeat stops as ``stuck``; :attr:`SubsetSettings.min_lineages`' default."""
 
 MOVES = ("global", "local", "local_own", "local_closest", "local_near")
 """The moves of a chain: pCN on all of z, or on the coordinates first read at or after a cut
@@ -266,6 +275,8 @@ class SubsetSettings:
         seeds, so the first share is ``Ns / N0`` (plain Monte-Carlo) and every mode of prior
         mass above about ``1 / N0`` is among the seeds; every level is checked against these
         ``N0`` plain scores (the module's "Checked against level 0").
+      min_lineages: the fewest level-0 samples a level's samples may descend from before its
+        repeat stops as ``stuck`` (``Ns`` where that is fewer), an integer >= 1.
       seed: root of every draw (level 0's ``z``, the moves, the ties).
     """
 
@@ -279,6 +290,7 @@ class SubsetSettings:
     moves: str = "global"
     key_moves: float = 0.0
     first: int = 0
+    min_lineages: int = MIN_ROOTS
     seed: int = 0
 
     def __post_init__(self):
@@ -309,6 +321,9 @@ class SubsetSettings:
         if type(self.first) is not int or not (self.first == 0 or self.first >= self.particles):
             raise ConfigError(f"first: level 0's samples must be 0 (as many as a level's, "
                               f"{self.particles}) or an integer >= particles, got {self.first!r}")
+        if type(self.min_lineages) is not int or self.min_lineages < 1:
+            raise ConfigError(f"min_lineages: the fewest level-0 samples a level may descend from must be "
+                              f"an integer >= 1, got {self.min_lineages!r}")
         if self.key_moves and self.level0 * self.repeats > FRESH_IDS[0]:
             raise ConfigError(f"key_moves: level 0's root ids (first or particles, times repeats = "
                               f"{self.level0 * self.repeats}) must stay below the fresh keys' "
@@ -337,6 +352,11 @@ class SubsetSettings:
     def min_roots(self) -> int:
         """The fewest distinct root samples a level's samples may come from: ``min(Ns, MIN_ROOTS)``."""
         return min(self.seeds, MIN_ROOTS)
+
+    @property
+    def least_lineages(self) -> int:
+        """The fewest level-0 samples a level's samples may descend from: ``min(Ns, min_lineages)``."""
+        return min(self.seeds, self.min_lineages)
 
 
 def chain_gamma(indicator: np.ndarray, lengths: np.ndarray) -> float:
@@ -380,8 +400,8 @@ def root_gamma(indicator: np.ndarray, roots: np.ndarray) -> float:
 
 def share_delta2(indicator: np.ndarray, lengths: np.ndarray, roots: np.ndarray | None = None) -> float:
     """``delta^2 = (1 - c) / (N c) (1 + gamma)`` of the share ``c`` of ``indicator [N]``,
-    ``gamma`` the larger of :func:`chain_gamma` and (given ``roots [N]``, each sample's root id)
-    :func:`root_gamma`; inf where ``c = 0``."""
+    ``gamma`` the larger of :func:`chain_gamma` and (given ``roots [N]``, each sample's group:
+    its lineage, or its root id) :func:`root_gamma`; inf where ``c = 0``."""
     c = float(np.mean(indicator))
     if c <= 0:
         return math.inf
@@ -644,7 +664,7 @@ def _plan(settings: SubsetSettings, repeat: int, run: _Run,
     else:
         indicator = run.score <= threshold
         run.shares.append(float(indicator.mean()))
-        run.delta2.append(share_delta2(indicator, run.lengths, run.root))
+        run.delta2.append(share_delta2(indicator, run.lengths, _groups(run)))
     run.thresholds.append(threshold)
     if run.plain is not None:
         hits = int(np.sum(run.plain <= threshold))
@@ -678,8 +698,15 @@ def _apply(settings: SubsetSettings, run: _Run, level: _Level) -> None:
     if run.lineage is not None:
         run.lineages.append(len(np.unique(run.lineage)))
     run.distinct.append(_distinct(run))
-    if acc == 0 or run.distinct[-1] < settings.seeds or run.roots[-1] < settings.min_roots:
-        run.stop = "stuck"  # copies of a few seeds or keys: the level's shares and their delta mean nothing
+    thin = run.lineage is not None and run.lineages[-1] < settings.least_lineages
+    if acc == 0 or run.distinct[-1] < settings.seeds or run.roots[-1] < settings.min_roots or thin:
+        run.stop = "stuck"  # copies of a few seeds, keys or ancestries: the level's shares mean nothing
+
+
+def _groups(run: _Run) -> np.ndarray:
+    """``[N]``: what a level's samples cluster by in the grouped ``gamma``: their lineages (their
+    roots in a run resumed from before lineages)."""
+    return run.root if run.lineage is None else run.lineage
 
 
 def _distinct(run: _Run) -> int:
@@ -716,7 +743,7 @@ def _result(run: _Run, settings: SubsetSettings) -> dict:
     share = float(hit.mean())
     done = run.level  # "below": the share of a level not run follows (its bound, not the estimate's)
     p_hat = math.exp(_log_reach(run.shares[:done])) * share
-    delta2 = sum(run.delta2[:done]) + share_delta2(hit, run.lengths, run.root)
+    delta2 = sum(run.delta2[:done]) + share_delta2(hit, run.lengths, _groups(run))
     seen, failures = set(), []
     for i in np.flatnonzero(hit)[np.argsort(run.score[hit], kind="stable")]:  # the lowest scores first
         ident = (int(run.root[i]), run.z[i].tobytes())  # a rejected move repeats its sample: once each
@@ -861,7 +888,8 @@ def run_repeat(system: LatentSystem, settings: SubsetSettings, repeat: int, chec
       samples tied at the last threshold), ``refuted`` (level 0's plain scores put more below a
       threshold than the repeat's bound: "Checked against level 0") or ``stuck`` (a level's chains accepted no
       move, it holds fewer than ``Ns`` distinct samples, or they come from fewer than
-      :attr:`SubsetSettings.min_roots` root samples: its conditional shares and their
+      :attr:`SubsetSettings.min_roots` root samples or descend from fewer than
+      :attr:`SubsetSettings.least_lineages` level-0 samples: its conditional shares and their
       c.o.v. are not to be trusted, so no "below" is claimed past it).
     """
     return run_repeats(system, settings, [repeat], [checkpoint], progress)[0]

@@ -50,7 +50,7 @@ def cell_jobs(plan, settings: RareSettings, rare_dir: Path | None) -> list:
                     mc_episodes=settings.mc_episodes, seed=plan.spec.seed, cell=int(plan.key_cells[c]),
                     lanes=plan.lanes, score=settings.score, method=settings.method, accept=settings.accept,
                     moves=settings.moves, key_moves=settings.key_moves, first=settings.first,
-                    others=settings.others,
+                    min_lineages=settings.min_lineages, others=settings.others,
                     latent_noise=settings.latent_noise,
                     latent_layout=settings.latent_layout,
                     out=None if rare_dir is None else Path(rare_dir) / f"cell-{c:06d}",
