@@ -79,22 +79,14 @@ SLOW_FIXTURES = {
 every test that uses one is in the slow tier (``-m slow``), since the first of them pays for it."""
 
 
-HEAVY_FIRST = ("test_sim", "test_sweep", "test_ray", "test_adversary", "test_latent", "test_compare",
-               "test_worlds", "test_splitting", "test_adaptive", "test_rare_sweep", "test_reference",
-               "test_attack_cells", "test_controllers", "test_safety", "test_baselines", "test_laws",
-               "test_plots")
-"""The modules that take longest, longest first (measured: docs/testing.md; ``test_sweep`` before
-``test_ray``, whose sweeps load its programs from the run's cache): collected first, so that
-``--dist loadfile`` hands them out before the short ones and no worker is left with a long file
-at the end (the order of the tests within a module stays as written)."""
-
-
-def pytest_configure(config):
-    """Keep :data:`HEAVY_FIRST`'s order under ``--dist loadfile``: pytest-xdist 3.8 and later hand
-    out the modules with the most tests first unless told not to (``--no-loadscope-reorder``),
-    which put the long modules of few tests (``test_ray``, ``test_compare``) last."""
-    if hasattr(config.option, "loadscopereorder"):
-        config.option.loadscopereorder = False
+HEAVY_FIRST = ("test_sim", "test_sweep", "test_ray", "test_splitting", "test_rare_sweep", "test_compare",
+               "test_latent", "test_subset", "test_controllers", "test_worlds", "test_adversary",
+               "test_mismatch")
+"""The modules collected first, in this order (the order of the tests within a module stays as
+written): in one process ``test_sweep``'s ``base`` fixture then counts its compiles before
+``test_ray`` and ``test_adaptive`` compile the same programs. (Chosen as the longest modules, for
+``--dist loadfile`` to hand them out first; pytest-xdist 3.8 and later hand out the modules with
+the most tests first instead, and honouring this order measured slower: docs/testing.md.)"""
 
 
 def pytest_collection_modifyitems(items):
