@@ -8,7 +8,10 @@
 Reads each sweep's ``cells.parquet`` and every cell's ``rare/cell-CCCCCC/summary.json``
 (or a ``jaxherd rare --out DIR`` directory's ``run.json`` and ``summary.json``: one cell, its
 beacon speed from its ``--set beacon_speed``, its line named by its particles and level 0,
-no plain episodes of its own) and prints one row per cell and split stratum: the plain
+no plain episodes of its own; a run with ``min_lineages`` set is named by it, and its repeats'
+level 0s, read from their checkpoints, are its plain sample: ``level 0`` in the table, and
+with ``--plot`` their Wilson 95 % interval of a score at or below 0 in grey beside the
+estimate) and prints one row per cell and split stratum: the plain
 episodes' breach, contact and success shares, the splitting estimate with its 95 % interval,
 how the repeats stopped (their estimates, and the repeats the pooled level 0 refutes: subset
 simulation), the env-steps splitting spent and the mean levels of a repeat.
@@ -21,11 +24,15 @@ is 1e-7.
 """
 
 import argparse
+import glob
 import json
+import pickle
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from jaxherd.stats import wilson_interval
 
 
 def _stratum(st: dict) -> dict:
@@ -42,10 +49,23 @@ def rows_of_run(out: Path) -> list[dict]:
     if "beacon_speed" not in run["overrides"]:
         raise SystemExit(f"{out}: a run without --set beacon_speed has no place on the curve")
     settings = run["settings"]
-    line = f"rare N = {settings['particles']}, first = {settings.get('first', 0) or settings['particles']}"
-    return [dict(sweep=line, dt=float(run["config"]["dt"]), scenario=run["scenario"],
-                 beacon_speed=float(run["overrides"]["beacon_speed"]), n=0, breach=np.nan, contact=np.nan,
-                 success=np.nan, **_stratum(st)) for st in summary["strata"]]
+    first = settings.get("first", 0) or settings["particles"]
+    line = f"rare N = {settings['particles']}, first = {first}"
+    if "min_lineages" in settings:
+        line = f"rare N = {settings['particles']}, min_lineages = {settings['min_lineages']}"
+    rows = []
+    for st in summary["strata"]:
+        plain = []
+        for path in sorted(glob.glob(str(out / "checkpoints" / f"{st['strategy']}_repeat*.pkl"))):
+            with open(path, "rb") as f:
+                plain.append(getattr(pickle.load(f), "plain", None))
+        plain = None if not plain or any(x is None for x in plain) else np.concatenate(plain)
+        rows.append(dict(sweep=line, dt=float(run["config"]["dt"]), scenario=run["scenario"],
+                         beacon_speed=float(run["overrides"]["beacon_speed"]), n=0, breach=np.nan,
+                         contact=np.nan, success=np.nan, first=first,
+                         n0=0 if plain is None else len(plain),
+                         hits0=0 if plain is None else int(np.sum(plain <= 0)), **_stratum(st)))
+    return rows
 
 
 def rows_of(sweep: Path) -> list[dict]:
@@ -65,6 +85,15 @@ def rows_of(sweep: Path) -> list[dict]:
     return out
 
 
+def _level0(row: dict) -> str:
+    """A run's level 0s as plain Monte-Carlo: scores at or below 0 of their samples, with the
+    Wilson 95 % interval ("–" for a sweep's cell or a run from before the plain scores were kept)."""
+    if not row.get("n0"):
+        return "–"
+    low, high = wilson_interval(row["hits0"], row["n0"])
+    return f"{row['hits0']} of {row['n0']:,} ({float(low):.1g} .. {float(high):.1g})"
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("sweeps", nargs="+")
@@ -72,8 +101,8 @@ def main():
     args = ap.parse_args()
     rows = [r for s in args.sweeps for r in rows_of(Path(s))]
     print("| sweep | dt [s] | beacon speed / bound | stratum | plain (n): breach, contact, success | p "
-          "| 95 % | repeats: how they stopped (their p) | env-steps | levels (mean) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| 95 % | repeats: how they stopped (their p) | env-steps | levels (mean) | level 0: score <= 0 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         reps = ", ".join(f"{p:.2g}" for p in r["p_hats"])
         pooled = f"; pooled level 0 refutes {', '.join(map(str, r['refuted']))}" if r["refuted"] else ""
@@ -81,7 +110,7 @@ def main():
         print(f"| {r['sweep']} | {r['dt']:g} | {r['beacon_speed']:g} | {r['strategy']} ({r['weight']:.2g}) "
               f"| {plain} | {r['p_hat']:.2g} "
               f"| {r['p_low']:.2g} .. {r['p_high']:.2g} | {', '.join(r['stops'])} ({reps}){pooled} "
-              f"| {r['env_steps']:,} | {r['levels']:.1f} |")
+              f"| {r['env_steps']:,} | {r['levels']:.1f} | {_level0(r)} |")
     if args.plot:
         import matplotlib
 
@@ -108,8 +137,14 @@ def main():
                     if r["p_hat"] > 0:
                         reps = [q for q in r["p_hats"] if q > 0]
                         ax.plot([r["beacon_speed"] + shift] * len(reps), reps, "x", color=color, ms=4)
-            ax.plot(v[~seen] + shift, high[~seen], "v", color=color, markerfacecolor="none",
-                    label=f"{label}: 0, 95 % bound of its reach")
+            if not np.all(seen):
+                ax.plot(v[~seen] + shift, high[~seen], "v", color=color, markerfacecolor="none",
+                        label=f"{label}: 0, 95 % bound of its reach")
+            plain = [r for r in mine if r.get("n0")]
+            if plain:
+                lo, hi = np.array([wilson_interval(r["hits0"], r["n0"]) for r in plain], np.float64).T
+                ax.vlines([r["beacon_speed"] + shift + 0.04 for r in plain], np.maximum(lo, floor), hi,
+                          color="0.55", lw=3, label=f"{sweep}: its level 0s as plain Monte-Carlo, 95 %")
         ax.axhline(1e-7, color="0.6", lw=0.8, ls=":")
         ax.set_ylim(floor, 1.0)
         ax.set_yscale("log")
