@@ -70,6 +70,22 @@ def test_rare_in_a_spec():
     assert thin.rare.subset().least_lineages == 2 and thin.hash != parse_spec(_spec(sub)).hash
 
 
+def test_the_cli_passes_min_lineages_and_defaults_to_min_roots(tmp_path, monkeypatch, capsys):
+    from jaxherd.splitting import run, subset
+
+    seen = []
+
+    def fake(*args, **kwargs):
+        seen.append(kwargs["min_lineages"])
+        return RareReport({}, [], [], {})
+
+    monkeypatch.setattr(run, "rare", fake)
+    monkeypatch.setattr(RareReport, "lines", lambda self: ["ok"])
+    argv = ["rare", "paper", "--method", "subset", "--out", str(tmp_path / "r")]
+    assert cli.main(argv + ["--min-lineages", "10"]) == 0 and cli.main(argv) == 0
+    assert seen == [10, subset.MIN_ROOTS] and capsys.readouterr().out == "ok\nok\n"
+
+
 def test_the_report_says_where_a_repeat_stopped_stuck():
     stratum = dict(strategy="paper", weight=1.0, method="subset", p_hat=1e-6, p_low=0.0, p_high=2e-5,
                    env_steps=10, levels=3.0, stops=["event", "stuck"], lineages=[[100, 20, 8], [100, 9, 2]])
