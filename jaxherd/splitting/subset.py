@@ -112,7 +112,7 @@ correlation within a chain only; but chains whose seeds descend from one root
 sample share its key (everything the key drives) and an ancestry in ``z``, and
 a level's samples come from fewer and fewer roots (about half as many a level
 on the toy). So ``gamma`` here is the larger of Au & Beck's and the
-root-grouped one, ``sum_g (S_g - n_g c)^2 / (N c (1 - c)) - 1`` over the groups
+grouped one, ``sum_g (S_g - n_g c)^2 / (N c (1 - c)) - 1`` over the groups
 ``g`` of samples with one lineage (``n_g`` samples, ``S_g`` of them ``<= b``: the
 cluster-robust variance of the share, 0 for level 0's i.i.d. samples; the lineage is the root
 without key moves, and a run resumed from before lineages groups by root)
