@@ -309,14 +309,19 @@ class _Keyed(subset.GaussianTail):
         return ev._replace(score=ev.score - self.C * self.g(keys))
 
 
-def _keyed_level():
-    """The keyed toy (C = 4), level 0 of 100 samples and the plan of level 1 with half its moves
-    fresh keys: ``(toy, settings, run, level)``."""
-    toy = _Keyed(4.0)
-    settings = subset.SubsetSettings(particles=100, quantile=0.1, key_moves=0.5, seed=4)
+def _keyed_start(c: float, seed: int, z_seed: int, **more):
+    """The keyed toy (C = ``c``), 100 samples a level, half the moves fresh keys (``more``: other
+    settings), and its level 0 (z from ``default_rng(z_seed)``): ``(toy, settings, run)``."""
+    toy = _Keyed(c)
+    settings = subset.SubsetSettings(particles=100, quantile=0.1, key_moves=0.5, seed=seed, **more)
     ids = np.arange(100)
-    keys, z = toy.keys(ids), np.random.default_rng(0).standard_normal((100, toy.dim))
-    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+    keys, z = toy.keys(ids), np.random.default_rng(z_seed).standard_normal((100, toy.dim))
+    return toy, settings, subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+
+
+def _keyed_level():
+    """The keyed toy (C = 4), level 0 and the plan of level 1: ``(toy, settings, run, level)``."""
+    toy, settings, run = _keyed_start(4.0, seed=4, z_seed=0)
     return toy, settings, run, subset._plan(settings, 0, run, toy.keys)
 
 
@@ -371,14 +376,8 @@ def test_lineages_follow_the_seeds_through_key_moves():
 
 
 def _keyed_deep(min_lineages: int, levels: int):
-    """The keyed toy (C = 6.5), 100 samples a level, half the moves fresh keys, run level by level
-    for up to ``levels`` levels: ``(settings, run)``."""
-    toy = _Keyed(6.5)
-    settings = subset.SubsetSettings(particles=100, quantile=0.1, key_moves=0.5, seed=1,
-                                     min_lineages=min_lineages)
-    ids = np.arange(100)
-    keys, z = toy.keys(ids), np.random.default_rng(1).standard_normal((100, toy.dim))
-    run = subset._start(settings, ids, keys, z, toy.evaluate(keys, z))
+    """The keyed toy (C = 6.5) run level by level for up to ``levels`` levels: ``(settings, run)``."""
+    toy, settings, run = _keyed_start(6.5, seed=1, z_seed=1, min_lineages=min_lineages)
     for _ in range(levels):
         level = subset._plan(settings, 0, run, toy.keys)
         if level is None:
