@@ -13,13 +13,11 @@ counted lineages, so the bound printed is that run's, not a rerun's.
 """
 
 import argparse
-import glob
 import json
 import math
-import pickle
 from pathlib import Path
 
-from jaxherd.splitting import subset
+from jaxherd.splitting import ams, subset
 
 
 def main():
@@ -29,16 +27,14 @@ def main():
     args = ap.parse_args()
     for d in args.dirs:
         settings = json.loads((Path(d) / "run.json").read_text())["settings"]
-        seeds = round(settings["particles"] * settings["quantile"])
-        least = min(seeds, args.min_lineages)
+        least = subset.SubsetSettings(**{**settings, "min_lineages": args.min_lineages}).least_lineages
         print(f"{d}: the fewest lineages a level may hold: {least}")
         bounds = []
-        for path in sorted(glob.glob(f"{d}/checkpoints/*_repeat*.pkl")):
-            with open(path, "rb") as f:
-                run = pickle.load(f)
+        paths = sorted(Path(d, "checkpoints").glob("*_repeat*.pkl"))
+        for path, run in zip(paths, ams.load_runs(paths), strict=True):
             lineages = getattr(run, "lineages", [])
             thin = next((k for k in range(1, len(lineages)) if lineages[k] < least), None)
-            name = path.rsplit("/", 1)[-1]
+            name = path.name
             if thin is None:
                 print(f"  {name}: lineages {lineages[1:]}: as run ({run.stop})")
                 continue

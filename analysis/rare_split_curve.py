@@ -24,14 +24,13 @@ is 1e-7.
 """
 
 import argparse
-import glob
 import json
-import pickle
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from jaxherd.splitting import ams
 from jaxherd.stats import wilson_interval
 
 
@@ -55,10 +54,8 @@ def rows_of_run(out: Path) -> list[dict]:
         line = f"rare N = {settings['particles']}, min_lineages = {settings['min_lineages']}"
     rows = []
     for st in summary["strata"]:
-        plain = []
-        for path in sorted(glob.glob(str(out / "checkpoints" / f"{st['strategy']}_repeat*.pkl"))):
-            with open(path, "rb") as f:
-                plain.append(getattr(pickle.load(f), "plain", None))
+        runs = ams.load_runs(sorted((out / "checkpoints").glob(f"{st['strategy']}_repeat*.pkl")))
+        plain = [getattr(run, "plain", None) for run in runs]
         plain = None if not plain or any(x is None for x in plain) else np.concatenate(plain)
         rows.append(dict(sweep=line, dt=float(run["config"]["dt"]), scenario=run["scenario"],
                          beacon_speed=float(run["overrides"]["beacon_speed"]), n=0, breach=np.nan,
